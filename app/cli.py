@@ -1,0 +1,99 @@
+"""The ``neural-assembler`` (alias ``nasm``) command line.
+
+Thin by design: each subcommand is a module in ``app/commands/`` that defines
+
+    HELP = "one line for the command list"
+    @dataclass class Config: ...          # its arguments; tyro turns it into the CLI
+    def run(cfg: Config) -> int | None: ...
+
+and calls into the packages below. Modules are discovered by file name
+(``export_rerun.py`` -> ``export-rerun``) and imported only when their command runs,
+so ``neural-assembler --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import sys
+from pathlib import Path
+
+COMMANDS_DIR = Path(__file__).resolve().parent / "commands"
+
+
+class UserError(Exception):
+    """A mistake in the user's input: printed as one line, exit code 2 (or ``code``)."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
+def _commands() -> dict[str, tuple[str, str]]:
+    """{command name: (module name, one-line help)} read from the module files without importing them."""
+    out = {}
+    for f in sorted(COMMANDS_DIR.glob("*.py")):
+        if f.name.startswith("_"):
+            continue
+        help_text = ""
+        try:
+            tree = ast.parse(f.read_text())
+            for node in tree.body:
+                if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "HELP" for t in node.targets):
+                    help_text = ast.literal_eval(node.value)
+        except (SyntaxError, ValueError):
+            pass
+        out[f.stem.replace("_", "-")] = (f.stem, help_text)
+    return out
+
+
+def _usage(prog: str, commands: dict[str, tuple[str, str]]) -> str:
+    width = max((len(n) for n in commands), default=0)
+    lines = [f"usage: {prog} COMMAND [--help] [ARGS...]", "", "Neural Assembler Studio: multi-view brick assembly "
+             "prediction, inspection, playback and annotation.", "", "commands:"]
+    lines += [f"  {name.ljust(width)}  {h}" for name, (_, h) in commands.items()]
+    lines += ["", f"Run '{prog} COMMAND --help' for the arguments of one command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "neural-assembler"
+    if prog not in ("neural-assembler", "nasm"):
+        prog = "neural-assembler"
+    commands = _commands()
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage(prog, commands))
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in commands:
+        print(f"{prog}: unknown command {name!r}\n\n{_usage(prog, commands)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(f"app.commands.{commands[name][0]}")
+    try:
+        if hasattr(module, "main"):  # a command with sub-commands of its own (e.g. bench, capture)
+            code = module.main(rest, prog=f"{prog} {name}")
+        else:
+            import tyro
+
+            cfg = tyro.cli(module.Config, args=rest, prog=f"{prog} {name}", description=module.HELP)
+            code = module.run(cfg)
+    except UserError as e:
+        print(f"{prog} {name}: error: {e}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:
+        print(f"{prog} {name}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # user-input errors from the packages below carry their own one-line message
+        from core_model.library import LibraryError
+        from core_model.scene import SceneFormatError
+
+        if isinstance(e, (SceneFormatError, LibraryError, FileNotFoundError)):
+            print(f"{prog} {name}: error: {e}", file=sys.stderr)
+            return 2
+        raise
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Neural Assembler core: scene format, libraries, geometry, graphs, network, metrics. No viewer stack."""
