@@ -1,0 +1,420 @@
+"""A PyBullet brick world: spawn library bricks, simulate, read contacts, render RGB + instance masks.
+
+Shared by the synthetic generators (``sample_scenes.clevr``, ``sample_scenes.lego``) and the assembly
+playback. Always PyBullet DIRECT mode with its own client id (never the GUI), so several worlds can live
+in one process::
+
+    from core_model.library import load_library
+    from sample_scenes.physics import BrickWorld
+    lib = load_library("clevr")
+    with BrickWorld(lib) as world:
+        h = world.add_brick(lib.shapes["cube"], lib.textures["red"], (0, 0, 0.6), (1, 0, 0, 0))
+        world.step_until_settled()
+        positions, quats = world.poses()          # (N, 3), (N, 4) wxyz
+        rgb, masks = world.render(cameras)        # lists of (H, W, 3) uint8 and (H, W) int32
+
+Rendering uses the TinyRenderer (CPU). The OpenCV camera (``K``, ``world_from_camera``) is converted
+exactly to PyBullet's OpenGL view/projection matrices (see :func:`gl_matrices`): the projection of a
+world point through ``K`` lands on the pixel whose centre the renderer samples there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from core_model.geometry import quat_wxyz, quat_xyzw
+from core_model.library import BrickLibrary, Shape, Texture
+from core_model.scene import Camera
+
+GROUND_COLOR = (0.78, 0.78, 0.76, 1.0)
+# TinyRenderer samples pixel columns at integer u and rows at integer v + 1 (measured); OpenCV pixel
+# (u, v) has its centre at (u + 0.5, v + 0.5). These offsets on the principal point make them agree.
+_CX_OFFSET, _CY_OFFSET = -0.5, 0.5
+
+
+def gl_matrices(K: np.ndarray, world_from_camera: np.ndarray, width: int, height: int,
+                near: float = 0.05, far: float = 100.0) -> tuple[list[float], list[float]]:
+    """PyBullet (view, projection) matrices, 16 floats each, column-major, of an OpenCV camera.
+
+    ``K`` is 3x3 (pixels), ``world_from_camera`` 4x4 (OpenCV: x right, y down, z forward).
+    OpenGL's camera looks down -z with y up, hence ``view = diag(1, -1, -1, 1) @ camera_from_world``.
+    """
+    view = np.diag([1.0, -1.0, -1.0, 1.0]) @ np.linalg.inv(np.asarray(world_from_camera, dtype=np.float64))
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    cx, cy = float(K[0, 2]) + _CX_OFFSET, float(K[1, 2]) + _CY_OFFSET
+    skew = float(K[0, 1])
+    w, h = float(width), float(height)
+    proj = np.array([
+        [2 * fx / w, -2 * skew / w, 1 - 2 * cx / w, 0.0],
+        [0.0, 2 * fy / h, 2 * cy / h - 1, 0.0],
+        [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+        [0.0, 0.0, -1.0, 0.0],
+    ])
+    return view.T.flatten().tolist(), proj.T.flatten().tolist()
+
+
+@dataclass
+class Contact:
+    """One contact point between brick ``a`` and brick ``b`` (brick indices; ``b = -1`` is the ground).
+
+    ``normal`` (3,) is the unit contact normal on ``b`` pointing towards ``a``; ``point_a``/``point_b`` (3,)
+    are world points on each body; ``distance`` is the signed gap (negative = penetration), ``force`` N.
+    """
+
+    a: int
+    b: int
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray
+    distance: float
+    force: float
+
+
+@dataclass
+class WorldState:
+    """A snapshot made by :meth:`BrickWorld.save_state` (PyBullet state id + the brick list at that time)."""
+
+    state_id: int
+    handles: tuple[int, ...]
+
+
+@dataclass
+class _Brick:
+    body: int
+    shape: Shape
+    texture: Texture
+    vertices: np.ndarray = field(repr=False)  # (V, 3) mesh vertices in the brick frame
+
+
+def _face_normals_uvs(shape: Shape) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unshared-vertex mesh of a shape for flat shading: (V,3) vertices, (F*3,) indices, (V,2) uvs, (V,3) normals.
+
+    UVs are a box projection: each face takes the two coordinates orthogonal to its dominant normal axis,
+    scaled so one texture tile spans one unit of length.
+    """
+    mesh = shape.mesh
+    tris = mesh.vertices[mesh.faces].reshape(-1, 3)  # (F*3, 3)
+    normals = np.repeat(mesh.face_normals, 3, axis=0)
+    axis = np.abs(normals).argmax(axis=1)
+    keep = np.array([[1, 2], [0, 2], [0, 1]])[axis]  # coordinates orthogonal to the dominant axis
+    uvs = np.take_along_axis(tris, keep, axis=1) * 0.5 + 0.5
+    return tris, np.arange(len(tris)), uvs, normals
+
+
+class BrickWorld:
+    """A PyBullet world (DIRECT mode) holding bricks of one library on a ground plane at z = 0.
+
+    Bricks are addressed by handles (PyBullet body ids) returned by :meth:`add_brick`; the *brick index*
+    used by :meth:`poses`, :meth:`contacts` and the instance masks is the position in :attr:`handles`
+    (insertion order, removed bricks dropped).
+
+    Args:
+        library: the brick library (shapes and textures).
+        gravity: m/s^2 along -z.
+        time_step: simulation step, seconds.
+        friction: lateral friction of bricks and ground.
+        density: mass per unit volume of a brick.
+        light_direction: (3,) direction towards the light for rendering.
+        shadow: TinyRenderer shadows (about 1.6x render time, and acne on the ground: off by default).
+    """
+
+    def __init__(self, library: BrickLibrary, *, gravity: float = 9.81, time_step: float = 1 / 240,
+                 friction: float = 0.8, density: float = 1.0, light_direction=(-0.4, -0.6, 1.0),
+                 shadow: bool = False, ground: bool = True):
+        self.library = library
+        self.time_step = time_step
+        self.friction = friction
+        self.density = density
+        self.light_direction = [float(x) for x in light_direction]
+        self.shadow = shadow
+        self.client = pb.connect(pb.DIRECT)
+        self._bricks: dict[int, _Brick] = {}
+        self.handles: list[int] = []
+        self._visual: dict[str, int] = {}
+        self._collision: dict[str, int] = {}
+        self._textures: dict[str, int] = {}
+        self._ground = ground
+        self._gravity = gravity
+        self.reset()
+
+    # ------------------------------------------------------------------ lifetime
+
+    def reset(self) -> None:
+        """Remove every brick and every cached shape (a fresh world, same client)."""
+        c = self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, -self._gravity, physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.time_step, deterministicOverlappingPairs=1,
+                                     physicsClientId=c)
+        self._bricks.clear()
+        self.handles = []
+        self._visual.clear()
+        self._collision.clear()
+        self._textures.clear()
+        self.ground = -1
+        if self._ground:
+            e = 40.0  # a box under z = 0 (a GEOM_PLANE would be drawn as a checkerboard), a flat quad on top
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[e, e, 0.5], collisionFramePosition=[0, 0, -0.5],
+                                          physicsClientId=c)
+            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=[[-e, -e, 0], [e, -e, 0], [e, e, 0], [-e, e, 0]],
+                                       indices=[0, 1, 2, 0, 2, 3], uvs=[[0, 0]] * 4, normals=[[0, 0, 1]] * 4,
+                                       rgbaColor=GROUND_COLOR, physicsClientId=c)
+            self.ground = pb.createMultiBody(0, col, vis, physicsClientId=c)
+            pb.changeDynamics(self.ground, -1, lateralFriction=self.friction, restitution=0.0, physicsClientId=c)
+
+    def close(self) -> None:
+        if self.client is not None and self.client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self.client)
+            except pb.error:
+                pass
+            self.client = -1
+
+    def __enter__(self) -> "BrickWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+    def __len__(self) -> int:
+        return len(self.handles)
+
+    # ------------------------------------------------------------------ shapes
+
+    def _shape_ids(self, shape: Shape) -> tuple[int, int]:
+        c = self.client
+        if shape.name not in self._visual:
+            verts, idx, uvs, normals = _face_normals_uvs(shape)
+            self._visual[shape.name] = pb.createVisualShape(
+                pb.GEOM_MESH, vertices=verts.tolist(), indices=idx.tolist(), uvs=uvs.tolist(),
+                normals=normals.tolist(), physicsClientId=c)
+            sx, sy, sz = shape.size
+            if shape.kind in ("box", "lego"):  # LEGO: the studs are visual only
+                col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=c)
+            elif shape.kind == "cylinder":
+                col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=c)
+            else:  # prism and custom meshes: their convex hull
+                hull = shape.mesh.convex_hull.vertices
+                col = pb.createCollisionShape(pb.GEOM_MESH, vertices=hull.tolist(), physicsClientId=c)
+            self._collision[shape.name] = col
+        return self._visual[shape.name], self._collision[shape.name]
+
+    def _texture_id(self, texture: Texture) -> int:
+        if texture.name not in self._textures:
+            self._textures[texture.name] = pb.loadTexture(str(texture.image_path), physicsClientId=self.client)
+        return self._textures[texture.name]
+
+    # ------------------------------------------------------------------ bricks
+
+    def add_brick(self, shape: Shape, texture: Texture, position, quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), *,
+                  fixed: bool = False) -> int:
+        """Spawn a brick with its centre at ``position`` (3,) and orientation ``quaternion_wxyz`` (4,).
+
+        Returns its handle. ``fixed`` bricks have zero mass (they never move). The centre of mass is the
+        mesh's (e.g. one third of the height for the prism), the frame origin the brick centre.
+        """
+        c = self.client
+        vis, col = self._shape_ids(shape)
+        mesh = shape.mesh
+        mass = 0.0 if fixed else self.density * float(abs(mesh.volume) if mesh.is_volume else np.prod(shape.size))
+        com = mesh.center_mass if mesh.is_volume else np.zeros(3)
+        body = pb.createMultiBody(
+            mass, col, vis, basePosition=[float(x) for x in position],
+            baseOrientation=quat_xyzw(np.asarray(quaternion_wxyz, dtype=np.float64)),
+            baseInertialFramePosition=[float(x) for x in com], physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=self.friction, restitution=0.0, rollingFriction=0.001,
+                          spinningFriction=0.001, physicsClientId=c)
+        if texture.kind == "image" and not _is_plain(texture):
+            pb.changeVisualShape(body, -1, textureUniqueId=self._texture_id(texture), rgbaColor=[1, 1, 1, 1],
+                                 physicsClientId=c)
+        else:
+            pb.changeVisualShape(body, -1, rgbaColor=[*texture.color, 1.0], physicsClientId=c)
+        self._bricks[body] = _Brick(body, shape, texture, np.asarray(mesh.vertices, dtype=np.float64))
+        self.handles.append(body)
+        return body
+
+    def remove(self, handle: int) -> None:
+        """Remove a brick (by handle); later bricks' indices shift down by one."""
+        pb.removeBody(handle, physicsClientId=self.client)
+        del self._bricks[handle]
+        self.handles.remove(handle)
+
+    def index(self, handle: int) -> int:
+        return self.handles.index(handle)
+
+    def shape_of(self, i: int) -> Shape:
+        return self._bricks[self.handles[i]].shape
+
+    def texture_of(self, i: int) -> Texture:
+        return self._bricks[self.handles[i]].texture
+
+    def set_pose(self, handle: int, position, quaternion_wxyz) -> None:
+        pb.resetBasePositionAndOrientation(handle, [float(x) for x in position],
+                                           quat_xyzw(np.asarray(quaternion_wxyz, dtype=np.float64)),
+                                           physicsClientId=self.client)
+        pb.resetBaseVelocity(handle, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    # ------------------------------------------------------------------ simulation
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    def velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3) linear m/s, (N, 3) angular rad/s) of all bricks."""
+        lin, ang = [], []
+        for h in self.handles:
+            v, w = pb.getBaseVelocity(h, physicsClientId=self.client)
+            lin.append(v)
+            ang.append(w)
+        return np.array(lin, dtype=np.float64).reshape(-1, 3), np.array(ang, dtype=np.float64).reshape(-1, 3)
+
+    def step_until_settled(self, max_steps: int = 480, lin_tol: float = 0.02, ang_tol: float = 0.05, *,
+                           check_every: int = 4, calm_checks: int = 3, abort=None) -> int:
+        """Step until every brick moves slower than ``lin_tol`` (units/s) and ``ang_tol`` (rad/s).
+
+        Velocities are checked every ``check_every`` steps; the world counts as settled after
+        ``calm_checks`` calm checks in a row. ``abort`` (optional callable, no arguments) is called at each
+        check and stops early when it returns True (e.g. a brick already moved too far).
+        Returns the number of steps taken, or ``max_steps`` when it never settled or was aborted.
+        """
+        calm = 0
+        steps = 0
+        while steps < max_steps:
+            n = min(check_every, max_steps - steps)
+            for _ in range(n):
+                pb.stepSimulation(physicsClientId=self.client)
+            steps += n
+            if abort is not None and abort():
+                return max_steps
+            lin, ang = self.velocities()
+            still = len(lin) == 0 or (np.abs(lin).max() < lin_tol and np.abs(ang).max() < ang_tol)
+            calm = calm + 1 if still else 0
+            if calm >= calm_checks:
+                return steps
+        return max_steps
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3) positions of the brick centres, (N, 4) wxyz quaternions with w >= 0)."""
+        pos, quat = [], []
+        for h in self.handles:
+            p, q = pb.getBasePositionAndOrientation(h, physicsClientId=self.client)
+            qw = quat_wxyz(q)
+            pos.append(p)
+            quat.append(qw if qw[0] >= 0 else -qw)
+        return np.array(pos, dtype=np.float64).reshape(-1, 3), np.array(quat, dtype=np.float64).reshape(-1, 4)
+
+    def contacts(self) -> list[Contact]:
+        """Contact points of the last step between bricks, and between bricks and the ground (``b = -1``)."""
+        index = {h: i for i, h in enumerate(self.handles)}
+        index[self.ground] = -1
+        out = []
+        for cp in pb.getContactPoints(physicsClientId=self.client):
+            _, ba, bb, _, _, pa, pbp, n, dist, force = cp[:10]
+            if ba not in index or bb not in index:
+                continue
+            a, b = index[ba], index[bb]
+            if a == -1:  # keep the ground as b; the normal on b points towards a, so flip it
+                a, b, pa, pbp, n = b, a, pbp, pa, tuple(-x for x in n)
+            out.append(Contact(a, b, np.array(pa), np.array(pbp), np.array(n), float(dist), float(force)))
+        return out
+
+    def save_state(self) -> WorldState:
+        """Snapshot of positions and velocities (PyBullet ``saveState``) and the current brick list."""
+        return WorldState(pb.saveState(physicsClientId=self.client), tuple(self.handles))
+
+    def restore_state(self, state: WorldState) -> None:
+        """Go back to ``state``: bricks added since are removed, then ``restoreState``."""
+        for h in list(self.handles):
+            if h not in state.handles:
+                self.remove(h)
+        pb.restoreState(stateId=state.state_id, physicsClientId=self.client)
+
+    def discard_state(self, state: WorldState) -> None:
+        pb.removeState(state.state_id, physicsClientId=self.client)
+
+    # ------------------------------------------------------------------ rendering
+
+    def render_view(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """Render one camera: ((H, W, 3) uint8 RGB, (H, W) int32 instance mask, brick index + 1, 0 = none)."""
+        w, h = int(camera.width), int(camera.height)
+        view, proj = gl_matrices(camera.K, camera.world_from_camera, w, h)
+        _, _, rgba, _, seg = pb.getCameraImage(
+            w, h, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
+            shadow=int(self.shadow), lightDirection=self.light_direction, lightColor=[1, 1, 1],
+            lightDistance=30.0, lightAmbientCoeff=0.55, lightDiffuseCoeff=0.55, lightSpecularCoeff=0.05,
+            physicsClientId=self.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
+        seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
+        lut = np.zeros(max(max(self.handles, default=0), self.ground, 0) + 2, dtype=np.int32)
+        for i, hd in enumerate(self.handles):
+            lut[hd + 1] = i + 1
+        mask = lut[np.clip(seg, -1, len(lut) - 2) + 1]
+        return rgb, mask
+
+    def render(self, cameras: list[Camera]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Render every camera: (list of (H, W, 3) uint8 RGB, list of (H, W) int32 instance masks)."""
+        out = [self.render_view(c) for c in cameras]
+        return [o[0] for o in out], [o[1] for o in out]
+
+    def world_vertices(self, i: int) -> np.ndarray:
+        """(V, 3) mesh vertices of brick ``i`` in world coordinates."""
+        from core_model.geometry import pose_matrix
+
+        b = self._bricks[self.handles[i]]
+        pos, quat = pb.getBasePositionAndOrientation(b.body, physicsClientId=self.client)
+        T = pose_matrix(np.array(pos), quat_wxyz(quat))
+        return b.vertices @ T[:3, :3].T + T[:3, 3]
+
+
+def _is_plain(texture: Texture) -> bool:
+    """True for a flat colour texture (its image is one colour): drawn with rgbaColor, no texture lookup."""
+    img = texture.image()
+    return bool(np.ptp(img.reshape(-1, 3), axis=0).max() <= 2)
+
+
+def silhouette_pixels(vertices_world: np.ndarray, camera: Camera) -> np.ndarray:
+    """(H, W) bool unoccluded silhouette of a convex-ish brick: filled convex hull of its projected vertices.
+
+    Pixel (u, v) is inside when its centre (u + 0.5, v + 0.5) is, as the renderer samples.
+    """
+    import cv2
+
+    uvz = camera.project(vertices_world)
+    img = np.zeros((camera.height, camera.width), np.uint8)
+    if np.any(uvz[:, 2] <= 1e-6):
+        return img.astype(bool)
+    pts = uvz[:, :2] - 0.5
+    hull = cv2.convexHull(np.round(pts * 16).astype(np.int32))
+    cv2.fillConvexPoly(img, hull, 1, lineType=cv2.LINE_8, shift=4)
+    return img.astype(bool)
+
+
+def visibility(world: BrickWorld, cameras: list[Camera], masks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per brick and view: ((N, K) visible pixel counts, (N, K) fraction of the unoccluded silhouette).
+
+    The visible count comes from the rendered instance mask; the unoccluded silhouette area from
+    :func:`silhouette_pixels` (no re-rendering). A brick outside the image has fraction 0.
+    """
+    n, k = len(world), len(cameras)
+    pixels = np.zeros((n, k), dtype=np.int64)
+    frac = np.zeros((n, k), dtype=np.float64)
+    for v, (cam, m) in enumerate(zip(cameras, masks)):
+        counts = np.bincount(m.ravel(), minlength=n + 1)
+        for i in range(n):
+            pixels[i, v] = counts[i + 1]
+            if counts[i + 1] == 0:
+                continue
+            area = int(silhouette_pixels(world.world_vertices(i), cam).sum())
+            frac[i, v] = min(1.0, counts[i + 1] / max(area, 1))
+    return pixels, frac
+
