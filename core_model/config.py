@@ -1,0 +1,135 @@
+"""Model configuration: one dataclass, stored inside every checkpoint (see docs/model.md).
+
+Presets::
+
+    from core_model.config import ModelConfig, preset
+    cfg = preset("small")      # compact CNN, 128 px, trains on a laptop CPU (the default)
+    cfg = preset("paper")      # ViT-B/16 at 224 px, d_model 256, N = 16 queries (the paper's appendix)
+    cfg = preset("tiny")       # for unit tests only
+
+Loss weights follow the paper's appendix: L = alpha L_count + beta L_graph + L_pose,
+L_pose = L_kp + L_mask + g1 L_rot + g2 L_shape + g3 L_tex + g4 L_conf (+ w_exist L_exist, ours).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    name: str = "small"
+    """Preset the config was built from (informational)."""
+    backbone: str = "small"
+    """Image encoder: 'small' (compact CNN trained from scratch) or 'vit-b16' (CLIP ViT-B/16)."""
+    image_size: int = 128
+    """Square network input (pixels); views are resized (anisotropically) to image_size x image_size."""
+    d_model: int = 64
+    """Feature width of every token (the paper: 256)."""
+    backbone_width: int = 32
+    """Base channel count of the small CNN backbone."""
+    num_queries: int = 12
+    """N, learned object queries (upper bound on bricks per scene)."""
+    dec_layers: int = 2
+    nheads: int = 4
+    dim_feedforward: int = 128
+    dropout: float = 0.0
+    texture_size: int = 64
+    """Texture templates are resized to this before the texture CNN (the paper: 224)."""
+    texture_width: int = 16
+    """Base width of the ResNet-18-style texture CNN (64 = the real ResNet-18)."""
+    pointnet_width: int = 64
+    heatmap_upsample: int = 2
+    """Deconvolution factor of the keypoint/mask heads over the feature map (feature stride / this)."""
+    heatmap_sigma: float = 1.0
+    """Std of the Gaussian keypoint target, in heatmap cells."""
+    use_consensus: bool = True
+    """Ablation: disperse the scene consensus g over the image features (off = skip both products)."""
+    num_views: int = 4
+    """K views used per scene (2, 3 or 4): the first K at inference, a random K-subset when training."""
+    order_head: str = "gcn"
+    """'gcn' (the paper's relation GCN) or 'lstm' (the paper's LSTM baseline)."""
+    gcn_layers: int = 2
+    # loss weights (paper appendix) and ours
+    alpha: float = 0.2
+    beta: float = 0.5
+    gamma_rotation: float = 0.1
+    gamma_shape: float = 0.1
+    gamma_texture: float = 0.1
+    gamma_confidence: float = 0.1
+    w_exist: float = 1.0
+    """Weight of the objectness BCE (not in the paper, see docs/model.md)."""
+    focal_alpha: float = 0.25
+    # matcher cost weights
+    cost_class: float = 1.0
+    cost_keypoint: float = 5.0
+    cost_mask: float = 1.0
+    cost_exist: float = 1.0
+
+    @property
+    def feature_stride(self) -> int:
+        return 16 if self.backbone == "vit-b16" else 8
+
+    @property
+    def feature_size(self) -> int:
+        """Side of the feature map F^k (cells)."""
+        return self.image_size // self.feature_stride
+
+    @property
+    def heatmap_size(self) -> int:
+        """Side of the predicted keypoint heatmap and mask (cells)."""
+        return self.feature_size * self.heatmap_upsample
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        """Build from a dict; unknown keys raise ValueError (an incompatible checkpoint)."""
+        known = {f.name for f in fields(cls)}
+        extra = sorted(set(d) - known)
+        if extra:
+            raise ValueError(f"unknown config fields {extra}")
+        cfg = cls(**d)
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        if self.backbone not in ("small", "vit-b16"):
+            raise ValueError(f"backbone: expected 'small' or 'vit-b16', got {self.backbone!r}")
+        if self.order_head not in ("gcn", "lstm"):
+            raise ValueError(f"order_head: expected 'gcn' or 'lstm', got {self.order_head!r}")
+        if self.num_views < 1:
+            raise ValueError(f"num_views: must be >= 1, got {self.num_views}")
+        if self.backbone == "vit-b16" and self.image_size != 224:
+            raise ValueError(f"image_size: vit-b16 needs 224, got {self.image_size}")
+        if self.image_size % self.feature_stride:
+            raise ValueError(f"image_size: must be a multiple of {self.feature_stride}, got {self.image_size}")
+        if self.d_model % self.nheads:
+            raise ValueError(f"d_model ({self.d_model}) must be divisible by nheads ({self.nheads})")
+
+    def replace(self, **kw) -> "ModelConfig":
+        cfg = replace(self, **kw)
+        cfg.validate()
+        return cfg
+
+
+PRESETS: dict[str, ModelConfig] = {
+    "small": ModelConfig(),
+    "paper": ModelConfig(
+        name="paper", backbone="vit-b16", image_size=224, d_model=256, num_queries=16, dec_layers=3,
+        nheads=8, dim_feedforward=1024, dropout=0.1, texture_size=224, texture_width=64, pointnet_width=128,
+        heatmap_upsample=4,
+    ),
+    "tiny": ModelConfig(
+        name="tiny", image_size=64, d_model=32, backbone_width=16, num_queries=6, dec_layers=1, nheads=2,
+        dim_feedforward=64, texture_size=32, texture_width=8, pointnet_width=32,
+    ),
+}
+
+
+def preset(name: str, **overrides) -> ModelConfig:
+    """A preset ('small', 'paper', 'tiny') with optional field overrides."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown config preset {name!r} (choose from {', '.join(PRESETS)})")
+    return PRESETS[name].replace(**overrides) if overrides else PRESETS[name]
