@@ -1,0 +1,261 @@
+"""Masks, keypoints and render-and-compare overlays from annotated bricks.
+
+The renderer is a small interface, ``render(cameras, bricks) -> RenderResult``, so that the
+PyBullet brick world of ``sample_scenes.physics`` and the local PyBullet renderer below are
+interchangeable::
+
+    from annotation.render import default_renderer, observations, overlay
+    res = default_renderer("clevr").render(scene.cameras, bricks)   # bricks: .shape .texture .position .quaternion
+    res.masks[k]        # (H, W) int32, brick index + 1, 0 = background (visible, modal)
+    obs = observations(scene.cameras, bricks, renderer)   # keypoints, visible pixels / fraction
+
+The visible fraction divides a brick's visible pixels by those of the brick rendered alone
+(the same rasteriser, so an unoccluded brick has fraction 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from core_model.geometry import quat_xyzw
+from core_model.library import BrickLibrary, load_library
+from core_model.scene import Camera
+
+NEAR, FAR = 0.05, 500.0
+
+
+class PlacedBrick(Protocol):
+    shape: str
+    texture: str
+    position: np.ndarray  # (3,) world, body centre
+    quaternion: np.ndarray  # (4,) w, x, y, z
+
+
+@dataclass
+class RenderResult:
+    """Per view k: ``masks[k]`` (H, W) int32 brick index + 1; ``depth[k]`` (H, W) float32 world units
+    along the optical axis (inf = background); ``rgb[k]`` (H, W, 3) uint8 flat-shaded colours."""
+
+    masks: list[np.ndarray]
+    depth: list[np.ndarray]
+    rgb: list[np.ndarray]
+
+
+class Renderer(Protocol):
+    def render(self, cameras: Sequence[Camera], bricks: Sequence[PlacedBrick]) -> RenderResult: ...
+
+
+# ----------------------------------------------------------------------------- PyBullet
+
+
+def gl_view_matrix(world_from_camera: np.ndarray) -> list[float]:
+    """OpenGL view matrix (column-major 16 floats) of an OpenCV ``world_from_camera``."""
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    view = flip @ np.linalg.inv(np.asarray(world_from_camera, dtype=np.float64))
+    return view.T.reshape(-1).tolist()
+
+
+def gl_projection_matrix(K: np.ndarray, width: int, height: int, near: float = NEAR, far: float = FAR) -> list[float]:
+    """OpenGL projection matrix (column-major 16 floats) reproducing pinhole ``K`` for a W x H image."""
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    P = np.array([
+        [2 * fx / width, 0.0, 1 - 2 * cx / width, 0.0],
+        [0.0, 2 * fy / height, 2 * cy / height - 1, 0.0],
+        [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+        [0.0, 0.0, -1.0, 0.0],
+    ])
+    return P.T.reshape(-1).tolist()
+
+
+class PyBulletRenderer:
+    """Renders library meshes with PyBullet's TinyRenderer in its own DIRECT client.
+
+    Bodies are cached per (shape, texture) and moved between calls, so repeated renders of a scene
+    being annotated only pay for ``getCameraImage``.
+    """
+
+    def __init__(self, library: BrickLibrary | str):
+        import pybullet as pb
+        from pybullet_utils.bullet_client import BulletClient
+
+        self.library = load_library(library) if isinstance(library, str) else library
+        self._pb = pb
+        self._client = BulletClient(connection_mode=pb.DIRECT)
+        self._visuals: dict[tuple[str, str], int] = {}
+        self._pool: dict[tuple[str, str], list[int]] = {}
+
+    def _visual(self, shape: str, texture: str) -> int:
+        key = (shape, texture)
+        if key not in self._visuals:
+            mesh = self.library.shapes[shape].mesh
+            rgba = [*self.library.textures[texture].color, 1.0]
+            self._visuals[key] = self._client.createVisualShape(
+                self._pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
+                indices=np.asarray(mesh.faces).reshape(-1).tolist(), rgbaColor=rgba)
+        return self._visuals[key]
+
+    def _bodies(self, bricks: Sequence[PlacedBrick]) -> list[int]:
+        used: dict[tuple[str, str], int] = {}
+        ids = []
+        for b in bricks:
+            key = (b.shape, b.texture)
+            pool = self._pool.setdefault(key, [])
+            n = used.get(key, 0)
+            if n >= len(pool):
+                pool.append(self._client.createMultiBody(baseMass=0, baseVisualShapeIndex=self._visual(*key)))
+            used[key] = n + 1
+            body = pool[n]
+            self._client.resetBasePositionAndOrientation(
+                body, np.asarray(b.position, float).tolist(), quat_xyzw(np.asarray(b.quaternion, float)))
+            ids.append(body)
+        for key, pool in self._pool.items():  # park unused bodies beyond the far plane
+            for body in pool[used.get(key, 0):]:
+                self._client.resetBasePositionAndOrientation(body, [1e7, 1e7, 1e7], [0, 0, 0, 1])
+        return ids
+
+    def render(self, cameras: Sequence[Camera], bricks: Sequence[PlacedBrick]) -> RenderResult:
+        ids = self._bodies(bricks)
+        lut = {body: i + 1 for i, body in enumerate(ids)}
+        masks, depths, rgbs = [], [], []
+        for cam in cameras:
+            w, h, rgba, zbuf, seg = self._client.getCameraImage(
+                cam.width, cam.height, viewMatrix=gl_view_matrix(cam.world_from_camera),
+                projectionMatrix=gl_projection_matrix(cam.K, cam.width, cam.height),
+                renderer=self._pb.ER_TINY_RENDERER, lightDirection=[0.3, 0.4, 1.0], shadow=0)
+            seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
+            mask = np.zeros((h, w), np.int32)
+            for body, idx in lut.items():
+                mask[(seg & ((1 << 24) - 1)) == body] = idx
+            mask[seg < 0] = 0
+            z = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
+            depth = (FAR * NEAR / (FAR - (FAR - NEAR) * z)).astype(np.float32)
+            depth[mask == 0] = np.inf
+            masks.append(mask)
+            depths.append(depth)
+            rgbs.append(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy())
+        return RenderResult(masks, depths, rgbs)
+
+    def close(self) -> None:
+        try:
+            self._client.disconnect()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+
+def default_renderer(library: BrickLibrary | str) -> Renderer:
+    """The renderer used by the annotation tool (the local PyBullet one)."""
+    return PyBulletRenderer(library)
+
+
+# ----------------------------------------------------------------------------- observations
+
+
+@dataclass
+class Observations:
+    """Per brick i and view k: ``keypoints`` (N, K, 2) pixels, ``visible_pixels`` (N, K),
+    ``visible_fraction`` (N, K) in [0, 1]; ``masks`` per view (H, W) int32 index + 1."""
+
+    keypoints: np.ndarray
+    visible_pixels: np.ndarray
+    visible_fraction: np.ndarray
+    masks: list[np.ndarray]
+
+
+def observations(cameras: Sequence[Camera], bricks: Sequence[PlacedBrick], renderer: Renderer, masks: list[np.ndarray] | None = None) -> Observations:
+    """Keypoints (projected centres), modal masks and visible fractions of ``bricks`` in every view.
+
+    ``masks`` (e.g. refined by GrabCut) replaces the rendered ones when given.
+    """
+    n, k = len(bricks), len(cameras)
+    if masks is None:
+        masks = renderer.render(cameras, bricks).masks if n else [np.zeros((c.height, c.width), np.int32) for c in cameras]
+    kps = np.zeros((n, k, 2))
+    vis = np.zeros((n, k), np.int64)
+    frac = np.zeros((n, k))
+    for i, b in enumerate(bricks):
+        alone = renderer.render(cameras, [b]).masks  # the unoccluded silhouette, same rasteriser
+        for j, cam in enumerate(cameras):
+            kps[i, j] = cam.project(np.asarray(b.position, float))[0, :2]
+            vis[i, j] = int(np.count_nonzero(masks[j] == i + 1))
+            full = int(np.count_nonzero(alone[j]))
+            frac[i, j] = min(1.0, vis[i, j] / full) if full else 0.0
+    return Observations(kps, vis, frac, list(masks))
+
+
+# ----------------------------------------------------------------------------- GrabCut, overlays
+
+
+def refine_masks_grabcut(photo: np.ndarray, mask: np.ndarray, *, band: int = 4, iterations: int = 3) -> np.ndarray:
+    """Refine a rendered instance mask (H, W, index + 1) on the photo (H, W, 3 uint8) with GrabCut.
+
+    For each brick, pixels deeper than ``band`` px inside its rendered silhouette are sure
+    foreground, a ``band`` px ring either side of the outline is left to GrabCut, the rest is
+    background. Returns the refined (H, W) int32 mask; where bricks compete, the rendered label wins.
+    """
+    import cv2
+
+    out = np.zeros_like(mask, dtype=np.int32)
+    bgr = cv2.cvtColor(np.ascontiguousarray(photo[..., :3]), cv2.COLOR_RGB2BGR)
+    kernel = np.ones((2 * band + 1, 2 * band + 1), np.uint8)
+    for idx in np.unique(mask):
+        if idx == 0:
+            continue
+        m = (mask == idx).astype(np.uint8)
+        inner, outer = cv2.erode(m, kernel), cv2.dilate(m, kernel)
+        gc = np.full(m.shape, cv2.GC_BGD, np.uint8)
+        gc[outer > 0] = cv2.GC_PR_BGD
+        gc[m > 0] = cv2.GC_PR_FGD
+        gc[inner > 0] = cv2.GC_FGD
+        if not np.any(gc == cv2.GC_FGD) or not np.any(gc == cv2.GC_BGD):
+            out[(m > 0) & (out == 0)] = idx
+            continue
+        bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+        cv2.grabCut(bgr, gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+        fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
+        out[fg & ((out == 0) | (mask == idx))] = idx
+    return out
+
+
+def brick_colors(n: int) -> np.ndarray:
+    """(n, 3) uint8 distinct overlay colours (golden-angle hues)."""
+    import colorsys
+
+    return np.array([[int(255 * c) for c in colorsys.hsv_to_rgb((0.61803 * i) % 1.0, 0.85, 1.0)]
+                     for i in range(n)], np.uint8).reshape(n, 3)
+
+
+def overlay(photo: np.ndarray, mask: np.ndarray, *, opacity: float = 0.5, mode: str = "both",
+            selected: int | None = None, thickness: int = 2) -> np.ndarray:
+    """Render-and-compare image: each brick's rendered mask over the photo.
+
+    Args:
+        photo: (H, W, 3) uint8.
+        mask: (H, W) int, brick index + 1.
+        opacity: 0..1, weight of the translucent fill.
+        mode: "fill", "outline" or "both".
+        selected: brick index drawn with a white outline.
+    Returns (H, W, 3) uint8.
+    """
+    import cv2
+
+    if not 0.0 <= opacity <= 1.0 or not np.isfinite(opacity):
+        raise ValueError(f"opacity must lie in [0, 1], got {opacity}")
+    img = photo[..., :3].astype(np.float32).copy()
+    n = int(mask.max(initial=0))
+    colors = brick_colors(max(n, 1)).astype(np.float32)
+    if mode in ("fill", "both") and n:
+        fg = mask > 0
+        img[fg] = (1 - opacity) * img[fg] + opacity * colors[mask[fg] - 1]
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    if mode in ("outline", "both"):
+        for idx in range(1, n + 1):
+            m = (mask == idx).astype(np.uint8)
+            if not m.any():
+                continue
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            col = (255, 255, 255) if selected == idx - 1 else tuple(int(c) for c in colors[idx - 1])
+            cv2.drawContours(out, contours, -1, col, thickness + (1 if selected == idx - 1 else 0))
+    return out
