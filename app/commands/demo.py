@@ -1,0 +1,26 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+HELP = "The inspector on the bundled CLEVR-Assembly sample scenes with the bundled model (no network)."
+
+
+@dataclass
+class Config:
+    host: str = "127.0.0.1"
+    """Address to bind; anything but 127.0.0.1 exposes the UI (it has no authentication)."""
+    port: int = 8080
+    """Port to serve on."""
+
+
+def run(cfg: Config) -> int:
+    from app.cli import UserError
+    from viewers.inspector import Inspector
+    from viewers.loading import DEMO_DATA, InspectorInputError, open_path
+
+    try:
+        entries = open_path(DEMO_DATA, progress=True)
+    except InspectorInputError as e:
+        raise UserError(f"{e} (the bundled sample scenes are missing: reinstall the package)") from None
+    Inspector(entries, host=cfg.host, port=cfg.port).serve_forever()
+    return 0

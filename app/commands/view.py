@@ -1,0 +1,35 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+HELP = "Inspect predictions in the browser: cameras, keypoint rays, triangulated bricks, the assembly DAG."
+
+
+@dataclass
+class Config:
+    path: tyro.conf.Positional[Path]
+    """A scene folder, a dataset folder, or a folder of scenes with prediction.json files."""
+    checkpoint: Path | None = None
+    """Model checkpoint for scenes without prediction.json (default: the bundled checkpoint)."""
+    host: str = "127.0.0.1"
+    """Address to bind; anything but 127.0.0.1 exposes the UI (it has no authentication)."""
+    port: int = 8080
+    """Port to serve on."""
+
+
+def run(cfg: Config) -> int:
+    from app.cli import UserError
+    from viewers.inspector import Inspector
+    from viewers.loading import InspectorInputError, open_path
+
+    if cfg.checkpoint is not None and not cfg.checkpoint.exists():
+        raise UserError(f"{cfg.checkpoint}: checkpoint file not found")
+    try:
+        entries = open_path(cfg.path, checkpoint=cfg.checkpoint, progress=True)
+    except InspectorInputError as e:
+        raise UserError(str(e)) from None
+    Inspector(entries, host=cfg.host, port=cfg.port).serve_forever()
+    return 0
