@@ -38,9 +38,11 @@ class ClevrParams:
     """Most bricks in a scene."""
     area: float = 3.0
     """Drop positions are uniform in [-area, area]^2."""
-    stack_prob: float = 0.55
-    """Probability that a drop aims at a random earlier brick (uniform within +-0.5 of its centre)
+    stack_prob: float = 0.8
+    """Probability that a drop aims at a random earlier brick (uniform within +-stack_offset of its centre)
     instead of uniformly in the area; without it almost nothing stacks and graphs stay shallow."""
+    stack_offset: float = 0.35
+    """Half-width of the square around an earlier brick's centre that a stacking drop aims at."""
     attempts_per_brick: int = 4
     """A scene gives up after attempts_per_brick * target count drops."""
     views: int = 4
@@ -51,7 +53,8 @@ class ClevrParams:
     rot_tol_deg: float = 3.0
     tilt_tol_deg: float = 3.0
     slide_tol: float = 0.3
-    max_steps: int = 480
+    time_step: float = 1 / 120
+    max_steps: int = 240
     lin_tol: float = 0.02
     ang_tol: float = 0.05
 
@@ -92,14 +95,12 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
     def moved() -> bool:  # stop simulating as soon as the drop is clearly unstable
         pos, q = world.poses()
         return bool((new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol)
-                    or _tilt(q[new]) > math.radians(max(p.tilt_tol_deg, 10.0)))
+                    or _tilt(q[new]) > 2 * math.radians(p.tilt_tol_deg))
 
     steps = world.step_until_settled(p.max_steps, p.lin_tol, p.ang_tol, abort=moved)
     pos, q = world.poses()
     reason = ""
-    if steps >= p.max_steps:
-        reason = "did not settle"
-    elif len(before_pos) and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol:
+    if len(before_pos) and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol:
         reason = "an earlier brick moved"
     elif len(before_pos) and max(_rotation_angle(a, b) for a, b in zip(q[:new], before_q)) > math.radians(p.rot_tol_deg):
         reason = "an earlier brick turned"
@@ -107,6 +108,8 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
         reason = "the new brick tilted"
     elif np.linalg.norm(pos[new, :2] - np.asarray(xy)) > p.slide_tol:
         reason = "the new brick slid off"
+    elif steps >= p.max_steps:
+        reason = "did not settle"
     edges: list[tuple[int, int]] = []
     if not reason:
         for c in world.contacts():
@@ -131,7 +134,8 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
     lib = library or load_library("clevr")
     own = world is None
     if world is None:
-        world = BrickWorld(lib)
+        world = BrickWorld(lib, time_step=p.time_step)
+    world.time_step = p.time_step
     world.reset()
     try:
         shapes, textures = list(lib.shapes.values()), list(lib.textures.values())
@@ -147,7 +151,7 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
             texture = textures[rng.integers(len(textures))]
             if yaws and rng.uniform() < p.stack_prob:
                 centre, _ = world.poses()
-                xy = centre[rng.integers(len(yaws)), :2] + rng.uniform(-0.5, 0.5, size=2)
+                xy = centre[rng.integers(len(yaws)), :2] + rng.uniform(-p.stack_offset, p.stack_offset, size=2)
                 xy = np.clip(xy, -p.area, p.area)
             else:
                 xy = rng.uniform(-p.area, p.area, size=2)
