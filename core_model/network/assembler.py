@@ -55,9 +55,18 @@ class NeuralAssembler(nn.Module):
         """points (S, P, 3), textures (T, 3, R, R) in [0, 1] -> ((S, d), (T, d)). Cache these at inference."""
         return self.templates(points, textures)
 
-    def forward(self, images: torch.Tensor, templates: tuple[torch.Tensor, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """images (B, K, 3, H, W) in [0, 1]; templates = encode_templates(...) -> dict (module docstring)."""
+    def forward(self, images: torch.Tensor, templates: tuple[torch.Tensor, torch.Tensor] | None = None, *,
+                points: torch.Tensor | None = None, textures: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """images (B, K, 3, H, W) in [0, 1] -> dict (module docstring).
+
+        Give either cached ``templates`` = encode_templates(...) (inference) or the library's ``points``
+        (S, P, 3) and ``textures`` (T, 3, R, R) (training: the template encoders then learn too).
+        """
         b, k = images.shape[:2]
+        if templates is None:
+            if points is None or textures is None:
+                raise ValueError("NeuralAssembler.forward needs templates or points and textures")
+            templates = self.encode_templates(points, textures)
         shape_t, texture_t = templates
         fmap, v = self.backbone(images.flatten(0, 1))  # (BK, d, h, w), (BK, d)
         d, h, w = fmap.shape[1:]

@@ -1,0 +1,185 @@
+"""Checkpoints: save, load, and run a trained Neural Assembler.
+
+    from core_model.checkpoint import load_model, save_checkpoint, bundled_checkpoint_path
+    lm = load_model("runs/a/last.pt")        # or load_model() for the bundled default
+    raw = lm.run(scene)                      # -> core_model.prediction.RawOutputs
+    raws = lm.run_batch(scenes)
+
+A checkpoint is a ``torch.save`` dict, loaded with ``weights_only=True`` (plain tensors and types only)::
+
+    format: "neural-assembler-checkpoint", version: 1
+    model_config: ModelConfig.to_dict()    state_dict: weights (float16 when saved with half=True)
+    epoch: int    meta: {library, git_commit, data_seed, metrics, ...}
+    optimizer / scheduler: state dicts (training checkpoints only)
+
+Any missing, corrupt or incompatible file raises :class:`CheckpointError`, one line naming the file.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import ModelConfig
+from .io import atomic_write_bytes
+from .library import BrickLibrary, LibraryError, load_library
+from .prediction import RawOutputs
+
+CHECKPOINT_FORMAT = "neural-assembler-checkpoint"
+CHECKPOINT_VERSION = 1
+CHECKPOINTS_DIR = Path(__file__).resolve().parent / "checkpoints"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, corrupt or does not fit this code; one line naming the file."""
+
+
+def bundled_checkpoint_path(library: str = "clevr") -> Path:
+    """The shipped checkpoint for a bundled library: core_model/checkpoints/<library>_small.pt."""
+    return CHECKPOINTS_DIR / f"{library}_small.pt"
+
+
+def git_commit(repo: str | os.PathLike | None = None) -> str:
+    """The current git commit of the code (hex), or "unknown" outside a checkout."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo or Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _unwrap(model: torch.nn.Module) -> torch.nn.Module:
+    return model.module if hasattr(model, "module") else model
+
+
+def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, model_config: ModelConfig, *, optimizer=None,
+                    scheduler=None, epoch: int, meta: dict, half: bool = False) -> Path:
+    """Write a checkpoint atomically. ``half`` stores floating weights as float16 (for shipped files)."""
+    state = _unwrap(model).state_dict()
+    if half:
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+    obj = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "model_config": model_config.to_dict(),
+           "state_dict": {k: v.detach().cpu().contiguous() for k, v in state.items()}, "epoch": int(epoch),
+           "meta": dict(meta)}
+    if optimizer is not None:
+        obj["optimizer"] = optimizer.state_dict()
+    if scheduler is not None:
+        obj["scheduler"] = scheduler.state_dict()
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The checkpoint dict, checked for format and config; raises CheckpointError."""
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"{p}: checkpoint file not found")
+    try:
+        obj = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is one line
+        raise CheckpointError(f"{p}: not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:120]})") from None
+    if not isinstance(obj, dict) or obj.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{p}: format: not a Neural Assembler checkpoint")
+    if obj.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{p}: version: {obj.get('version')!r} is not supported (expected {CHECKPOINT_VERSION})")
+    for key in ("model_config", "state_dict", "epoch", "meta"):
+        if key not in obj:
+            raise CheckpointError(f"{p}: {key}: missing")
+    try:
+        obj["config"] = ModelConfig.from_dict(obj["model_config"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{p}: model_config: {e}") from None
+    return obj
+
+
+def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device = "cpu") -> torch.nn.Module:
+    """A NeuralAssembler with the checkpoint's weights (float32), in eval mode."""
+    from .network import NeuralAssembler
+
+    model = NeuralAssembler(obj["config"])
+    state = {k: v.float() if v.is_floating_point() else v for k, v in obj["state_dict"].items()}
+    own = model.state_dict()
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    bad = [k for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
+    if missing or extra or bad:
+        what = (f"missing {missing[0]}" if missing else f"unexpected {extra[0]}" if extra else
+                f"{bad[0]} has shape {list(state[bad[0]].shape)}, expected {list(own[bad[0]].shape)}")
+        n = len(missing) + len(extra) + len(bad)
+        raise CheckpointError(f"{path}: state_dict: weights do not fit the model config ({what}; {n} tensor(s) differ)")
+    model.load_state_dict(state)
+    return model.to(device).eval()
+
+
+@dataclass
+class LoadedModel:
+    """A model ready for inference. ``run``/``run_batch`` use the first ``config.num_views`` views."""
+
+    model: torch.nn.Module
+    config: ModelConfig
+    meta: dict
+    library: BrickLibrary
+    path: Path | None = None
+    device: str = "cpu"
+    _templates: tuple | None = field(default=None, repr=False)
+
+    def templates(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cached template features ((S, d), (T, d)) of the library."""
+        if self._templates is None:
+            from .data import library_tensors
+
+            pts, tex = library_tensors(self.library, self.config)
+            with torch.no_grad():
+                self._templates = self.model.encode_templates(pts.to(self.device), tex.to(self.device))
+        return self._templates
+
+    def run(self, scene, num_views: int | None = None) -> RawOutputs:
+        return self.run_batch([scene], num_views)[0]
+
+    @torch.no_grad()
+    def run_batch(self, scenes: list, num_views: int | None = None) -> list[RawOutputs]:
+        """RawOutputs per scene, for views 0..K-1 with K = min(num_views or config.num_views, scene views)."""
+        from .data import scene_images, select_views
+        from .network.postprocess import to_raw_outputs
+
+        if not scenes:
+            return []
+        k_want = num_views or self.config.num_views
+        views = [select_views(s.num_views, k_want) for s in scenes]
+        if len({len(v) for v in views}) != 1:  # scenes with different view counts: run one by one
+            return [r for s in scenes for r in self.run_batch([s], num_views)]
+        for s in scenes:
+            if s.library != self.library.name:
+                raise CheckpointError(f"{self.path}: the model was trained on library '{self.library.name}', "
+                                      f"scene {s.name} uses '{s.library}'")
+        images = torch.stack([scene_images(s, v, self.config.image_size) for s, v in zip(scenes, views)]).to(self.device)
+        out = self.model(images, self.templates())
+        out = {k: v.cpu() for k, v in out.items()}
+        sizes = [[(s.cameras[k].width, s.cameras[k].height) for k in v] for s, v in zip(scenes, views)]
+        return to_raw_outputs(out, sizes)
+
+
+def load_model(path: str | os.PathLike | None = None, device: str = "cpu") -> LoadedModel:
+    """Load a checkpoint for inference (None = the bundled CLEVR checkpoint). Raises CheckpointError."""
+    p = Path(path) if path is not None else bundled_checkpoint_path("clevr")
+    if path is None and not p.exists():
+        raise CheckpointError(f"{p}: no bundled checkpoint yet; train one with 'neural-assembler train' "
+                              "and pass --checkpoint")
+    obj = read_checkpoint(p)
+    meta = dict(obj["meta"])
+    lib_name = meta.get("library", "clevr")
+    try:
+        library = load_library(lib_name)
+    except (LibraryError, FileNotFoundError, OSError) as e:
+        raise CheckpointError(f"{p}: meta.library: cannot load library {lib_name!r} ({e})") from None
+    model = build_model(obj, p, device)
+    meta.setdefault("epoch", obj["epoch"])
+    return LoadedModel(model=model, config=obj["config"], meta=meta, library=library, path=p, device=str(device))
