@@ -79,8 +79,8 @@ def dag_figure(
     ep = np.asarray(pred.edge_probs).reshape(n, n) if n else np.zeros((0, 0))
     for i in range(n):
         for j in range(n):
-            p = float(ep[i, j]) if i != j else 0.0
-            if (i, j) not in chosen and p < edge_threshold:
+            p = float(ep[i, j])
+            if i == j or ((i, j) not in chosen and p < edge_threshold):
                 continue
             fig.add_trace(go.Scatter(
                 x=[pos[i, 0], pos[j, 0]], y=[pos[i, 1], pos[j, 1]], mode="lines", hoverinfo="text",

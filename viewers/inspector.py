@@ -253,8 +253,8 @@ class Inspector:
                 wxyz=matrix_to_quat(cam.world_from_camera[:3, :3]), position=cam.center,
             ))
             h.on_click(lambda ev, k=k: self._goto_view(ev.client, k))
-            self._add(f"/cameras/view_{k}/label", self.server.scene.add_label(
-                f"/cameras/view_{k}/label", f"view {k}", font_screen_scale=0.8))
+            self._add(f"/cameras/label_{k}", self.server.scene.add_label(
+                f"/cameras/label_{k}", f"view {k}", position=cam.center, font_screen_scale=0.8))
         for j, b in enumerate(scene.bricks):
             mesh = c.library.shapes[b.shape].mesh
             self._add(f"/truth/brick_{j}", self.server.scene.add_mesh_simple(

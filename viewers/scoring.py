@@ -55,7 +55,10 @@ def score_scene(pred: Prediction, scene: Scene, library: BrickLibrary) -> SceneS
     """Score ``pred`` against ``scene``'s ground truth with ``core_model.metrics`` (None without ground truth)."""
     if not scene.has_ground_truth:
         return None
-    from core_model.metrics import per_scene_metrics
+    try:
+        from core_model.metrics import per_scene_metrics
+    except ImportError:  # core_model.metrics not installed yet: the panels say "not available"
+        return None
 
     m = per_scene_metrics(pred, scene, library)
     return from_metrics(m, pred, scene)
