@@ -1,0 +1,324 @@
+"""Inference: network outputs (:class:`RawOutputs`) -> bricks with 3D poses and an assembly order (:class:`Prediction`).
+
+    from core_model.predict import predict_scene, repose, predict_path
+    pred = predict_scene(raw, scene, library, threshold=0.66)   # select, triangulate, order
+    pred2 = repose(pred, scene, library, threshold=0.8)        # same, from the stored per-view outputs
+    predict_path("scenes/", loaded_model)                       # runs the model, writes prediction.json
+
+Steps (paper sections 3.4-3.5, choices in docs/metrics.md):
+
+1. keep the top round(count) queries by ``exist``; shape and texture by argmax;
+2. each view's world yaw from (sin m phi, cos m phi) and the camera heading (geometry.view_yaws);
+3. per brick, the views whose confidence exceeds ``threshold``; the rays through their keypoints;
+   the point minimising the sum of distances to the rays (geometry.triangulate, confidence weights);
+   the yaw as the circular mean of m * yaw over those views;
+4. fallbacks (``PredictedBrick.fallback``): fewer than 2 confident views -> the two most confident
+   views (``"two_most_confident"``); a single camera or near-parallel rays -> the most confident ray
+   meets the plane z = h/2 (``"ground_plane"``) or the top of the predicted supporting brick
+   (``"support_plane"``);
+5. LEGO libraries: x, y snapped to the stud grid (stud centres at integer coordinates), z to plate
+   layers, yaw to 90-degree steps by a confidence-weighted vote over the views;
+6. the edge probabilities of the kept queries -> graph.assembly_order.
+
+``repose`` runs steps 3-6 only, from what a :class:`Prediction` stores, so the inspector's threshold
+slider and ``evaluate`` share one code path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from . import geometry
+from .graph import assembly_order
+from .library import LEGO_PLATE_HEIGHT, BrickLibrary
+from .prediction import Prediction, PredictedBrick, RawOutputs, save_prediction
+from .scene import Scene
+
+DEFAULT_THRESHOLD = 0.66
+MASK_THRESHOLD = 0.5
+#: Triangulation weights are the view confidences, clipped to at least this.
+MIN_RAY_WEIGHT = 0.05
+
+
+class PredictError(ValueError):
+    """Inputs to inference do not fit together; the message is one line naming what is wrong."""
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def check_raw(raw: RawOutputs, scene: Scene, library: BrickLibrary) -> None:
+    """Raise :class:`PredictError` when the arrays of ``raw`` do not fit the scene and the library."""
+    n = int(np.asarray(raw.exist).reshape(-1).shape[0])
+    k = scene.num_views
+    s, t = len(library.shapes), len(library.textures)
+    expect = {
+        "shape_probs": (n, s), "texture_probs": (n, t), "keypoints": (n, k, 2), "keypoint_score": (n, k),
+        "rotation": (n, k, 2), "confidence": (n, k), "edge_probs": (n, n),
+    }
+    for name, shape in expect.items():
+        got = tuple(np.shape(getattr(raw, name)))
+        if got != shape:
+            raise PredictError(
+                f"RawOutputs.{name}: expected shape {list(shape)} (N={n} queries, K={k} views, "
+                f"{s} shapes, {t} textures of library '{library.name}'), got {list(got)}"
+            )
+    m = np.shape(raw.masks)
+    if len(m) != 4 or m[:2] != (n, k):
+        raise PredictError(f"RawOutputs.masks: expected shape [{n}, {k}, H, W], got {list(m)}")
+    if not np.isfinite(float(raw.count)):
+        raise PredictError("RawOutputs.count: not a finite number")
+
+
+# ----------------------------------------------------------------------------- predict
+
+
+def label_masks(masks: np.ndarray, threshold: float = MASK_THRESHOLD) -> list[np.ndarray]:
+    """Per-view label maps from per-brick mask probabilities.
+
+    Args:
+        masks: (B, K, H, W) probabilities of the kept bricks.
+    Returns:
+        K arrays (H, W) int32: index + 1 of the most probable brick where its probability exceeds
+        ``threshold``, 0 elsewhere (the same convention as the scene's ``mask_{k}.png``).
+    """
+    m = np.asarray(masks, dtype=np.float32)
+    b, k, h, w = m.shape
+    if b == 0:
+        return [np.zeros((h, w), dtype=np.int32) for _ in range(k)]
+    best = m.argmax(axis=0)  # (K, H, W)
+    peak = m.max(axis=0)
+    lab = np.where(peak > threshold, best + 1, 0).astype(np.int32)
+    return [lab[v] for v in range(k)]
+
+
+def predict_scene(
+    raw: RawOutputs, scene: Scene, library: BrickLibrary, threshold: float = DEFAULT_THRESHOLD,
+) -> Prediction:
+    """Turn one scene's network outputs into a :class:`Prediction` (bricks, poses, edges, order, masks).
+
+    Args:
+        raw: the network outputs of the scene (N queries, K = scene.num_views views).
+        scene: the scene (its cameras are used; its bricks, if any, are not).
+        library: the brick library the network was trained on.
+        threshold: a view is used for a brick when its confidence (predicted mask IoU) exceeds this.
+    """
+    t0 = time.perf_counter()
+    check_raw(raw, scene, library)
+    exist = np.asarray(raw.exist, dtype=np.float64).reshape(-1)
+    n_sel = int(np.clip(round(float(raw.count)), 0, len(exist)))
+    sel = np.argsort(-exist, kind="stable")[:n_sel]
+    shape_names, texture_names = list(library.shapes), list(library.textures)
+    cam_yaws = np.array([geometry.camera_yaw(c.world_from_camera) for c in scene.cameras])
+    bricks = []
+    for q in sel:
+        sp, tp = np.asarray(raw.shape_probs[q], np.float64), np.asarray(raw.texture_probs[q], np.float64)
+        shape = shape_names[int(np.argmax(sp))]
+        conf = np.asarray(raw.confidence[q], np.float64)
+        bricks.append(
+            PredictedBrick(
+                shape=shape, texture=texture_names[int(np.argmax(tp))], shape_probs=sp, texture_probs=tp,
+                keypoints=np.asarray(raw.keypoints[q], np.float64),
+                confidence=conf,
+                view_yaw=geometry.view_yaws(raw.rotation[q], cam_yaws, library.shapes[shape].symmetry),
+                position=np.zeros(3), yaw=0.0, quaternion=np.array([1.0, 0, 0, 0]), views_used=[],
+                residual=0.0, query=int(q), exist=float(exist[q]), mask_iou_pred=conf.copy(),
+            )
+        )
+    pred = Prediction(
+        scene=scene.name, library=library.name, bricks=bricks,
+        edge_probs=np.asarray(raw.edge_probs, np.float64)[np.ix_(sel, sel)], edges=[], order=[],
+        count=float(raw.count), threshold=float(threshold), masks=label_masks(np.asarray(raw.masks)[sel]),
+    )
+    out = repose(pred, scene, library, threshold)
+    out.timing = {"inference_s": time.perf_counter() - t0}
+    return out
+
+
+# ----------------------------------------------------------------------------- poses
+
+
+def _snap_lego(position: np.ndarray, view_yaw: np.ndarray, weights: np.ndarray, shape) -> tuple[np.ndarray, float]:
+    """LEGO: yaw by a weighted vote over 90-degree steps, x/y to the stud grid, z to plate layers."""
+    m = shape.symmetry if shape.symmetry in (1, 2, 4) else 1
+    n_bins = 4 // m
+    votes = np.zeros(n_bins)
+    for y, w in zip(view_yaw, weights):
+        votes[int(round(y / (math.pi / 2))) % n_bins] += w
+    k = int(np.argmax(votes))  # ties -> the smallest step
+    yaw = float(geometry.wrap_angle(m * k * math.pi / 2) / m)
+    nx, ny, h = shape.size
+    if k % 2 == 1:
+        nx, ny = ny, nx
+    out = np.array(position, dtype=np.float64)
+    for axis, extent in ((0, nx), (1, ny)):
+        off = 0.0 if int(round(extent)) % 2 == 1 else 0.5  # odd footprint: centre on a stud
+        out[axis] = round(out[axis] - off) + off
+    layer = max(0, round((out[2] - h / 2) / LEGO_PLATE_HEIGHT))
+    out[2] = layer * LEGO_PLATE_HEIGHT + h / 2
+    return out, yaw
+
+
+def repose(
+    pred: Prediction, scene: Scene, library: BrickLibrary, threshold: float = DEFAULT_THRESHOLD,
+) -> Prediction:
+    """Recompute poses and order of ``pred`` at a new confidence ``threshold``, without the network.
+
+    Uses only what a prediction stores per brick (keypoints, confidences, per-view yaws) plus the
+    scene's cameras and ``pred.edge_probs``. Returns a new :class:`Prediction` (``pred`` is unchanged).
+    """
+    t0 = time.perf_counter()
+    cams = scene.cameras
+    for i, b in enumerate(pred.bricks):
+        if len(b.confidence) != len(cams) or np.shape(b.keypoints) != (len(cams), 2):
+            raise PredictError(
+                f"prediction {pred.scene}: bricks[{i}]: {len(b.confidence)} views, scene has {len(cams)} cameras"
+            )
+        if b.shape not in library.shapes:
+            raise PredictError(f"prediction {pred.scene}: bricks[{i}].shape: unknown shape {b.shape!r} "
+                               f"in library '{library.name}'")
+    edges, order = assembly_order(pred.edge_probs)
+    parents: dict[int, list[int]] = {}
+    for i, j in edges:
+        parents.setdefault(j, []).append(i)
+    bricks = [dataclasses.replace(b) for b in pred.bricks]
+    plane_bricks = _triangulate_all(bricks, cams, library, threshold)
+    # Plane fallbacks last, in build order, so a supporting brick's top is known before it is used.
+    rank = {v: r for r, v in enumerate(order)}
+    for idx in sorted(plane_bricks, key=lambda v: rank[v]):
+        b = bricks[idx]
+        shape = library.shapes[b.shape]
+        tops = [bricks[p].position[2] + library.shapes[bricks[p].shape].height / 2 for p in parents.get(idx, [])]
+        z = (max(tops) if tops else 0.0) + shape.height / 2
+        b.fallback = "support_plane" if tops else "ground_plane"
+        k = int(np.argmax(b.confidence))
+        o, d = geometry.pixel_rays(cams[k].K, cams[k].world_from_camera, b.keypoints[k])
+        hit = geometry.ray_plane_intersection(o[0], d[0], z)
+        if hit is None:  # ray parallel to or away from the plane: closest approach to the scene centre
+            hit, _ = geometry.triangulate(o, d)
+        b.position, b.views_used, b.residual = hit, [k], float(geometry.point_ray_distance(hit, o, d)[0])
+        b.yaw = geometry.fuse_yaws(b.view_yaw[[k]], shape.symmetry)
+    for b in bricks:
+        shape = library.shapes[b.shape]
+        if library.kind == "lego":
+            w = np.zeros(len(cams))
+            w[b.views_used] = np.maximum(b.confidence[b.views_used], MIN_RAY_WEIGHT)
+            b.position, b.yaw = _snap_lego(b.position, b.view_yaw, w, shape)
+        b.quaternion = geometry.quat_from_yaw(b.yaw)
+    timing = dict(pred.timing)
+    timing["repose_s"] = time.perf_counter() - t0
+    return dataclasses.replace(pred, bricks=bricks, edges=edges, order=order, threshold=float(threshold),
+                               timing=timing)
+
+
+def _triangulate_all(bricks: list[PredictedBrick], cams, library: BrickLibrary, threshold: float) -> list[int]:
+    """Set position/yaw/views_used/residual/fallback of every brick whose rays fix a point (one batched solve).
+
+    Returns the indices of the bricks that need a plane fallback (one camera, or near-parallel rays).
+    """
+    n, k = len(bricks), len(cams)
+    if n == 0:
+        return []
+    if k < 2:
+        return list(range(n))
+    kps = np.stack([b.keypoints for b in bricks])  # (B, K, 2)
+    conf = np.stack([np.asarray(b.confidence, dtype=np.float64) for b in bricks])  # (B, K)
+    origins, dirs = np.zeros((n, k, 3)), np.zeros((n, k, 3))
+    for v, cam in enumerate(cams):
+        origins[:, v], dirs[:, v] = geometry.pixel_rays(cam.K, cam.world_from_camera, kps[:, v])
+    used = conf > threshold
+    few = used.sum(axis=1) < 2
+    if np.any(few):
+        top2 = np.argsort(-conf[few], axis=1, kind="stable")[:, :2]
+        used[few] = False
+        used[np.flatnonzero(few)[:, None], top2] = True
+    w = np.where(used, np.maximum(conf, MIN_RAY_WEIGHT), 0.0)
+    ok = geometry.ray_conditioning(dirs, w) >= geometry.PARALLEL_RAYS_CONDITION
+    pts, res = (geometry.triangulate_batch(origins[ok], dirs[ok], w[ok]) if np.any(ok)
+                else (np.zeros((0, 3)), np.zeros(0)))
+    for row, i in enumerate(np.flatnonzero(ok)):
+        b = bricks[i]
+        views = np.flatnonzero(used[i])
+        b.position, b.residual = pts[row], float(res[row])
+        b.views_used = [int(v) for v in views]
+        b.fallback = "two_most_confident" if few[i] else ""
+        b.yaw = geometry.fuse_yaws(b.view_yaw[views], library.shapes[b.shape].symmetry, w[i, views])
+    return [int(i) for i in np.flatnonzero(~ok)]
+
+
+def brick_rays(pred_brick: PredictedBrick, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """((U, 3) origins, (U, 3) directions) of the rays a brick's position was computed from (views_used order)."""
+    cams = scene.cameras
+    rays = [geometry.pixel_rays(cams[k].K, cams[k].world_from_camera, pred_brick.keypoints[k])
+            for k in pred_brick.views_used]
+    if not rays:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays])
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def scene_dirs(path: str | os.PathLike, split: str | None = None) -> list[Path]:
+    """The scene folders of a scene folder (itself) or of a dataset folder (all, or one split)."""
+    from .scene import SceneFormatError, is_scene_dir, load_dataset
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: not found")
+    if is_scene_dir(p):
+        if split not in (None, "", "all"):
+            raise PredictError(f"{p}: is a single scene, it has no split {split!r}")
+        return [p]
+    ds = load_dataset(p)  # raises SceneFormatError with a clear line
+    names = ds.split(split) if split else ds.scene_names
+    missing = [n for n in names if not is_scene_dir(p / n)]
+    if missing:
+        from .scene import Problem
+
+        raise SceneFormatError(Problem(str(p / "dataset.json"), "splits", f"scene folder {missing[0]!r} not found"))
+    return [p / n for n in names]
+
+
+def predict_path(
+    path: str | os.PathLike,
+    model,
+    threshold: float = DEFAULT_THRESHOLD,
+    *,
+    split: str | None = None,
+    progress: Callable[[Iterable], Iterable] | None = None,
+) -> list[Prediction]:
+    """Run ``model`` on a scene folder or every scene of a dataset; write ``prediction.json`` beside each.
+
+    Args:
+        model: a loaded model (``core_model.checkpoint.load_model``): ``.run(scene) -> RawOutputs``,
+            ``.library`` (BrickLibrary) and ``.meta`` (dict, stored as ``prediction.checkpoint``).
+        progress: optional wrapper for the scene iterator (e.g. ``tqdm``).
+    Returns the predictions (their ``.path`` is the scene folder).
+    """
+    from .scene import load_scene
+
+    dirs = scene_dirs(path, split)
+    library = model.library
+    out = []
+    for d in progress(dirs) if progress else dirs:
+        scene = load_scene(d)
+        if scene.library != library.name:
+            raise PredictError(f"{d / 'scene.json'}: library: scene uses '{scene.library}', "
+                               f"the checkpoint was trained on '{library.name}'")
+        t0 = time.perf_counter()
+        raw = model.run(scene)
+        t_forward = time.perf_counter() - t0
+        pred = predict_scene(raw, scene, library, threshold)
+        pred.timing = {"forward_s": t_forward, **pred.timing}
+        pred.checkpoint = dict(getattr(model, "meta", {}) or {})
+        save_prediction(pred, d)
+        out.append(pred)
+    return out
