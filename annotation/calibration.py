@@ -219,3 +219,54 @@ def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m:
         except CalibrationError as e:
             refused.append(str(e))
     return CalibrationResult(np.asarray(K, float), dist, size[0], size[1], rms, views, refused, spec, unit_m)
+
+
+#: millimetres per world unit of the bundled libraries with a real size (LEGO: stud pitch)
+UNIT_MM = {"lego": 8.0}
+
+
+def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit_mm: float | None = None,
+                     intrinsics=None, chessboard: tuple[int, int] | None = None, distortion: bool = True,
+                     max_error_px: float = MAX_ERROR_PX) -> CalibrationResult:
+    """:func:`calibrate` on the photos of a folder (undecodable files are refused, one line each).
+
+    ``unit_mm`` defaults to the library's real unit (:data:`UNIT_MM`); ``intrinsics`` is an optional
+    folder of board photos, of a plain chessboard with ``chessboard`` inner corners when given.
+    """
+    from pathlib import Path
+
+    from .capture import find_photos, load_photo
+
+    unit_mm = unit_mm if unit_mm is not None else UNIT_MM.get(library)
+    if unit_mm is None:
+        raise CalibrationError(f"unit_mm: library {library!r} has no real size; give --unit-mm "
+                               "(millimetres per world unit, e.g. the edge of the smallest cube)")
+
+    def load(folder) -> tuple[list, list]:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise CalibrationError(f"{folder}: not a folder of photos")
+        good, bad = [], []
+        for p in find_photos(folder):
+            try:
+                good.append((p.name, load_photo(p)))
+            except ValueError as e:
+                bad.append(f"{p}: {e}")
+        return good, bad
+
+    photos, refused = load(photos_dir)
+    K = dist = None
+    if intrinsics is not None:
+        extra, bad = load(intrinsics)
+        refused += bad
+        if chessboard is not None:
+            dets = [detect_chessboard(img, chessboard, spec.square_m) for _, img in extra]
+        else:
+            dets = [detect_board(img, spec) for _, img in extra]
+        sizes = {(img.shape[1], img.shape[0]) for _, img in extra}
+        if len(sizes) != 1:
+            raise CalibrationError(f"{intrinsics}: intrinsics photos must all have one size, got {sorted(sizes)}")
+        K, dist, _ = calibrate_intrinsics(dets, sizes.pop(), distortion=distortion)
+    res = calibrate(photos, spec, unit_mm / 1000.0, K=K, dist=dist, distortion=distortion, max_error_px=max_error_px)
+    res.refused = refused + res.refused
+    return res

@@ -7,10 +7,11 @@ interchangeable::
     from annotation.render import default_renderer, observations, overlay
     res = default_renderer("clevr").render(scene.cameras, bricks)   # bricks: .shape .texture .position .quaternion
     res.masks[k]        # (H, W) int32, brick index + 1, 0 = background (visible, modal)
-    obs = observations(scene.cameras, bricks, renderer)   # keypoints, visible pixels / fraction
+    obs = observations(scene.cameras, bricks, library, renderer)   # keypoints, visible pixels / fraction
 
-The visible fraction divides a brick's visible pixels by those of the brick rendered alone
-(the same rasteriser, so an unoccluded brick has fraction 1).
+Keypoints, visible pixels and visible fractions are measured exactly as the synthetic generators
+do (``sample_scenes.physics.visibility``: visible pixels over the filled convex hull of the
+projected mesh), so a real test set and a synthetic one are comparable.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from core_model.geometry import quat_xyzw
+from core_model.geometry import quat_to_matrix, quat_xyzw
 from core_model.library import BrickLibrary, load_library
 from core_model.scene import Camera
+from sample_scenes.physics import gl_matrices, silhouette_pixels
 
 NEAR, FAR = 0.05, 500.0
 
@@ -51,27 +53,11 @@ class Renderer(Protocol):
 # ----------------------------------------------------------------------------- PyBullet
 
 
-def gl_view_matrix(world_from_camera: np.ndarray) -> list[float]:
-    """OpenGL view matrix (column-major 16 floats) of an OpenCV ``world_from_camera``."""
-    flip = np.diag([1.0, -1.0, -1.0, 1.0])
-    view = flip @ np.linalg.inv(np.asarray(world_from_camera, dtype=np.float64))
-    return view.T.reshape(-1).tolist()
-
-
-def gl_projection_matrix(K: np.ndarray, width: int, height: int, near: float = NEAR, far: float = FAR) -> list[float]:
-    """OpenGL projection matrix (column-major 16 floats) reproducing pinhole ``K`` for a W x H image."""
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    P = np.array([
-        [2 * fx / width, 0.0, 1 - 2 * cx / width, 0.0],
-        [0.0, 2 * fy / height, 2 * cy / height - 1, 0.0],
-        [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
-        [0.0, 0.0, -1.0, 0.0],
-    ])
-    return P.T.reshape(-1).tolist()
-
-
 class PyBulletRenderer:
     """Renders library meshes with PyBullet's TinyRenderer in its own DIRECT client.
+
+    Uses the camera conversion of ``sample_scenes.physics.gl_matrices``, so its masks agree pixel for
+    pixel with the generators' (``BrickWorld.render``); unlike ``BrickWorld`` it also returns depth.
 
     Bodies are cached per (shape, texture) and moved between calls, so repeated renders of a scene
     being annotated only pay for ``getCameraImage``.
@@ -121,9 +107,9 @@ class PyBulletRenderer:
         lut = {body: i + 1 for i, body in enumerate(ids)}
         masks, depths, rgbs = [], [], []
         for cam in cameras:
+            view, proj = gl_matrices(cam.K, cam.world_from_camera, cam.width, cam.height, NEAR, FAR)
             w, h, rgba, zbuf, seg = self._client.getCameraImage(
-                cam.width, cam.height, viewMatrix=gl_view_matrix(cam.world_from_camera),
-                projectionMatrix=gl_projection_matrix(cam.K, cam.width, cam.height),
+                cam.width, cam.height, viewMatrix=view, projectionMatrix=proj,
                 renderer=self._pb.ER_TINY_RENDERER, lightDirection=[0.3, 0.4, 1.0], shadow=0)
             seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
             mask = np.zeros((h, w), np.int32)
@@ -153,6 +139,12 @@ def default_renderer(library: BrickLibrary | str) -> Renderer:
 # ----------------------------------------------------------------------------- observations
 
 
+def world_vertices(brick: PlacedBrick, library: BrickLibrary) -> np.ndarray:
+    """(V, 3) library mesh vertices of a placed brick, world frame."""
+    R = quat_to_matrix(np.asarray(brick.quaternion, float))
+    return np.asarray(library.shapes[brick.shape].mesh.vertices) @ R.T + np.asarray(brick.position, float)
+
+
 @dataclass
 class Observations:
     """Per brick i and view k: ``keypoints`` (N, K, 2) pixels, ``visible_pixels`` (N, K),
@@ -164,7 +156,8 @@ class Observations:
     masks: list[np.ndarray]
 
 
-def observations(cameras: Sequence[Camera], bricks: Sequence[PlacedBrick], renderer: Renderer, masks: list[np.ndarray] | None = None) -> Observations:
+def observations(cameras: Sequence[Camera], bricks: Sequence[PlacedBrick], library: BrickLibrary,
+                 renderer: Renderer, masks: list[np.ndarray] | None = None) -> Observations:
     """Keypoints (projected centres), modal masks and visible fractions of ``bricks`` in every view.
 
     ``masks`` (e.g. refined by GrabCut) replaces the rendered ones when given.
@@ -176,12 +169,13 @@ def observations(cameras: Sequence[Camera], bricks: Sequence[PlacedBrick], rende
     vis = np.zeros((n, k), np.int64)
     frac = np.zeros((n, k))
     for i, b in enumerate(bricks):
-        alone = renderer.render(cameras, [b]).masks  # the unoccluded silhouette, same rasteriser
+        verts = world_vertices(b, library)
         for j, cam in enumerate(cameras):
             kps[i, j] = cam.project(np.asarray(b.position, float))[0, :2]
             vis[i, j] = int(np.count_nonzero(masks[j] == i + 1))
-            full = int(np.count_nonzero(alone[j]))
-            frac[i, j] = min(1.0, vis[i, j] / full) if full else 0.0
+            if vis[i, j]:
+                full = int(silhouette_pixels(verts, cam).sum())
+                frac[i, j] = min(1.0, vis[i, j] / max(full, 1))
     return Observations(kps, vis, frac, list(masks))
 
 

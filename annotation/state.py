@@ -18,7 +18,7 @@ and saved at once: ``annotation.json`` is replaced atomically and a copy is kept
 state exactly, undo/redo stacks included.
 
 Freedoms (the library's ``kind``): CLEVR bricks translate freely and turn about z; LEGO bricks sit
-on the stud grid (stud centres on integer x, y; bottoms on multiples of a plate, 0.4) with yaws in
+on the stud grid (stud cells between integer x, y, as ``sample_scenes.lego`` places them; bottoms on multiples of a plate, 0.4) with yaws in
 multiples of 90 degrees. Poses are projected onto these freedoms by :meth:`Annotation.constrain`.
 
 Concurrency: one ``annotate`` process per capture holds ``.annotation.lock`` (a second process is
@@ -432,7 +432,7 @@ class Annotation:
             yaw = float(wrap_angle(q * math.pi / 2))
             nx, ny = (s.footprint if q % 2 == 0 else s.footprint[::-1])
             for axis, n_studs in ((0, nx), (1, ny)):
-                off = ((n_studs - 1) / 2) % 1.0
+                off = (n_studs / 2) % 1.0
                 p[axis] = round(p[axis] - off) + off
             bottom = max(0.0, round((p[2] - s.height / 2) / LEGO_PLATE_HEIGHT) * LEGO_PLATE_HEIGHT)
             p[2] = bottom + s.height / 2
@@ -672,7 +672,7 @@ class Annotation:
         if grabcut and bricks:
             rendered = self.renderer.render(self.scene.cameras, bricks).masks
             masks = [refine_masks_grabcut(self.scene.image(k), m) for k, m in enumerate(rendered)]
-        obs = observations(self.scene.cameras, bricks, self.renderer, masks=masks)
+        obs = observations(self.scene.cameras, bricks, self.library, self.renderer, masks=masks)
         out = [Brick(b.shape, b.texture, b.position.copy(), b.quaternion, b.yaw, obs.keypoints[i],
                      obs.visible_pixels[i], obs.visible_fraction[i]) for i, b in enumerate(bricks)]
         cams = copy.deepcopy(self.scene.cameras)

@@ -1,0 +1,42 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "Write the ChArUco calibration board to print (PNG), and print its parameters."
+
+
+@dataclass
+class Config:
+    out: Path = Path("board.png")
+    """PNG file to write."""
+    squares_x: int = 7
+    """Chessboard squares along the board's width."""
+    squares_y: int = 5
+    """Chessboard squares along the board's height."""
+    square_mm: float = 40.0
+    """Side of one square once printed (millimetres): measure the print and pass what you measured to calibrate."""
+    marker_mm: float = 30.0
+    """Side of one ArUco marker (millimetres)."""
+    dictionary: str = "DICT_5X5_100"
+    """OpenCV ArUco dictionary."""
+    dpi: float = 300.0
+    """Print resolution of the PNG."""
+
+
+def run(cfg: Config) -> int:
+    from annotation.calibration import BoardSpec, CalibrationError, draw_board
+    from app.cli import UserError
+    from core_model.io import write_png
+
+    try:
+        spec = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
+    except CalibrationError as e:
+        raise UserError(str(e)) from None
+    if not 30 <= cfg.dpi <= 1200:
+        raise UserError(f"dpi: expected 30 to 1200, got {cfg.dpi}")
+    img = draw_board(spec, px_per_m=cfg.dpi / 0.0254, margin_px=int(cfg.dpi / 4))
+    write_png(cfg.out, img)
+    print(f"{cfg.out}: {spec.describe()}, {img.shape[1]}x{img.shape[0]} px at {cfg.dpi:g} dpi")
+    print("Print at 100 % scale, glue it flat, measure one square and pass --square-mm to calibrate.")
+    return 0

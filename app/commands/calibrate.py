@@ -1,0 +1,60 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+HELP = "Calibrate cameras from a ChArUco board on the ground: intrinsics, each view's pose, reprojection errors."
+
+
+@dataclass
+class Config:
+    photos: tyro.conf.Positional[Path]
+    """Folder of the capture's photos (the board lies on the ground in each)."""
+    out: Path = Path("cameras.json")
+    """Cameras JSON to write (what 'capture import --cameras' reads)."""
+    library: str = "lego"
+    """Brick library: fixes the world unit (lego: 8 mm stud pitch)."""
+    unit_mm: float | None = None
+    """Millimetres per world unit (required for clevr: the real edge of its smallest cube)."""
+    intrinsics: Path | None = None
+    """Folder of extra board photos for the intrinsics (default: the capture photos themselves)."""
+    chessboard: tuple[int, int] | None = None
+    """Use a plain chessboard for the intrinsics photos: inner corners per row and per column."""
+    squares_x: int = 7
+    squares_y: int = 5
+    square_mm: float = 40.0
+    """Measured side of one printed square (millimetres)."""
+    marker_mm: float = 30.0
+    dictionary: str = "DICT_5X5_100"
+    max_error_px: float = 2.0
+    """Refuse a view whose RMS reprojection error exceeds this (pixels)."""
+    no_distortion: bool = False
+    """Assume an undistorted (pinhole) camera."""
+
+
+def run(cfg: Config) -> int:
+    from annotation.calibration import BoardSpec, CalibrationError, calibrate_folder
+    from app.cli import UserError
+    from core_model.io import atomic_write_json
+
+    try:
+        spec = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
+        res = calibrate_folder(cfg.photos, spec, library=cfg.library, unit_mm=cfg.unit_mm,
+                               intrinsics=cfg.intrinsics, chessboard=cfg.chessboard,
+                               distortion=not cfg.no_distortion, max_error_px=cfg.max_error_px)
+    except CalibrationError as e:
+        raise UserError(str(e)) from None
+    K = res.K
+    print(f"intrinsics: fx {K[0, 0]:.1f} fy {K[1, 1]:.1f} cx {K[0, 2]:.1f} cy {K[1, 2]:.1f} px, "
+          f"RMS {res.intrinsics_error_px:.3f} px, distortion {[round(float(x), 4) for x in res.dist]}")
+    for v in res.views:
+        print(f"  {v.name}: reprojection error {v.error_px:.3f} px ({v.corners} corners)")
+    for line in res.refused:
+        print(f"  refused: {line}")
+    if not res.views:
+        raise UserError(f"{cfg.photos}: no view could be calibrated")
+    atomic_write_json(cfg.out, res.to_json())
+    print(f"{cfg.out}: {len(res.views)} cameras" + (f", {len(res.refused)} views refused" if res.refused else ""))
+    return 1 if res.refused else 0
