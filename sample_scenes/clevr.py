@@ -33,8 +33,9 @@ from .physics import BrickWorld
 @dataclass
 class ClevrParams:
     min_bricks: int = 5
-    """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks])."""
-    max_bricks: int = 10
+    """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks]; rejected drops
+    can leave a scene short of it after attempts_per_brick * target tries)."""
+    max_bricks: int = 11
     """Most bricks in a scene."""
     area: float = 3.0
     """Drop positions are uniform in [-area, area]^2."""
@@ -47,7 +48,7 @@ class ClevrParams:
     """A scene gives up after attempts_per_brick * target count drops."""
     views: int = 4
     image_size: int = 224
-    fov_deg: float = 44.0
+    fov_deg: float = 40.0
     drop_gap: float = 0.02
     pos_tol: float = 0.05
     rot_tol_deg: float = 3.0

@@ -37,15 +37,15 @@ class LegoParams:
     """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks])."""
     max_bricks: int = 10
     """Most bricks in a scene."""
-    extent: int = 5
+    extent: int = 8
     """Bricks stay inside [-extent, extent]^2 studs."""
     max_level: int = 40
     """Bricks stay below this many plates."""
-    height_bias: float = 0.0
+    height_bias: float = -0.5
     """Feasible poses are drawn with weight exp(height_bias * level / 3): > 0 favours tall models."""
     views: int = 4
     image_size: int = 224
-    fov_deg: float = 44.0
+    fov_deg: float = 50.0
 
 
 @dataclass(frozen=True)

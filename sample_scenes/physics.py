@@ -399,11 +399,24 @@ def silhouette_pixels(vertices_world: np.ndarray, camera: Camera) -> np.ndarray:
     return img.astype(bool)
 
 
+def silhouette_area(vertices_world: np.ndarray, camera: Camera) -> float:
+    """Area (pixels) of the convex hull of the projected vertices, *not* clipped to the image.
+
+    Parts outside the image count as hidden, so a brick cut by the image border has a lower fraction.
+    """
+    import cv2
+
+    uvz = camera.project(vertices_world)
+    if np.any(uvz[:, 2] <= 1e-6):
+        return float("inf")
+    return float(cv2.contourArea(cv2.convexHull(uvz[:, :2].astype(np.float32))))
+
+
 def visibility(world: BrickWorld, cameras: list[Camera], masks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Per brick and view: ((N, K) visible pixel counts, (N, K) fraction of the unoccluded silhouette).
 
     The visible count comes from the rendered instance mask; the unoccluded silhouette area from
-    :func:`silhouette_pixels` (no re-rendering). A brick outside the image has fraction 0.
+    :func:`silhouette_area` (no re-rendering; the part outside the image counts as hidden).
     """
     n, k = len(world), len(cameras)
     pixels = np.zeros((n, k), dtype=np.int64)
@@ -414,7 +427,7 @@ def visibility(world: BrickWorld, cameras: list[Camera], masks: list[np.ndarray]
             pixels[i, v] = counts[i + 1]
             if counts[i + 1] == 0:
                 continue
-            area = int(silhouette_pixels(world.world_vertices(i), cam).sum())
-            frac[i, v] = min(1.0, counts[i + 1] / max(area, 1))
+            area = silhouette_area(world.world_vertices(i), cam)
+            frac[i, v] = min(1.0, counts[i + 1] / max(area, 1.0))
     return pixels, frac
 
