@@ -538,7 +538,7 @@ class Inspector:
         elif c.score is None:
             self.gui_metrics.content = "**Metrics**: not available (no ground truth)."
         else:
-            rows = [f"| {k} | {_fmt(v)} |" for k, v in c.score.metrics.items() if isinstance(v, (int, float, bool))]
+            rows = [f"| {k} | {_fmt(v)} |" for k, v in c.score.metrics.items()]
             self.gui_metrics.content = "**Metrics (this scene)**\n\n| metric | value |\n|---|---|\n" + "\n".join(rows)
 
     def _update_brick_panel(self) -> None:

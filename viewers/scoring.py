@@ -40,6 +40,7 @@ class SceneScore:
     first_wrong_step: int | None
     scene_correct: bool
     inverse_match: dict[int, int] = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)  # the per_scene_metrics dict as returned
 
     @property
     def num_correct(self) -> int:
@@ -55,15 +56,39 @@ def score_scene(pred: Prediction, scene: Scene, library: BrickLibrary) -> SceneS
     """Score ``pred`` against ``scene``'s ground truth with ``core_model.metrics`` (None without ground truth)."""
     if not scene.has_ground_truth:
         return None
-    try:
-        from core_model.metrics import per_scene_metrics
-    except ImportError:  # core_model.metrics not installed yet: the panels say "not available"
-        return None
+    from core_model.metrics import per_scene_metrics
 
     m = per_scene_metrics(pred, scene, library)
     return from_metrics(m, pred, scene)
 
 
 def from_metrics(m: dict, pred: Prediction, scene: Scene) -> SceneScore:
-    """Re-arrange a ``per_scene_metrics`` result for the panels."""
-    raise NotImplementedError
+    """Re-arrange a ``per_scene_metrics`` result (its ``match``, ``brick``, ``step_correct``) for the panels."""
+    match = {p: int(t) for p, t in enumerate(m["match"]) if t >= 0}
+    correct, why, pos_err, rot_err, steps = [], [], [], [], []
+    true_step = {t: s for s, t in enumerate(scene.order)}
+    for p in range(len(pred.bricks)):
+        t = match.get(p)
+        if t is None:
+            correct.append(False), why.append("unmatched"), pos_err.append(None), rot_err.append(None)
+            steps.append(None)
+            continue
+        b = m["brick"][t]
+        correct.append(bool(b["correct"]))
+        why.append(", ".join(k for k in ("pos", "rot", "shape", "texture") if not b[k]).replace("pos", "position")
+                   .replace("rot", "rotation"))
+        pos_err.append(b["pos_error"])
+        rot_err.append(b["rot_error_deg"])
+        steps.append(true_step.get(t))
+    wrong = [s for s, ok in enumerate(m["step_correct"]) if not ok]
+    metrics = {
+        "per-scene correct": m["per_scene_correct"], "count correct": m["count_correct"],
+        "complete rate": m["complete_rate"], "order CR": m["order_cr"], "CCA (steps)": m["cca"],
+        **{f"{k} acc (per step)": v for k, v in m["per_step"].items()},
+        "mIoU": m["miou"], "kps MSE": m["kps_mse"], "edge F1": m["edge_f1"],
+        "bricks predicted / true": f"{m['num_pred']} / {m['num_true']}",
+    }
+    return SceneScore(metrics=metrics, match=match, correct=correct, why_wrong=why, position_error=pos_err,
+                      rotation_error_deg=rot_err, true_steps=steps, first_wrong_step=wrong[0] if wrong else None,
+                      scene_correct=bool(m["per_scene_correct"]), inverse_match={t: p for p, t in match.items()},
+                      raw=m)

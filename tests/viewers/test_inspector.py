@@ -244,3 +244,39 @@ def test_other_host_warns_about_authentication(dataset):
     with pytest.warns(UserWarning, match="no authentication"):
         ins = Inspector(open_path(dataset, run_model=False), host="0.0.0.0", port=free_port(), verbose=False)
     ins.stop()
+
+
+def test_metrics_and_correctness_are_evaluates(inspector):
+    """The inspector's numbers are core_model.metrics' on core_model.predict's output at the slider value."""
+    from core_model.metrics import per_scene_metrics
+
+    inspector._go([e.name for e in inspector.entries].index("scene_001"))  # brick 3 (true) is wrong there
+    c = inspector.cur
+    lib = load_library(c.scene.library)
+    for t in (0.5, 0.8):
+        inspector.set_threshold(t)
+        m = per_scene_metrics(repose(c.base, c.scene, lib, t), c.scene, lib)
+        assert inspector.cur.score.raw["match"] == m["match"]
+        assert inspector.cur.score.raw["step_correct"] == m["step_correct"]
+        assert f"| complete rate | {m['complete_rate']:.3f} |" in inspector.gui_metrics.content
+    s = inspector.cur.score
+    wrong = [p for p, ok in enumerate(s.correct) if not ok]
+    assert wrong, "scene_001 has a wrong brick"
+    for p in wrong:
+        assert f"/pred/wrong_{p}" in inspector.cur.nodes
+        assert "WRONG" in inspector.cur.nodes[f"/labels/brick_{p}"].text
+    for p in set(range(len(s.correct))) - set(wrong):
+        assert f"/pred/wrong_{p}" not in inspector.cur.nodes
+    seg = inspector.cur.nodes["/errors/lines"].points
+    for row, (p, t) in zip(seg, s.match.items()):
+        np.testing.assert_allclose(row[0], inspector.cur.pred.bricks[p].position, atol=1e-5)
+        np.testing.assert_allclose(row[1], c.scene.bricks[t].position, atol=1e-5)
+    if s.first_wrong_step is not None:
+        assert f"step {s.first_wrong_step + 1}" in inspector.gui_order.content
+    nodes = [tr for tr in inspector.gui_dag.figure.data if tr.name == "bricks"][0]
+    assert [col == "#d62728" for col in nodes.marker.color] == [not ok for ok in s.correct]
+    # the dataset browser: failures only keeps scene_001 and the broken scene
+    inspector.gui_failures.value = True
+    listed = {inspector.entries[i].name for i in inspector.listed()}
+    assert {"scene_001", "scene_broken"} <= listed and "scene_000" not in listed
+    inspector.gui_failures.value = False
