@@ -8,7 +8,7 @@ Per scene (M bricks, K views, (R, R) = cfg.image_size, (Hh, Wh) = cfg.heatmap_si
 
     images     (K, 3, R, R) float in [0, 1], views resized anisotropically to R x R
     heatmap    (M, K, Hh, Wh) Gaussian (sigma = cfg.heatmap_sigma cells) around the keypoint, 1 at its cell
-    mask       (M, K, Hh, Wh) fraction of each cell covered by the brick's visible mask (mask_{k}.png)
+    mask       (M, K, Hh, Wh) 1 where the brick's visible mask (mask_{k}.png) covers >= half of the cell
     keypoints  (M, K, 2) keypoint (u + 0.5) / W, (v + 0.5) / H: normalised image coordinates
     kp_valid   (M, K) bool: the brick is visible in view k and its keypoint lies inside the image
     visible    (M, K) bool: the brick has visible pixels in view k
@@ -120,7 +120,7 @@ def scene_targets(scene: Scene, library: BrickLibrary, cfg: ModelConfig, views: 
         if mk is None or m == 0:
             continue
         onehot = torch.from_numpy(mk)[None] == torch.arange(1, m + 1)[:, None, None]  # (M, H, W)
-        masks[:, j] = F.interpolate(onehot[None].float(), size=(hh, wh), mode="area")[0]
+        masks[:, j] = (F.interpolate(onehot[None].float(), size=(hh, wh), mode="area")[0] >= 0.5).float()
     adj = np.zeros((m, m), np.float32)
     for a, c in scene.edges:
         adj[a, c] = 1.0
