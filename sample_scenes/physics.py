@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
-from core_model.geometry import quat_wxyz, quat_xyzw
+from core_model.geometry import quat_to_matrix, quat_wxyz, quat_xyzw
 from core_model.library import BrickLibrary, Shape, Texture
 from core_model.scene import Camera
 
@@ -87,6 +87,7 @@ class _Brick:
     shape: Shape
     texture: Texture
     vertices: np.ndarray = field(repr=False)  # (V, 3) mesh vertices in the brick frame
+    com: np.ndarray = field(repr=False)  # (3,) centre of mass in the brick frame
 
 
 def _face_normals_uvs(shape: Shape) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -238,7 +239,8 @@ class BrickWorld:
                                  physicsClientId=c)
         else:
             pb.changeVisualShape(body, -1, rgbaColor=[*texture.color, 1.0], physicsClientId=c)
-        self._bricks[body] = _Brick(body, shape, texture, np.asarray(mesh.vertices, dtype=np.float64))
+        self._bricks[body] = _Brick(body, shape, texture, np.asarray(mesh.vertices, dtype=np.float64),
+                                    np.asarray(com, dtype=np.float64))
         self.handles.append(body)
         return body
 
@@ -258,7 +260,10 @@ class BrickWorld:
         return self._bricks[self.handles[i]].texture
 
     def set_pose(self, handle: int, position, quaternion_wxyz) -> None:
-        pb.resetBasePositionAndOrientation(handle, [float(x) for x in position],
+        """Teleport a brick (its centre to ``position``) and stop it."""
+        R = quat_to_matrix(np.asarray(quaternion_wxyz, dtype=np.float64))
+        com = np.asarray(position, dtype=np.float64) + R @ self._bricks[handle].com
+        pb.resetBasePositionAndOrientation(handle, [float(x) for x in com],
                                            quat_xyzw(np.asarray(quaternion_wxyz, dtype=np.float64)),
                                            physicsClientId=self.client)
         pb.resetBaseVelocity(handle, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
@@ -304,12 +309,15 @@ class BrickWorld:
         return max_steps
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """((N, 3) positions of the brick centres, (N, 4) wxyz quaternions with w >= 0)."""
+        """((N, 3) positions of the brick centres, (N, 4) wxyz quaternions with w >= 0).
+
+        PyBullet reports the centre of mass; the brick centre is the mesh's bounding-box centre.
+        """
         pos, quat = [], []
         for h in self.handles:
             p, q = pb.getBasePositionAndOrientation(h, physicsClientId=self.client)
             qw = quat_wxyz(q)
-            pos.append(p)
+            pos.append(np.asarray(p) - quat_to_matrix(qw) @ self._bricks[h].com)
             quat.append(qw if qw[0] >= 0 else -qw)
         return np.array(pos, dtype=np.float64).reshape(-1, 3), np.array(quat, dtype=np.float64).reshape(-1, 4)
 
@@ -372,7 +380,8 @@ class BrickWorld:
 
         b = self._bricks[self.handles[i]]
         pos, quat = pb.getBasePositionAndOrientation(b.body, physicsClientId=self.client)
-        T = pose_matrix(np.array(pos), quat_wxyz(quat))
+        q = quat_wxyz(quat)
+        T = pose_matrix(np.array(pos) - quat_to_matrix(q) @ b.com, q)
         return b.vertices @ T[:3, :3].T + T[:3, 3]
 
 

@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+
+from core_model.geometry import intrinsics, look_at, quat_from_yaw
+from core_model.library import load_library
+from core_model.scene import Camera
+from sample_scenes.physics import BrickWorld, silhouette_pixels
+
+
+@pytest.fixture()
+def world():
+    w = BrickWorld(load_library("clevr"))
+    yield w
+    w.close()
+
+
+def _camera(width=200, height=150):
+    K = intrinsics(width, height, 40.0)
+    K[0, 0] *= 1.1  # fx != fy and an off-centre principal point: catches any mix-up of the conversion
+    K[0, 2] += 7.3
+    K[1, 2] -= 5.2
+    return Camera(K=K, world_from_camera=look_at([7.0, -5.0, 6.0], [0.5, 0.3, 0.5]), width=width, height=height)
+
+
+def test_renderer_draws_where_K_projects(world):
+    lib = world.library
+    world.add_brick(lib.shapes["cube"], lib.textures["red"], (1.3, -0.7, 0.5), quat_from_yaw(0.4))
+    world.add_brick(lib.shapes["slab"], lib.textures["blue"], (-1.5, 1.2, 0.25), quat_from_yaw(-1.0))
+    cam = _camera()
+    rgb, mask = world.render_view(cam)
+    assert rgb.shape == (150, 200, 3) and rgb.dtype == np.uint8 and mask.shape == (150, 200)
+    assert set(np.unique(mask)) == {0, 1, 2}
+    for i in range(2):
+        expect = silhouette_pixels(world.world_vertices(i), cam)
+        got = mask == i + 1
+        iou = (expect & got).sum() / (expect | got).sum()
+        assert iou > 0.9
+        # a half-pixel shift of the whole image would move the centroid by 0.5 px
+        c_exp = np.argwhere(expect).mean(0)
+        c_got = np.argwhere(got).mean(0)
+        assert np.abs(c_exp - c_got).max() < 0.2
+        # the brick centre's projection lands on the brick
+        u, v = cam.project(world.poses()[0][i])[0, :2]
+        assert mask[int(v), int(u)] == i + 1
+
+
+def test_save_restore_removes_later_bricks_and_resets_poses(world):
+    lib = world.library
+    a = world.add_brick(lib.shapes["cube"], lib.textures["red"], (0, 0, 0.5))
+    world.step_until_settled()
+    pos0, q0 = world.poses()
+    state = world.save_state()
+    world.add_brick(lib.shapes["pillar"], lib.textures["red"], (0.3, 0, 2.2), quat_from_yaw(0.3))
+    world.step(120)
+    assert len(world) == 2
+    world.restore_state(state)
+    assert world.handles == [a]
+    pos1, q1 = world.poses()
+    np.testing.assert_allclose(pos1, pos0, atol=1e-9)
+    np.testing.assert_allclose(q1, q0, atol=1e-9)
+
+
+def test_contacts_report_support_normal(world):
+    lib = world.library
+    world.add_brick(lib.shapes["plate"], lib.textures["gray"], (0, 0, 0.25))
+    world.add_brick(lib.shapes["cube"], lib.textures["red"], (0.2, 0.1, 1.02))
+    steps = world.step_until_settled()
+    assert steps < 480
+    pairs = {(c.a, c.b) for c in world.contacts()}
+    assert (0, -1) in pairs  # the plate on the ground
+    between = [c for c in world.contacts() if {c.a, c.b} == {0, 1}]
+    assert between
+    for c in between:  # normal on b points towards a: up when a is the cube
+        upper = c.a if c.normal[2] > 0 else c.b
+        assert upper == 1 and abs(c.normal[2]) > 0.9
+    pos, _ = world.poses()
+    assert abs(pos[1, 2] - 1.0) < 0.02  # 0.5 plate + half a unit cube
