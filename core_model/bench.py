@@ -7,7 +7,8 @@ the paper's gradient-descent solver runs on the same rays in the same run, and t
 speed ratio and both solvers' position errors.
 
     from core_model.bench import Config, run
-    result = run(Config(scenes=20))    # dict of medians (seconds) and errors; also printed
+    figures = measure(Config(scenes=20))   # dict: medians (ms) and position errors
+    run(Config(scenes=20))                 # the same, printed (the bench CLI)
 
 :func:`synthetic_scene` and :func:`raw_from_truth` are also what the tests use to build known cases.
 """
@@ -51,7 +52,8 @@ def synthetic_scene(library: BrickLibrary | str = "clevr", n_bricks: int = 8, n_
     """A scene in memory (no files): bricks on the ground or stacked on an earlier brick, true edges and order.
 
     CLEVR: ground bricks at least 1.8 apart inside [-3, 3]^2, any yaw. LEGO: on the stud grid (stud
-    centres at integer x, y), plate layers, yaws in 90-degree steps. Every brick is marked fully visible.
+    centres at half-integer x, y, as sample_scenes/lego.py), plate layers, yaws in 90-degree steps.
+    Every brick is marked fully visible.
     Not a physically checked generator (that is ``sample_scenes``): it gives known answers for tests
     and benchmarks.
     """
@@ -84,8 +86,8 @@ def synthetic_scene(library: BrickLibrary | str = "clevr", n_bricks: int = 8, n_
             nx, ny = shape.size[:2]
             if round(yaw / (math.pi / 2)) % 2 == 1:
                 nx, ny = ny, nx
-            xy = np.array([round(xy[0] - (0 if nx % 2 else 0.5)) + (0 if nx % 2 else 0.5),
-                           round(xy[1] - (0 if ny % 2 else 0.5)) + (0 if ny % 2 else 0.5)])
+            off = [0.5 if int(e) % 2 else 0.0 for e in (nx, ny)]  # stud centres at half-integers
+            xy = np.array([round(xy[0] - off[0]) + off[0], round(xy[1] - off[1]) + off[1]])
             z = round((z - shape.height / 2) / LEGO_PLATE_HEIGHT) * LEGO_PLATE_HEIGHT + shape.height / 2
         pos = np.array([xy[0], xy[1], z], dtype=np.float64)
         kps = np.array([c.project(pos)[0, :2] for c in cams])
@@ -186,6 +188,8 @@ class Config:
     t1: bool = True
     """Time the forward pass (T1) when a model can be loaded."""
     seed: int = 0
+    json: Path | None = None
+    """Also write the figures to this JSON file."""
 
 
 def _median_ms(xs: list[float]) -> float:
@@ -265,11 +269,17 @@ def time_t1(cfg: Config) -> dict:
     return {"t1_ms": _median_ms(times), "t1_note": str(getattr(model, "meta", {}).get("config", ""))}
 
 
-def run(cfg: Config) -> dict:
-    """Time T1 (when a model is available) and T2; print a short table; return the figures."""
+def measure(cfg: Config) -> dict:
+    """T1 (when a model is available) and T2 figures (milliseconds, medians per scene)."""
     out = time_t2(cfg)
     if cfg.t1:
         out.update(time_t1(cfg))
+    return out
+
+
+def run(cfg: Config) -> int:
+    """``neural-assembler bench predict``: measure, print a short table (and --json), return 0."""
+    out = measure(cfg)
     t1 = out.get("t1_ms")
     out.setdefault("t1_note", "not timed (t1=False)")
     print(f"T1 forward / scene (median):            {'%.1f ms' % t1 if t1 is not None else 'n/a (' + str(out.get('t1_note')) + ')'}"
@@ -280,4 +290,9 @@ def run(cfg: Config) -> dict:
     print(f"   mean position error vs truth:        {out['pos_error_ours']:.4f} / {out['pos_error_gradient']:.4f} units"
           f"   ({cfg.scenes} scenes x {cfg.bricks} bricks, {cfg.views} views, {cfg.noise_px} px noise)")
     print(f"   mean objective h(Z) = sum w d:       {out['objective_ours']:.4f} / {out['objective_gradient']:.4f}")
-    return out
+    if cfg.json is not None:
+        from .io import atomic_write_json
+
+        atomic_write_json(cfg.json, out)
+        print(f"wrote {cfg.json}")
+    return 0

@@ -16,8 +16,8 @@ Steps (paper sections 3.4-3.5, choices in docs/metrics.md):
    views (``"two_most_confident"``); a single camera or near-parallel rays -> the most confident ray
    meets the plane z = h/2 (``"ground_plane"``) or the top of the predicted supporting brick
    (``"support_plane"``);
-5. LEGO libraries: x, y snapped to the stud grid (stud centres at integer coordinates), z to plate
-   layers, yaw to 90-degree steps by a confidence-weighted vote over the views;
+5. LEGO libraries: x, y snapped to the stud grid (grid cells [i, i+1), stud centres at half-integer
+   coordinates, as ``sample_scenes/lego.py``), z to plate layers, yaw to 90-degree steps by a confidence-weighted vote over the views;
 6. the edge probabilities of the kept queries -> graph.assembly_order.
 
 ``repose`` runs steps 3-6 only, from what a :class:`Prediction` stores, so the inspector's threshold
@@ -159,7 +159,7 @@ def _snap_lego(position: np.ndarray, view_yaw: np.ndarray, weights: np.ndarray, 
         nx, ny = ny, nx
     out = np.array(position, dtype=np.float64)
     for axis, extent in ((0, nx), (1, ny)):
-        off = 0.0 if int(round(extent)) % 2 == 1 else 0.5  # odd footprint: centre on a stud
+        off = 0.5 if int(round(extent)) % 2 == 1 else 0.0  # studs at half-integers: odd footprint -> on a stud
         out[axis] = round(out[axis] - off) + off
     layer = max(0, round((out[2] - h / 2) / LEGO_PLATE_HEIGHT))
     out[2] = layer * LEGO_PLATE_HEIGHT + h / 2

@@ -1,0 +1,57 @@
+"""``neural-assembler evaluate``: thin wrapper over core_model.evaluate (metrics in docs/metrics.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "Score a model (or stored prediction.json files) on a dataset; prints the paper's two tables, --json writes them."
+
+
+@dataclass
+class Config:
+    data: Path
+    """Dataset folder (dataset.json + scene folders, or a folder of scene folders) or one scene folder."""
+    checkpoint: Path | None = None
+    """Model checkpoint (.pt); default: the bundled one. Not used with --predictions."""
+    split: str | None = None
+    """Split to score; default: test when the dataset has one, else every scene."""
+    json: Path | None = None
+    """Also write the metrics (keys as in docs/metrics.md, percentages) to this JSON file."""
+    threshold: float | None = None
+    """View-confidence threshold (default 0.66; with --predictions: as stored, or re-posed at this value)."""
+    predictions: bool = False
+    """Score each scene's existing prediction.json instead of running a model."""
+    progress: bool = True
+
+
+def run(cfg: Config) -> int:
+    from app.cli import UserError
+    from core_model.evaluate import EvaluateError, evaluate_dataset, format_tables
+    from core_model.io import atomic_write_json
+    from core_model.metrics import MetricsInputError
+    from core_model.predict import PredictError
+    from core_model.prediction import PredictionFormatError
+
+    if cfg.threshold is not None and not 0.0 <= cfg.threshold <= 1.0:
+        raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
+    model = None
+    if not cfg.predictions:
+        from app.commands.predict import _load
+
+        model = _load(cfg.checkpoint)
+    progress = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        progress = lambda it: tqdm(it, desc="evaluate", unit="scene")  # noqa: E731
+    try:
+        result = evaluate_dataset(cfg.data, model=model, split=cfg.split, threshold=cfg.threshold,
+                                  use_predictions=cfg.predictions, progress=progress)
+    except (EvaluateError, PredictError, PredictionFormatError, MetricsInputError) as e:
+        raise UserError(str(e)) from None
+    print(format_tables(result))
+    if cfg.json is not None:
+        atomic_write_json(cfg.json, result)
+        print(f"wrote {cfg.json}")
+    return 0

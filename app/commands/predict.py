@@ -1,0 +1,60 @@
+"""``neural-assembler predict``: thin wrapper over core_model.predict.predict_path (see docs/format.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+HELP = "Predict bricks, poses and assembly order for a scene or dataset; writes prediction.json beside each scene."
+
+
+@dataclass
+class Config:
+    path: tyro.conf.Positional[Path]
+    """A scene folder (with scene.json) or a dataset folder (with dataset.json, or holding scene folders)."""
+    checkpoint: Path | None = None
+    """Model checkpoint (.pt); default: the bundled one."""
+    threshold: float = 0.66
+    """A view is used for a brick's pose when its confidence (predicted mask IoU) exceeds this (paper: 0.66)."""
+    split: str | None = None
+    """Only this split of a dataset (default: every scene)."""
+    progress: bool = True
+
+
+def run(cfg: Config) -> int:
+    from app.cli import UserError
+    from core_model.predict import PredictError, predict_path
+
+    if not 0.0 <= cfg.threshold <= 1.0:
+        raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
+    model = _load(cfg.checkpoint)
+    progress = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        progress = lambda it: tqdm(it, desc="predict", unit="scene")  # noqa: E731
+    try:
+        preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress)
+    except PredictError as e:
+        raise UserError(str(e)) from None
+    bricks = sum(p.num_bricks for p in preds)
+    print(f"wrote {len(preds)} prediction.json file(s) under {cfg.path} ({bricks} bricks)")
+    return 0
+
+
+def _load(checkpoint: Path | None):
+    """The loaded model, or a UserError with one line."""
+    from app.cli import UserError
+
+    if checkpoint is not None and not checkpoint.is_file():
+        raise UserError(f"{checkpoint}: --checkpoint: file not found")
+    try:
+        from core_model.checkpoint import CheckpointError, load_model
+    except ImportError as e:
+        raise UserError(f"no model code available ({e})") from None
+    try:
+        return load_model(checkpoint)
+    except CheckpointError as e:
+        raise UserError(str(e)) from None
