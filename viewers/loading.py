@@ -76,16 +76,21 @@ def find_scene_dirs(path: str | os.PathLike) -> list[Path]:
 
 
 def model_predictor(checkpoint: str | os.PathLike | None = None, threshold: float = DEFAULT_THRESHOLD) -> Predictor:
-    """A function scene -> Prediction that runs the network (loaded once, lazily) and ``predict_scene``."""
+    """A function scene -> Prediction that runs the network and ``core_model.predict.predict_scene``.
+
+    Each checkpoint is loaded once, when first needed; without ``checkpoint`` the bundled one of the
+    scene's library (``core_model.checkpoint.bundled_checkpoint_path``) is used.
+    """
     state: dict = {}
 
     def predict(scene: Scene) -> Prediction:
-        from core_model.checkpoint import load_model
+        from core_model.checkpoint import bundled_checkpoint_path, load_model
         from core_model.predict import predict_scene
 
-        if "model" not in state:
-            state["model"] = load_model(checkpoint)
-        model = state["model"]
+        path = checkpoint if checkpoint is not None else bundled_checkpoint_path(scene.library)
+        if path not in state:
+            state[path] = load_model(path)
+        model = state[path]
         return predict_scene(model.run(scene), scene, model.library, threshold)
 
     return predict
