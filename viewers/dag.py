@@ -69,7 +69,8 @@ def dag_figure(
         highlight: a predicted brick index to draw highlighted.
         labels: (B,) hover text per brick.
     Returns:
-        a plotly Figure (nodes are one scatter trace named "bricks"; edges one trace each).
+        a plotly Figure (nodes are one scatter trace named "bricks", text "i: predicted step/true step";
+        edges one trace each).
     """
     n = pred.num_bricks
     pos = layout(n, list(pred.edges), list(pred.order)) if n else np.zeros((0, 2))
@@ -93,12 +94,12 @@ def dag_figure(
         c = None if correct is None else correct[b]
         colours.append(HIGHLIGHT if b == highlight else (UNKNOWN if c is None else (CORRECT if c else WRONG)))
         t = None if true_steps is None else true_steps[b]
-        text.append(f"{b}<br>step {step.get(b, -1) + 1}" + ("" if true_steps is None else
-                                                             f" / {t + 1 if t is not None else '-'}"))
+        text.append(f"{b}: {step.get(b, -1) + 1}" + ("" if true_steps is None else f"/{t + 1 if t is not None else '-'}"))
         ring.append(WRONG if first_wrong is not None and step.get(b) == first_wrong else "#222")
     fig.add_trace(go.Scatter(
         x=pos[:, 0].tolist(), y=pos[:, 1].tolist(), mode="markers+text", name="bricks", text=text,
-        textposition="middle right", hovertext=labels or text, hoverinfo="text", showlegend=False,
+        textposition="bottom center", textfont=dict(size=9), hovertext=labels or text, hoverinfo="text",
+        showlegend=False,
         marker=dict(size=22, color=colours, line=dict(width=[4 if r == WRONG else 1 for r in ring], color=ring)),
     ))
     if n == 0:
@@ -108,7 +109,7 @@ def dag_figure(
     else:
         title = f"order goes wrong at step {first_wrong + 1}"
     fig.update_layout(
-        title=dict(text=title, font=dict(size=12)), margin=dict(l=5, r=5, t=30, b=5), height=320,
+        title=dict(text=title, font=dict(size=12)), margin=dict(l=5, r=5, t=30, b=25), height=320,
         xaxis=dict(visible=False), yaxis=dict(title="level", dtick=1, zeroline=False),
         plot_bgcolor="white",
     )
