@@ -9,9 +9,8 @@ interchangeable::
     res.masks[k]        # (H, W) int32, brick index + 1, 0 = background (visible, modal)
     obs = observations(scene.cameras, bricks, library, renderer)   # keypoints, visible pixels / fraction
 
-Keypoints, visible pixels and visible fractions are measured exactly as the synthetic generators
-do (``sample_scenes.physics.visibility``: visible pixels over the filled convex hull of the
-projected mesh), so a real test set and a synthetic one are comparable.
+Keypoints, visible pixels and visible fractions are measured by the generators' own function
+(``sample_scenes.physics.visibility``), so a real test set and a synthetic one are comparable.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import numpy as np
 from core_model.geometry import quat_to_matrix, quat_xyzw
 from core_model.library import BrickLibrary, load_library
 from core_model.scene import Camera
-from sample_scenes.physics import gl_matrices, silhouette_pixels
+from sample_scenes.physics import gl_matrices, silhouette_area, visibility
 
 NEAR, FAR = 0.05, 500.0
 
@@ -131,9 +130,39 @@ class PyBulletRenderer:
             pass
 
 
+class BrickWorldRenderer:
+    """The generators' own renderer (``sample_scenes.physics.BrickWorld``, ground included), so exported
+    masks are made exactly as synthetic ones; depth comes from a :class:`PyBulletRenderer`."""
+
+    def __init__(self, library: BrickLibrary | str):
+        from sample_scenes.physics import BrickWorld
+
+        self.library = load_library(library) if isinstance(library, str) else library
+        self.world = BrickWorld(self.library)
+        self._depth: PyBulletRenderer | None = None
+
+    def render(self, cameras: Sequence[Camera], bricks: Sequence[PlacedBrick]) -> RenderResult:
+        w = self.world
+        for h in list(w.handles):
+            w.remove(h)
+        for b in bricks:
+            w.add_brick(self.library.shapes[b.shape], self.library.textures[b.texture],
+                        np.asarray(b.position, float), np.asarray(b.quaternion, float), fixed=True)
+        rgb, masks = w.render(list(cameras))
+        if self._depth is None:
+            self._depth = PyBulletRenderer(self.library)
+        depth = self._depth.render(cameras, bricks).depth
+        return RenderResult([m.astype(np.int32) for m in masks], depth, rgb)
+
+    def close(self) -> None:
+        self.world.close()
+        if self._depth is not None:
+            self._depth.close()
+
+
 def default_renderer(library: BrickLibrary | str) -> Renderer:
-    """The renderer used by the annotation tool (the local PyBullet one)."""
-    return PyBulletRenderer(library)
+    """The renderer used by the annotation tool: the generators' ``BrickWorld``."""
+    return BrickWorldRenderer(library)
 
 
 # ----------------------------------------------------------------------------- observations
@@ -165,17 +194,20 @@ def observations(cameras: Sequence[Camera], bricks: Sequence[PlacedBrick], libra
     n, k = len(bricks), len(cameras)
     if masks is None:
         masks = renderer.render(cameras, bricks).masks if n else [np.zeros((c.height, c.width), np.int32) for c in cameras]
-    kps = np.zeros((n, k, 2))
+    kps = np.array([[cam.project(np.asarray(b.position, float))[0, :2] for cam in cameras] for b in bricks]
+                   ).reshape(n, k, 2)
+    if isinstance(renderer, BrickWorldRenderer) and n:
+        renderer.render(cameras[:0], bricks)  # the world holds exactly these bricks
+        vis, frac = visibility(renderer.world, list(cameras), masks)
+        return Observations(kps, vis, frac, list(masks))
     vis = np.zeros((n, k), np.int64)
     frac = np.zeros((n, k))
     for i, b in enumerate(bricks):
         verts = world_vertices(b, library)
         for j, cam in enumerate(cameras):
-            kps[i, j] = cam.project(np.asarray(b.position, float))[0, :2]
             vis[i, j] = int(np.count_nonzero(masks[j] == i + 1))
             if vis[i, j]:
-                full = int(silhouette_pixels(verts, cam).sum())
-                frac[i, j] = min(1.0, vis[i, j] / max(full, 1))
+                frac[i, j] = min(1.0, vis[i, j] / max(silhouette_area(verts, cam), 1.0))
     return Observations(kps, vis, frac, list(masks))
 
 
