@@ -10,6 +10,7 @@ Two backbones behind one interface (:func:`build_backbone`):
 
 from __future__ import annotations
 
+import warnings
 from collections import OrderedDict
 from pathlib import Path
 
@@ -135,7 +136,9 @@ def read_clip_visual_state(path: str | Path) -> dict[str, torch.Tensor]:
         obj = torch.load(p, map_location="cpu", weights_only=True)
     except Exception:  # noqa: BLE001 - OpenAI's released files are TorchScript archives
         try:
-            obj = torch.jit.load(str(p), map_location="cpu").state_dict()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                obj = torch.jit.load(str(p), map_location="cpu").state_dict()
         except Exception as e:  # noqa: BLE001
             raise BackboneWeightsError(f"{p}: not a torch state dict or TorchScript file ({type(e).__name__})") from None
     if isinstance(obj, dict) and "state_dict" in obj and isinstance(obj["state_dict"], dict):
