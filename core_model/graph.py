@@ -25,12 +25,14 @@ def _digraph(n: int, edges) -> nx.DiGraph:
     return g
 
 
-def greedy_acyclic_edges(edge_probs: np.ndarray) -> list[tuple[int, int]]:
+def greedy_acyclic_edges(edge_probs: np.ndarray, threshold: float = EDGE_THRESHOLD) -> list[tuple[int, int]]:
     """The paper's greedy graph: edges in descending probability, skipping any that closes a loop.
 
-    Stops as soon as one vertex reaches all others (it is then the root of the build). Ties are broken
-    by (i, j) index order, so the result is deterministic. Returns the kept edges in insertion order.
-    A graph of 0 or 1 vertex has no edges.
+    Stops when one vertex reaches all others (it is then the root of the build), but never before
+    every edge with probability >= ``threshold`` has been tried: the paper stops at the first such
+    state, which can drop a confident support edge (and then the order may place a brick before the
+    brick under it). Ties are broken by (i, j) index order, so the result is deterministic. Returns
+    the kept edges in insertion order. A graph of 0 or 1 vertex has no edges.
     """
     p = np.asarray(edge_probs, dtype=np.float64)
     n = p.shape[0] if p.ndim == 2 else 0
@@ -45,19 +47,24 @@ def greedy_acyclic_edges(edge_probs: np.ndarray) -> list[tuple[int, int]]:
     # reach[a] = set of vertices reachable from a (including a): n is small (< 100), sets are fastest.
     reach = [{a} for a in range(n)]
     kept: list[tuple[int, int]] = []
+    rooted = False
     for e in idx:
         i, j = int(ii[e]), int(jj[e])
+        low = p[i, j] < threshold
+        if low and rooted:
+            break
         if i in reach[j]:  # j already reaches i: the edge would close a loop
             continue
-        kept.append((i, j))
-        if j in reach[i]:  # already implied: a real support edge, but no new reachability
+        if j in reach[i]:  # already implied: kept when it is a confident support edge
+            if not low:
+                kept.append((i, j))
             continue
+        kept.append((i, j))
         new = reach[j]
         for a in range(n):
             if i in reach[a]:
                 reach[a] = reach[a] | new
-        if any(len(r) == n for r in reach):
-            break
+        rooted = any(len(r) == n for r in reach)
     return kept
 
 
@@ -77,7 +84,7 @@ def assembly_order(edge_probs: np.ndarray, threshold: float = EDGE_THRESHOLD) ->
         Never contains a cycle.
     """
     p = np.asarray(edge_probs, dtype=np.float64)
-    kept = greedy_acyclic_edges(p)
+    kept = greedy_acyclic_edges(p, threshold)
     n = p.shape[0]
     g = _digraph(n, kept)
     incoming = (p.sum(axis=0) - np.diag(p)) if n else np.zeros(0)
