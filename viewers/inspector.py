@@ -131,8 +131,8 @@ class Inspector:
 
     def serve_forever(self) -> None:
         """Block until Ctrl+C, then stop the server."""
-        print(f"Inspector running at {self.url}  (Ctrl+C to stop)", flush=True)
         try:
+            print(f"Inspector running at {self.url}  (Ctrl+C to stop)", flush=True)
             while True:
                 time.sleep(0.5)
         except KeyboardInterrupt:

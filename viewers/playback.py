@@ -1,0 +1,627 @@
+"""Assembly playback under physics: place the bricks of an instruction sequence one by one in PyBullet and
+judge every step (docs/playback.md). No viser here: the inspector's Playback tab
+(:mod:`viewers.playback_tab`) and the headless ``neural-assembler playback`` both drive this module.
+
+    from viewers.playback import Player, truth_sequence, play_scene
+    player = Player(library, truth_sequence(scene), scene=scene)
+    verdict = player.forward()            # place the next brick, simulate until it settles
+    player.goto(0)                        # back to the empty world (a saved snapshot, not reversed physics)
+    report = play_scene(scene, library, "truth")   # every step + the final check, as report.json holds it
+
+Step s spawns brick s of the sequence ``drop_gap`` above its pose and simulates until everything settles.
+Every step starts from the *snapshot* saved after the previous one (poses, velocities, stud connections),
+rebuilt into a fresh PyBullet world, so a step simulated after going back is bit-identical to the same step
+of a fresh replay (PyBullet is deterministic for identical calls in a fresh world). LEGO bricks that seat
+on studs are locked by fixed constraints (:mod:`sample_scenes.connections`).
+
+Per step a :class:`Verdict`: problems (missing shape, non-finite or huge pose: the brick is skipped), spawn
+collision (penetration into earlier bricks or the ground), settled or not, position / rotation error to
+the intended pose after settling, fall (ended lower than intended: no support), earlier bricks disturbed.
+At the end the structure is held for ``hold_steps`` more: it *stands* when nothing moves; the Complete Rate
+of the settled result is ``core_model.metrics.per_scene_metrics`` on the settled poses.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pybullet as pb
+
+from core_model.geometry import quat_to_matrix, wrap_angle, yaw_from_quat
+from core_model.library import BrickLibrary, load_library
+from core_model.metrics import Thresholds, per_scene_metrics
+from core_model.prediction import PREDICTION_FILE, Prediction, PredictedBrick, PredictionFormatError, load_prediction
+from core_model.scene import Scene, SceneFormatError, load_scene
+from sample_scenes.connections import connect, seat_and_connect
+from sample_scenes.physics import BrickWorld
+
+SEQUENCES = ("predicted", "truth")
+
+
+class PlaybackInputError(ValueError):
+    """What the user pointed the playback at cannot be played (one line naming the file and field)."""
+
+
+@dataclass
+class Item:
+    """One instruction: brick ``source`` of the prediction (or of the scene) at ``position`` (3,), wxyz
+    ``quaternion`` (4,). Values are kept as given (NaN included): the player judges them."""
+
+    source: int
+    shape: str
+    texture: str
+    position: np.ndarray
+    quaternion: np.ndarray
+
+    @property
+    def label(self) -> str:
+        return f"{self.shape} {self.texture}"
+
+
+@dataclass
+class PlaybackParams:
+    """Simulation and verdict settings (world units, seconds, degrees)."""
+
+    drop_gap: float = 0.02
+    """A brick spawns this far above its pose (the CLEVR generator drops from the same gap)."""
+    time_step: float = 1 / 120
+    """Physics step, seconds (the CLEVR generator's)."""
+    max_steps: int = 360
+    """Physics steps per placement before it counts as not settled (3 s)."""
+    frame_every: int = 4
+    """Physics steps per streamed frame: 120 Hz / 4 = 30 frames per simulated second."""
+    lin_tol: float = 0.02
+    ang_tol: float = 0.05
+    calm_checks: int = 3
+    disturb_pos: float = 0.05
+    """An earlier brick moved more than this: disturbed (the CLEVR generator's rollback tolerance)."""
+    disturb_rot_deg: float = 3.0
+    spawn_penetration: float = 0.01
+    """A spawned brick penetrating an earlier brick or the ground deeper than this collided at spawn."""
+    max_coordinate: float = 100.0
+    """A pose coordinate beyond this is refused (reported, brick skipped)."""
+    hold_steps: int = 120
+    """After the last step the structure is simulated this long (1 s): it stands when nothing moves."""
+    connections: bool | None = None
+    """Lock LEGO bricks seated on studs with fixed constraints; None = on for LEGO libraries."""
+
+
+@dataclass
+class Snapshot:
+    """The world after a step: per brick in the world (B of them, in placement order) the step that placed
+    it, (B, 3) positions, (B, 4) wxyz quaternions, (B, 3) linear and (B, 3) angular velocities, and the
+    stud connections as (parent, child) brick indices."""
+
+    steps: list[int]
+    positions: np.ndarray
+    quaternions: np.ndarray
+    linear: np.ndarray
+    angular: np.ndarray
+    connections: list[tuple[int, int]] = field(default_factory=list)
+
+    @staticmethod
+    def empty() -> "Snapshot":
+        z = np.zeros((0, 3))
+        return Snapshot([], z, np.zeros((0, 4)), z, z)
+
+    def same_as(self, other: "Snapshot") -> bool:
+        """Bit-identical poses, velocities and connections."""
+        return (self.steps == other.steps and self.connections == other.connections
+                and all(np.array_equal(a, b) for a, b in zip(
+                    (self.positions, self.quaternions, self.linear, self.angular),
+                    (other.positions, other.quaternions, other.linear, other.angular))))
+
+
+@dataclass
+class Disturbance:
+    step: int
+    moved: float
+    turned_deg: float
+
+
+@dataclass
+class Verdict:
+    """What happened at one step (see the module docstring). Errors are None when the brick was skipped."""
+
+    step: int
+    source: int
+    shape: str
+    texture: str
+    problem: str = ""
+    spawn_collision: bool = False
+    spawn_penetration: float = 0.0
+    collided_with: list[int] = field(default_factory=list)
+    settled: bool = True
+    physics_steps: int = 0
+    position_error: float | None = None
+    rotation_error_deg: float | None = None
+    tilt_deg: float | None = None
+    drop: float | None = None
+    in_place: bool = False
+    fell: bool = False
+    connected_to: list[int] = field(default_factory=list)
+    disturbed: list[Disturbance] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return (not self.problem and not self.spawn_collision and self.settled and self.in_place and not self.fell
+                and not self.disturbed)
+
+    def message(self) -> str:
+        """One line a user can read."""
+        head = f"step {self.step} ({self.shape} {self.texture})"
+        if self.problem:
+            return f"{head}: {self.problem}"
+        parts = []
+        if self.spawn_collision:
+            who = ", ".join("ground" if s < 0 else f"step {s}" for s in self.collided_with)
+            parts.append(f"collided at spawn with {who} ({self.spawn_penetration:.2f} deep)")
+        if self.fell:
+            parts.append(f"fell off its support ({self.drop:.2f} below its pose, tilted {self.tilt_deg:.0f}°)")
+        parts.append(("settled where intended" if self.in_place else "settled off target") +
+                     f" ({self.position_error:.2f} off, {self.rotation_error_deg:.1f}°)")
+        if not self.settled:
+            parts.append("did not come to rest")
+        if self.disturbed:
+            parts.append("disturbed " + ", ".join(f"step {d.step} (moved {d.moved:.2f}, turned {d.turned_deg:.0f}°)"
+                                                  for d in self.disturbed))
+        if self.connected_to:
+            parts.append("plugged onto " + ", ".join(f"step {s}" for s in self.connected_to))
+        return f"{head}: " + "; ".join(parts)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ok"] = self.ok
+        d["message"] = self.message()
+        return d
+
+
+# ----------------------------------------------------------------------------- sequences
+
+
+def truth_sequence(scene: Scene) -> list[Item]:
+    """The scene's true bricks in its assembly order (``scene.order``)."""
+    order = [i for i in scene.order if 0 <= i < len(scene.bricks)] or list(range(len(scene.bricks)))
+    return [Item(i, scene.bricks[i].shape, scene.bricks[i].texture, np.asarray(scene.bricks[i].position, float),
+                 np.asarray(scene.bricks[i].quaternion, float)) for i in order]
+
+
+def predicted_sequence(pred: Prediction) -> tuple[list[Item], list[str]]:
+    """The predicted bricks in the predicted order, and problems of the order (an order that is not a
+    permutation is repaired: its valid first occurrences, then the bricks it left out)."""
+    n = len(pred.bricks)
+    problems = []
+    order: list[int] = []
+    for x in pred.order:
+        if isinstance(x, (int, np.integer)) and 0 <= x < n and x not in order:
+            order.append(int(x))
+    if sorted(order) != list(range(n)) or len(order) != len(pred.order):
+        problems.append(f"prediction order {list(pred.order)} is not a permutation of its {n} bricks: "
+                        f"played as {order + [i for i in range(n) if i not in order]}")
+        order += [i for i in range(n) if i not in order]
+    items = [Item(i, pred.bricks[i].shape, pred.bricks[i].texture, np.asarray(pred.bricks[i].position, float),
+                  np.asarray(pred.bricks[i].quaternion, float)) for i in order]
+    return items, problems
+
+
+# ----------------------------------------------------------------------------- the player
+
+
+def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
+    d = abs(float(np.dot(q1, q2)) / max(np.linalg.norm(q1) * np.linalg.norm(q2), 1e-12))
+    return math.degrees(2.0 * math.acos(min(1.0, d)))
+
+
+def _tilt_deg(q: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(q)[2, 2]))))
+
+
+FrameCallback = Callable[["Player", int], None]
+
+
+class Player:
+    """Plays ``items`` in a PyBullet world of ``library``, one step at a time (see the module docstring).
+
+    ``snapshots[s]`` is the world after ``s`` steps (``snapshots[0]`` empty); ``verdicts[s]`` judges step s.
+    ``current`` is the step count shown. ``scene`` (optional) is the target for :meth:`finish`'s Complete Rate.
+    """
+
+    def __init__(self, library: BrickLibrary, items: list[Item], params: PlaybackParams | None = None, *,
+                 scene: Scene | None = None):
+        self.library = library
+        self.items = list(items)
+        self.params = params or PlaybackParams()
+        self.scene = scene
+        self.connections = self.params.connections if self.params.connections is not None else library.kind == "lego"
+        self.thresholds = Thresholds.for_library(library)
+        self.world = BrickWorld(library, time_step=self.params.time_step)
+        self.snapshots: list[Snapshot] = [Snapshot.empty()]
+        self.verdicts: list[Verdict] = []
+        self.current = 0
+        self.physics_steps = 0  # total simulated, for the benchmark
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    @property
+    def done(self) -> bool:
+        return self.current >= len(self.items)
+
+    # -------------------------------------------------------------- world <-> snapshot
+
+    def _rebuild(self, snap: Snapshot) -> None:
+        """A fresh world holding exactly ``snap`` (same add order, poses, velocities, constraints)."""
+        w = self.world
+        w.reset()
+        for s, p, q, v, a in zip(snap.steps, snap.positions, snap.quaternions, snap.linear, snap.angular):
+            it = self.items[s]
+            h = w.add_brick(self.library.shapes[it.shape], self.library.textures[it.texture], p, q)
+            pb.resetBaseVelocity(h, v.tolist(), a.tolist(), physicsClientId=w.client)
+        for parent, child in snap.connections:
+            connect(w, child, [parent])
+
+    def _snapshot(self, steps: list[int], connections: list[tuple[int, int]]) -> Snapshot:
+        pos, quat = self.world.poses()
+        lin, ang = self.world.velocities()
+        return Snapshot(list(steps), pos, quat, lin, ang, list(connections))
+
+    # -------------------------------------------------------------- stepping
+
+    def pose_problem(self, item: Item) -> str:
+        """Why ``item`` cannot be spawned ("" when it can)."""
+        if item.shape not in self.library.shapes:
+            return f"shape {item.shape!r} is not in the {self.library.name} library: skipped"
+        if item.texture not in self.library.textures:
+            return f"texture {item.texture!r} is not in the {self.library.name} library: skipped"
+        p, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
+        if p.shape != (3,) or q.shape != (4,) or not (np.isfinite(p).all() and np.isfinite(q).all()):
+            return "position or rotation is not finite (NaN/inf): skipped"
+        if np.abs(p).max() > self.params.max_coordinate:
+            return f"position {np.round(p, 2).tolist()} is beyond ±{self.params.max_coordinate:g}: skipped"
+        if np.linalg.norm(q) < 1e-6:
+            return "rotation quaternion is zero: skipped"
+        return ""
+
+    def forward(self, on_frame: FrameCallback | None = None) -> Verdict | None:
+        """Place the next brick (step ``current``) and simulate until it settles; None at the end.
+
+        ``on_frame(player, physics_step)`` is called every ``frame_every`` physics steps (and once at spawn)
+        while ``player.world`` holds the moving bricks (world order: placed steps, then the new one).
+        """
+        s = self.current
+        if s >= len(self.items):
+            return None
+        del self.snapshots[s + 1:]
+        del self.verdicts[s:]
+        prev = self.snapshots[s]
+        item = self.items[s]
+        v = Verdict(step=s, source=item.source, shape=item.shape, texture=item.texture)
+        v.problem = self.pose_problem(item)
+        if v.problem:
+            v.settled = True
+            self.snapshots.append(prev)
+        else:
+            self.snapshots.append(self._simulate(prev, s, item, v, on_frame))
+        self.verdicts.append(v)
+        self.current = s + 1
+        return v
+
+    def _simulate(self, prev: Snapshot, s: int, item: Item, v: Verdict, on_frame) -> Snapshot:
+        p = self.params
+        w = self.world
+        self._rebuild(prev)
+        q = np.asarray(item.quaternion, float) / np.linalg.norm(item.quaternion)
+        spawn = np.asarray(item.position, float) + np.array([0.0, 0.0, p.drop_gap])
+        h = w.add_brick(self.library.shapes[item.shape], self.library.textures[item.texture], spawn, q)
+        new = w.index(h)
+        steps = prev.steps + [s]
+        pb.performCollisionDetection(physicsClientId=w.client)
+        body_step = {hd: steps[i] for i, hd in enumerate(w.handles)}
+        body_step[w.ground] = -1
+        deepest = 0.0
+        hit = set()
+        for cp in pb.getContactPoints(bodyA=h, physicsClientId=w.client):
+            depth = -float(cp[8])
+            if depth > p.spawn_penetration and cp[2] in body_step:
+                hit.add(body_step[cp[2]])
+                deepest = max(deepest, depth)
+        v.spawn_collision, v.spawn_penetration, v.collided_with = bool(hit), deepest, sorted(hit)
+        connections = list(prev.connections)
+        seated = not self.connections or self.library.shapes[item.shape].kind != "lego"
+        if on_frame is not None:
+            on_frame(self, 0)
+        calm = taken = 0
+        while taken < p.max_steps:
+            w.step(p.frame_every)
+            taken += p.frame_every
+            if not seated:
+                links = seat_and_connect(w, new)
+                if links:
+                    seated = True
+                    connections += [(c.parent, c.child) for c in links]
+                    v.connected_to = [steps[c.parent] for c in links]
+            if on_frame is not None:
+                on_frame(self, taken)
+            lin, ang = w.velocities()
+            calm = calm + 1 if (np.abs(lin).max() < p.lin_tol and np.abs(ang).max() < p.ang_tol) else 0
+            if calm >= p.calm_checks:
+                break
+        self.physics_steps += taken
+        v.physics_steps = taken
+        v.settled = calm >= p.calm_checks
+        pos, quat = w.poses()
+        v.position_error = float(np.linalg.norm(pos[new] - item.position))
+        sym = self.library.shapes[item.shape].symmetry
+        v.tilt_deg = _tilt_deg(quat[new])
+        intended_tilt = _tilt_deg(q)
+        if intended_tilt < 1.0:  # an upright pose: the yaw modulo the shape's symmetry, and the tilt
+            v.rotation_error_deg = max(_yaw_error_deg(quat[new], q, sym), v.tilt_deg)
+        else:
+            v.rotation_error_deg = _angle_deg(quat[new], q)
+        v.drop = float(item.position[2] - pos[new, 2])
+        v.fell = bool(v.drop > self.thresholds.position or (v.tilt_deg > 45.0 and intended_tilt < 45.0))
+        v.in_place = bool(v.position_error <= self.thresholds.position
+                          and v.rotation_error_deg <= self.thresholds.rotation_deg)
+        for i in range(len(prev.steps)):
+            moved = float(np.linalg.norm(pos[i] - prev.positions[i]))
+            turned = _angle_deg(quat[i], prev.quaternions[i])
+            if moved > p.disturb_pos or turned > p.disturb_rot_deg:
+                v.disturbed.append(Disturbance(prev.steps[i], moved, turned))
+        return self._snapshot(steps, connections)
+
+    def goto(self, step: int, on_frame: FrameCallback | None = None) -> None:
+        """Show the world after ``step`` steps: back = restore that saved snapshot, forward = simulate."""
+        step = max(0, min(int(step), len(self.items)))
+        if step <= self.current:
+            self.current = step
+            return
+        while self.current < step:
+            self.forward(on_frame)
+
+    def back(self) -> None:
+        self.goto(self.current - 1)
+
+    def state(self, step: int | None = None) -> Snapshot:
+        """The snapshot after ``step`` steps (default: the current one)."""
+        return self.snapshots[self.current if step is None else step]
+
+    # -------------------------------------------------------------- the end
+
+    def finish(self) -> dict:
+        """Play to the end, hold the structure ``hold_steps`` and judge it: ``stable``, ``complete_rate``
+        (percent, None without a target), ``matching`` (the metrics' per-scene correctness), final poses."""
+        self.goto(len(self.items))
+        last = self.snapshots[-1]
+        self._rebuild(last)
+        self.world.step(self.params.hold_steps)
+        self.physics_steps += self.params.hold_steps
+        pos, quat = self.world.poses()
+        moved = np.linalg.norm(pos - last.positions, axis=1) if len(pos) else np.zeros(0)
+        turned = np.array([_angle_deg(a, b) for a, b in zip(quat, last.quaternions)])
+        stable = bool(len(pos) == 0 or (moved.max() <= self.params.disturb_pos
+                                        and turned.max() <= self.params.disturb_rot_deg))
+        out = {"stable": stable, "moved_in_hold": float(moved.max()) if len(moved) else 0.0,
+               "complete_rate": None, "matching": None, "final_positions": pos, "final_quaternions": quat}
+        if self.scene is not None and self.scene.bricks:
+            settled = settled_prediction(self.scene, [self.items[s] for s in last.steps], pos, quat,
+                                         self.library, self.thresholds)
+            m = per_scene_metrics(settled, self.scene, self.library, self.thresholds)
+            out["complete_rate"] = 100.0 * m["complete_rate"]
+            out["matching"] = bool(m["per_scene_correct"])
+        return out
+
+
+def _yaw_error_deg(q_settled: np.ndarray, q_intended: np.ndarray, symmetry: int) -> float:
+    from core_model.geometry import yaw_error
+
+    return math.degrees(yaw_error(yaw_from_quat(q_settled), yaw_from_quat(q_intended), symmetry))
+
+
+def settled_prediction(scene: Scene, items: list[Item], positions: np.ndarray, quaternions: np.ndarray,
+                       library: BrickLibrary, thresholds: Thresholds) -> Prediction:
+    """The settled bricks as a :class:`Prediction` (order = placement order) for ``core_model.metrics``.
+
+    A brick tilted beyond the rotation threshold is not the upright library brick the target holds: its
+    shape is given as ``"<shape> (tilted)"`` so the metrics count it wrong.
+    """
+    bricks = []
+    k = scene.num_views
+    for it, p, q in zip(items, positions, quaternions):
+        shape = it.shape if _tilt_deg(q) <= thresholds.rotation_deg else f"{it.shape} (tilted)"
+        yaw = float(wrap_angle(yaw_from_quat(q)))
+        kps = np.stack([c.project(p)[0, :2] for c in scene.cameras]) if k else np.zeros((0, 2))
+        bricks.append(PredictedBrick(
+            shape=shape, texture=it.texture, shape_probs=np.zeros(len(library.shapes)),
+            texture_probs=np.zeros(len(library.textures)), keypoints=kps, confidence=np.ones(k),
+            view_yaw=np.full(k, yaw), position=np.asarray(p, float), yaw=yaw, quaternion=np.asarray(q, float),
+            views_used=list(range(k)), residual=0.0))
+    n = len(bricks)
+    return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
+                      edges=[], order=list(range(n)), count=float(n), threshold=0.5)
+
+
+# ----------------------------------------------------------------------------- headless
+
+
+def scene_sequence(scene: Scene, sequence: str, prediction: Prediction | None = None) -> tuple[list[Item], list[str]]:
+    """Items of ``sequence`` ("predicted" | "truth") for ``scene`` and scene-level problems."""
+    if sequence == "truth":
+        return truth_sequence(scene), []
+    if sequence != "predicted":
+        raise PlaybackInputError(f"sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
+    if prediction is None:
+        raise PlaybackInputError(f"{scene.path / PREDICTION_FILE if scene.path else PREDICTION_FILE}: file not found "
+                                 f"(the predicted sequence needs a prediction; or use --sequence truth)")
+    return predicted_sequence(prediction)
+
+
+def play_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth", prediction: Prediction | None = None,
+               params: PlaybackParams | None = None, *, on_frame: FrameCallback | None = None) -> dict:
+    """Play one scene to the end: the report.json entry of the scene (see docs/playback.md)."""
+    t0 = time.perf_counter()
+    items, problems = scene_sequence(scene, sequence, prediction)
+    if not items:
+        problems.append("the sequence has no bricks: nothing to place")
+    player = Player(library, items, params, scene=scene)
+    try:
+        player.goto(len(items), on_frame)
+        end = player.finish()
+    finally:
+        player.close()
+    steps = [v.to_dict() for v in player.verdicts]
+    first = next((v.step for v in player.verdicts if not v.ok), None)
+    if first is None and not items and scene.bricks:
+        first = 0
+    return {
+        "scene": scene.name, "sequence": sequence, "num_steps": len(items), "num_target": len(scene.bricks),
+        "stable": end["stable"], "matching": end["matching"], "complete_rate": end["complete_rate"],
+        "first_failure": first, "moved_in_hold": end["moved_in_hold"], "problems": problems, "steps": steps,
+        "physics_steps": player.physics_steps, "time_s": time.perf_counter() - t0,
+    }
+
+
+def summarize(reports: list[dict]) -> dict:
+    """Dataset-level shares (percent) over scene reports: stable, matching, stable and matching, the mean
+    Complete Rate, and the histogram of the first failing step ("none" = no failure)."""
+    n = len(reports)
+
+    def share(pred) -> float | None:
+        return 100.0 * sum(1 for r in reports if pred(r)) / n if n else None
+
+    crs = [r["complete_rate"] for r in reports if r["complete_rate"] is not None]
+    hist = Counter("none" if r["first_failure"] is None else str(r["first_failure"]) for r in reports)
+    keys = sorted((k for k in hist if k != "none"), key=int) + (["none"] if "none" in hist else [])
+    return {
+        "scenes": n,
+        "stable_share": share(lambda r: r["stable"]),
+        "matching_share": share(lambda r: bool(r["matching"])),
+        "stable_and_matching_share": share(lambda r: r["stable"] and bool(r["matching"])),
+        "mean_complete_rate": float(np.mean(crs)) if crs else None,
+        "first_failure_histogram": {k: hist[k] for k in keys},
+        "steps": sum(r["num_steps"] for r in reports),
+        "time_s": sum(r["time_s"] for r in reports),
+    }
+
+
+def scene_dirs(path: str | Path) -> list[Path]:
+    """Scene folders under ``path`` (a scene, a dataset, or a folder of scenes)."""
+    from .loading import InspectorInputError, find_scene_dirs
+
+    try:
+        return [d for d in find_scene_dirs(path) if (d / "scene.json").exists()]
+    except (InspectorInputError, SceneFormatError) as e:
+        raise PlaybackInputError(str(e)) from None
+
+
+def play_path(path: str | Path, sequence: str = "predicted", params: PlaybackParams | None = None, *,
+              gif_dir: str | Path | None = None, progress: bool = False) -> dict:
+    """Play every scene under ``path``: ``{"scenes": [...], "summary": {...}}`` (report.json).
+
+    A scene whose files are broken gets ``{"scene", "error"}`` and counts as not stable. With ``gif_dir``
+    an animated GIF per scene is written there (see :func:`write_gif`).
+    """
+    if sequence not in SEQUENCES:
+        raise PlaybackInputError(f"--sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
+    dirs = scene_dirs(path)
+    if not dirs:
+        raise PlaybackInputError(f"{path}: no scene folders found")
+    if sequence == "predicted":
+        missing = [d for d in dirs if not (d / PREDICTION_FILE).exists()]
+        if missing:
+            more = f" (and {len(missing) - 1} more scenes)" if len(missing) > 1 else ""
+            raise PlaybackInputError(f"{missing[0] / PREDICTION_FILE}: file not found{more}: the predicted sequence "
+                                     f"needs a prediction beside each scene (or use --sequence truth)")
+    it = dirs
+    if progress and len(dirs) > 1:
+        from tqdm import tqdm
+
+        it = tqdm(dirs, desc="playback", unit="scene")
+    libraries: dict[str, BrickLibrary] = {}
+    reports = []
+    t0 = time.perf_counter()
+    for d in it:
+        try:
+            scene = load_scene(d)
+            pred = load_prediction(d) if sequence == "predicted" else None
+            lib = libraries.get(scene.library) or libraries.setdefault(scene.library, load_library(scene.library))
+        except (SceneFormatError, PredictionFormatError, ValueError, OSError) as e:
+            reports.append({"scene": d.name, "error": str(e), "stable": False, "matching": False,
+                            "complete_rate": None, "first_failure": 0, "num_steps": 0, "steps": [], "time_s": 0.0})
+            continue
+        frames: list[np.ndarray] = []
+        on_frame = _gif_recorder(scene, frames) if gif_dir is not None else None
+        rep = play_scene(scene, lib, sequence, pred, params, on_frame=on_frame)
+        if gif_dir is not None:
+            rep["gif"] = str(write_gif(frames, Path(gif_dir) / f"{scene.name}.gif"))
+        reports.append(rep)
+    summary = summarize(reports)
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["sequence"] = sequence
+    return {"scenes": reports, "summary": summary}
+
+
+def _gif_recorder(scene: Scene, frames: list, every: int = 2, width: int = 240) -> FrameCallback:
+    """A frame callback rendering the scene's first camera every ``every``-th frame (scaled to ``width``)."""
+    from core_model.scene import Camera
+
+    cam = scene.cameras[0]
+    s = min(1.0, width / cam.width)
+    K = cam.K.copy()
+    K[:2] *= s
+    small = Camera(K=K, world_from_camera=cam.world_from_camera, width=round(cam.width * s),
+                   height=round(cam.height * s))
+    count = [0]
+
+    def record(player: Player, physics_step: int) -> None:
+        count[0] += 1
+        if count[0] % every == 0 or physics_step == 0:
+            rgb, _ = player.world.render_view(small)
+            frames.append(rgb)
+
+    return record
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: float = 15.0) -> Path:
+    """An animated GIF of (H, W, 3) uint8 frames (Pillow), written atomically."""
+    import io
+
+    from PIL import Image
+
+    from core_model.io import atomic_write_bytes
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not frames:
+        frames = [np.full((8, 8, 3), 255, np.uint8)]
+    imgs = [Image.fromarray(f) for f in frames]
+    buf = io.BytesIO()
+    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=round(1000 / fps), loop=0)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def report_json(report: dict) -> dict:
+    """``report`` with numpy values made JSON-serialisable."""
+
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [conv(v) for v in x]
+        if isinstance(x, np.ndarray):
+            return x.tolist()
+        if isinstance(x, np.generic):
+            return x.item()
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x
+
+    return conv(report)
