@@ -19,6 +19,7 @@ import json
 import math
 import os
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -182,6 +183,7 @@ def train(tc: TrainConfig) -> dict:
     from .network.criterion import build_criterion
 
     distributed, rank, world, local_rank = _dist_info()
+    warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")  # 1x1 convs, harmless
     device = _device(tc.device, local_rank)
     if distributed and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
