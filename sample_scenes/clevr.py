@@ -35,7 +35,7 @@ class ClevrParams:
     min_bricks: int = 5
     """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks]; rejected drops
     can leave a scene short of it after attempts_per_brick * target tries)."""
-    max_bricks: int = 11
+    max_bricks: int = 10
     """Most bricks in a scene."""
     area: float = 3.0
     """Drop positions are uniform in [-area, area]^2."""

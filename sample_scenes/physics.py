@@ -119,14 +119,16 @@ class BrickWorld:
         friction: lateral friction of bricks and ground.
         density: mass per unit volume of a brick.
         light_direction: (3,) direction towards the light for rendering.
+        solver_iterations: constraint solver iterations per step (PyBullet's default is 50).
         shadow: TinyRenderer shadows (about 1.6x render time, and acne on the ground: off by default).
     """
 
     def __init__(self, library: BrickLibrary, *, gravity: float = 9.81, time_step: float = 1 / 240,
                  friction: float = 0.8, density: float = 1.0, light_direction=(-0.4, -0.6, 1.0),
-                 shadow: bool = False, ground: bool = True):
+                 shadow: bool = False, ground: bool = True, solver_iterations: int = 20):
         self.library = library
         self.time_step = time_step
+        self.solver_iterations = solver_iterations
         self.friction = friction
         self.density = density
         self.light_direction = [float(x) for x in light_direction]
@@ -148,7 +150,7 @@ class BrickWorld:
         c = self.client
         pb.resetSimulation(physicsClientId=c)
         pb.setGravity(0, 0, -self._gravity, physicsClientId=c)
-        pb.setPhysicsEngineParameter(fixedTimeStep=self.time_step, deterministicOverlappingPairs=1,
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.time_step, deterministicOverlappingPairs=1, numSolverIterations=self.solver_iterations,
                                      physicsClientId=c)
         self._bricks.clear()
         self.handles = []

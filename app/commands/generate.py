@@ -28,7 +28,7 @@ class Config:
     min_bricks: int | None = None
     """Fewest bricks per scene (default 5)."""
     max_bricks: int | None = None
-    """Most bricks per scene (default 11 for clevr, 10 for lego)."""
+    """Most bricks per scene (default 10)."""
 
 
 def run(cfg: Config) -> int:

@@ -1,6 +1,6 @@
 """The generators' defaults land near the paper's dataset figures.
 
-On 16 scenes per kind: the brick count is uniform over 5..11 (CLEVR, std ~2) or 5..10 (LEGO, std 1.7),
+On 16 scenes per kind: the brick count is uniform over 5..10 (std 1.7; CLEVR loses some to rejected drops),
 so the mean of 16 has a standard error of ~0.5; we allow 1.2 (over two standard errors). Graph depth
 varies about as much; same tolerance. Visibility per view is a mean over ~480 (brick, view) pairs,
 but correlated within scenes, so we allow 0.1 for LEGO. CLEVR's visibility is higher than the paper's

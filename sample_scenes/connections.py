@@ -1,0 +1,156 @@
+"""LEGO stud connections in a :class:`~sample_scenes.physics.BrickWorld`: a brick that seats on studs is
+locked to the bricks under it by PyBullet fixed constraints.
+
+Real LEGO bricks hold by the clutch of their studs, not by friction: a 1x4 brick held by one end stud
+overhangs without tipping. Friction-only boxes cannot do that, so the playback models the clutch:
+
+* **seated**: brick ``i``'s bottom face lies within ``z_tol`` of the top face of an earlier brick ``j``,
+  their yaws differ by a multiple of 90 degrees (within ``yaw_tol_deg``), and ``i``'s stud lattice lies
+  within ``xy_tol`` of ``j``'s (stud pitch 1), with at least one stud of ``j`` under ``i``'s footprint;
+* **snap**: the brick is then moved onto the exact seat (lattice offset and yaw rounded, bottom on the
+  top face), its velocity zeroed, and one ``JOINT_FIXED`` constraint per brick it sits on is created
+  (:func:`connect`). From then on the two move as one rigid body (until the constraint is removed).
+
+The ground has no studs: a base brick rests on it by friction. Geometry from the library: ``shape.size``
+(body without studs), ``shape.studs`` (S, 2) stud centres in the brick frame, units of one stud pitch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from core_model.geometry import quat_from_yaw, quat_to_matrix, quat_xyzw, yaw_from_quat
+
+from .physics import BrickWorld
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Brick ``child`` is plugged onto brick ``parent`` (brick indices); ``constraint`` is the PyBullet id."""
+
+    parent: int
+    child: int
+    constraint: int
+
+
+def _top_bottom(world: BrickWorld, i: int, pos: np.ndarray) -> tuple[float, float]:
+    h = world.shape_of(i).size[2]
+    return float(pos[2] + h / 2), float(pos[2] - h / 2)
+
+
+def _upright(q: np.ndarray, tol_deg: float) -> bool:
+    return math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(q)[2, 2])))) <= tol_deg
+
+
+def find_seat(world: BrickWorld, i: int, *, z_tol: float = 0.08, xy_tol: float = 0.25,
+              yaw_tol_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
+    """Where brick ``i`` seats on studs now: (snapped position (3,), snapped wxyz quaternion (4,), parent
+    brick indices), or None when it is not seated on any earlier-or-later brick (see the module docstring)."""
+    shape = world.shape_of(i)
+    if shape.kind != "lego" or not len(shape.studs):
+        return None
+    pos, quat = world.poses()
+    if not _upright(quat[i], yaw_tol_deg):
+        return None
+    _, bottom = _top_bottom(world, i, pos[i])
+    yaw_i = yaw_from_quat(quat[i])
+    best = None
+    for j in range(len(world)):
+        sj = world.shape_of(j)
+        if j == i or sj.kind != "lego" or not len(sj.studs) or not _upright(quat[j], yaw_tol_deg):
+            continue
+        top, _ = _top_bottom(world, j, pos[j])
+        if abs(bottom - top) > z_tol:
+            continue
+        yaw_j = yaw_from_quat(quat[j])
+        turns = round((yaw_i - yaw_j) / (math.pi / 2))
+        if abs(math.degrees(yaw_i - yaw_j - turns * math.pi / 2)) > yaw_tol_deg:
+            continue
+        Rj = quat_to_matrix(quat_from_yaw(yaw_j))[:2, :2]
+        rel_yaw = turns * math.pi / 2
+        Rrel = quat_to_matrix(quat_from_yaw(rel_yaw))[:2, :2]
+        centre = Rj.T @ (pos[i, :2] - pos[j, :2])  # i's centre in j's frame
+        studs_i = centre + shape.studs @ Rrel.T  # (S_i, 2) i's stud centres in j's frame
+        offset = studs_i[0] - sj.studs[0]
+        shift = offset - np.round(offset)
+        if np.abs(shift).max() > xy_tol:
+            continue
+        snapped = studs_i - shift
+        shared = (np.abs(snapped[:, None, :] - sj.studs[None, :, :]).max(axis=2) < 1e-6).any()
+        if not shared:
+            continue
+        xy = pos[j, :2] + Rj @ (centre - shift)
+        p = np.array([xy[0], xy[1], top + shape.size[2] / 2])
+        cand = (p, quat_from_yaw(yaw_j + rel_yaw), j, float(np.abs(shift).max()))
+        if best is None or cand[3] < best[3]:
+            best = cand
+    if best is None:
+        return None
+    p, q, _, _ = best
+    parents = _parents_at(world, i, p, q)
+    return p, q, parents
+
+
+def _parents_at(world: BrickWorld, i: int, p: np.ndarray, q: np.ndarray) -> list[int]:
+    """Bricks whose top face is at brick ``i``'s bottom (posed at p, q) and share a stud with it."""
+    pos, quat = world.poses()
+    shape = world.shape_of(i)
+    bottom = p[2] - shape.size[2] / 2
+    R = quat_to_matrix(q)[:2, :2]
+    studs_w = p[:2] + shape.studs @ R.T
+    out = []
+    for j in range(len(world)):
+        sj = world.shape_of(j)
+        if j == i or sj.kind != "lego" or not len(sj.studs):
+            continue
+        if abs(pos[j, 2] + sj.size[2] / 2 - bottom) > 0.02:
+            continue
+        Rj = quat_to_matrix(quat[j])[:2, :2]
+        studs_j = pos[j, :2] + sj.studs @ Rj.T
+        if (np.linalg.norm(studs_w[:, None] - studs_j[None], axis=2) < 0.05).any():
+            out.append(j)
+    return out
+
+
+def connect(world: BrickWorld, child: int, parents: list[int]) -> list[Connection]:
+    """Lock brick ``child`` to each of ``parents`` with a fixed constraint at their current relative pose."""
+    c = world.client
+    hc = world.handles[child]
+    pc, qc = pb.getBasePositionAndOrientation(hc, physicsClientId=c)
+    out = []
+    for j in parents:
+        hp = world.handles[j]
+        pp, qp = pb.getBasePositionAndOrientation(hp, physicsClientId=c)
+        inv_p, inv_q = pb.invertTransform(pp, qp)
+        rel_p, rel_q = pb.multiplyTransforms(inv_p, inv_q, pc, qc)
+        # PyBullet's fixed joint frames are relative to the centre of mass: express them there
+        com_p = pb.getDynamicsInfo(hp, -1, physicsClientId=c)[3]
+        com_c = pb.getDynamicsInfo(hc, -1, physicsClientId=c)[3]
+        parent_frame = np.asarray(rel_p) - np.asarray(com_p)
+        child_frame = -np.asarray(com_c)
+        # child frame (at its origin, no rotation) expressed in the parent frame with the relative rotation
+        cid = pb.createConstraint(hp, -1, hc, -1, pb.JOINT_FIXED, [0, 0, 0],
+                                  parentFramePosition=parent_frame.tolist(), childFramePosition=child_frame.tolist(),
+                                  parentFrameOrientation=rel_q, childFrameOrientation=[0, 0, 0, 1],
+                                  physicsClientId=c)
+        pb.changeConstraint(cid, maxForce=1e6, physicsClientId=c)
+        out.append(Connection(j, child, cid))
+    return out
+
+
+def seat_and_connect(world: BrickWorld, i: int, **tols) -> list[Connection]:
+    """If brick ``i`` is seated on studs (:func:`find_seat`), snap it onto the seat and lock it there."""
+    seat = find_seat(world, i, **tols)
+    if seat is None or not seat[2]:
+        return []
+    p, q, parents = seat
+    h = world.handles[i]
+    pb.resetBasePositionAndOrientation(h, p.tolist(), quat_xyzw(q), physicsClientId=world.client)
+    # keep the parents' motion (a brick plugged onto a moving model moves with it)
+    v, w = pb.getBaseVelocity(world.handles[parents[0]], physicsClientId=world.client)
+    pb.resetBaseVelocity(h, v, w, physicsClientId=world.client)
+    return connect(world, i, parents)
