@@ -112,10 +112,10 @@ def read_cameras_json(path: Path) -> tuple[dict[str, dict], dict]:
             raise CaptureError(f"{path}: {f}.image: expected the photo's file name")
         try:
             K = np.asarray(c["K"], np.float64)
-            if "world_from_camera" in c:
-                T = np.asarray(c["world_from_camera"], np.float64)
-            else:
+            if "camera_from_world" in c and "world_from_camera" not in c:
                 T = np.linalg.inv(np.asarray(c["camera_from_world"], np.float64))
+            else:
+                T = np.asarray(c["world_from_camera"], np.float64)
         except KeyError as e:
             raise CaptureError(f"{path}: {f}: field {e} is missing (K and world_from_camera)") from None
         except (ValueError, TypeError, np.linalg.LinAlgError):

@@ -7,7 +7,7 @@
     res = refine_pose_icp(points, lib.shapes["cube"], position, yaw)
     res["position"], res["yaw"], res["fitness"], res["rmse"]
 
-The ICP aligns the observed points near the brick (source) to the library's shape template at the
+The ICP aligns the observed points inside the brick's box at the current pose (source) to the library's shape template at the
 current pose (target) with open3d's point-to-point ICP; after every round the rigid update is
 projected onto the brick's freedoms (translation + yaw about z), so the brick never tilts.
 """
@@ -75,7 +75,8 @@ def fuse_depth(scene: Scene, *, voxel: float = 0.02, stride: int = 1, min_z: flo
 
 
 def refine_pose_icp(points: np.ndarray, shape: Shape, position, yaw: float, *, radius: float | None = None,
-                    max_distance: float | None = None, rounds: int = 15, ground_z: float = 0.02) -> dict:
+                    max_distance: float | None = None, rounds: int = 15, ground_z: float = 0.02,
+                    margin: float | None = None, keep_z: bool = True) -> dict:
     """ICP of the observed ``points`` (N, 3) near a brick against its library template.
 
     Args:
@@ -87,6 +88,10 @@ def refine_pose_icp(points: np.ndarray, shape: Shape, position, yaw: float, *, r
         max_distance: ICP correspondence distance (default: 0.3 x the diagonal).
         rounds: ICP rounds, each followed by projection onto translation + yaw.
         ground_z: points at or below this height are ignored (the ground plane).
+        keep_z: keep the centre height (a snapped brick rests on its support; points of the brick above
+            it would otherwise lift it). False lets ICP move it vertically too.
+        margin: each round uses the points inside the brick's box at the current pose grown by this
+            (default a quarter of its smallest side), so touching neighbours do not pull it.
     Returns ``{"position": (3,), "yaw": float, "fitness": float, "rmse": float, "points": int}``.
     Raises ValueError when fewer than 20 points lie near the brick.
     """
@@ -96,26 +101,35 @@ def refine_pose_icp(points: np.ndarray, shape: Shape, position, yaw: float, *, r
     diag = float(np.linalg.norm(shape.size))
     radius = radius or 0.75 * diag + 0.1
     max_distance = max_distance or 0.3 * diag
+    margin = 0.25 * float(min(shape.size)) if margin is None else margin
     pts = np.asarray(points, np.float64)
-    near = pts[(np.linalg.norm(pts - pos, axis=1) <= radius) & (pts[:, 2] > ground_z)]
-    if len(near) < 20:
-        raise ValueError(f"only {len(near)} depth points near the brick (need 20); is there depth in the views?")
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(near))
+    pts = pts[(np.linalg.norm(pts - pos, axis=1) <= radius) & (pts[:, 2] > ground_z)]
     template = np.asarray(shape.points, np.float64)
     fitness = rmse = 0.0
-    for _ in range(rounds):
+    n_used = 0
+    for r in range(rounds):
+        shrink = 0.75 ** r  # coarse to fine: the crop and the correspondence distance tighten each round
+        half = np.asarray(shape.size, np.float64) / 2 + max(margin * shrink, 0.02)
         R = quat_to_matrix(quat_from_yaw(yaw))
+        local = (pts - pos) @ R  # crop to the brick's box at the current pose (+ margin): neighbours stay out
+        near = pts[np.all(np.abs(local) <= half, axis=1)]
+        n_used = len(near)
+        if n_used < 20:
+            raise ValueError(f"only {n_used} depth points near the brick (need 20); is there depth in the views?")
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(near))
         tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template @ R.T + pos))
         res = o3d.pipelines.registration.registration_icp(
-            src, tgt, max_distance, np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint(),
+            src, tgt, max(max_distance * shrink, 0.03), np.eye(4), o3d.pipelines.registration.TransformationEstimationPointToPoint(),
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=10))
         fitness, rmse = float(res.fitness), float(res.inlier_rmse)
         T = np.linalg.inv(np.asarray(res.transformation))  # template update: scene <- template
         dyaw = math.atan2(T[1, 0], T[0, 0])
         new_pos = T[:3, :3] @ pos + T[:3, 3]  # the centre goes where the update sends it; only yaw is kept
+        if keep_z:
+            new_pos[2] = pos[2]
         step = np.linalg.norm(new_pos - pos) + abs(dyaw)
         pos, yaw = new_pos, yaw + dyaw
-        if step < 1e-5:
+        if step < 1e-5 and shrink < 0.1:
             break
     return {"position": pos, "yaw": float(math.atan2(math.sin(yaw), math.cos(yaw))), "fitness": fitness,
-            "rmse": rmse, "points": int(len(near))}
+            "rmse": rmse, "points": int(n_used)}
