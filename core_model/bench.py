@@ -244,29 +244,49 @@ def time_t2(cfg: Config) -> dict:
     }
 
 
+def _t1_model(cfg: Config):
+    """(loaded model, description) for T1: --checkpoint, else the bundled one, else an untrained small model."""
+    from .checkpoint import CheckpointError, LoadedModel, load_model
+
+    if cfg.checkpoint is not None:
+        return load_model(cfg.checkpoint), f"checkpoint {cfg.checkpoint}"
+    try:
+        return load_model(None), "bundled checkpoint"
+    except CheckpointError:
+        from .config import preset
+        from .network import NeuralAssembler
+
+        conf = preset("small")
+        model = NeuralAssembler(conf).eval()
+        return (LoadedModel(model=model, config=conf, meta={"config": "small"}, library=load_library(cfg.library)),
+                "untrained 'small' config (no checkpoint; random weights time the same)")
+
+
 def time_t1(cfg: Config) -> dict:
-    """T1: median forward pass per scene of a loaded model; {} when no model is available."""
+    """T1: median forward pass per scene (``LoadedModel.run``: image loading, resize, network, to RawOutputs)."""
+    import tempfile
+
+    import torch
+
+    from .scene import load_scene, save_scene
+
     try:
-        from .checkpoint import load_model  # provided by the network package
-    except ImportError:
-        return {"t1_ms": None, "t1_note": "core_model.checkpoint.load_model is not available"}
-    try:
-        model = load_model(cfg.checkpoint)
-    except Exception as e:  # noqa: BLE001 - reported, the bench goes on with T2
+        model, what = _t1_model(cfg)
+    except Exception as e:  # noqa: BLE001 - reported; the bench goes on with T2
         return {"t1_ms": None, "t1_note": f"no model: {e}"}
     lib = model.library
-    scenes = [synthetic_scene(lib, cfg.bricks, cfg.views, seed=cfg.seed + s) for s in range(cfg.scenes)]
     times = []
-    for i, scene in enumerate(scenes):
-        scene_images = getattr(model, "run_images", None)
-        t0 = time.perf_counter()
-        if scene_images is not None:
-            scene_images(scene, [np.zeros((c.height, c.width, 3), np.uint8) for c in scene.cameras])
-        else:
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in range(cfg.scenes + 1):
+            scene = synthetic_scene(lib, cfg.bricks, cfg.views, seed=cfg.seed + s)
+            rng = np.random.default_rng(s)
+            imgs = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in scene.cameras]
+            scene = load_scene(save_scene(scene, Path(tmp) / f"s{s}", images=imgs))
+            t0 = time.perf_counter()
             model.run(scene)
-        if i > 0:  # the first call warms up
-            times.append(time.perf_counter() - t0)
-    return {"t1_ms": _median_ms(times), "t1_note": str(getattr(model, "meta", {}).get("config", ""))}
+            if s > 0:  # the first call warms up
+                times.append(time.perf_counter() - t0)
+    return {"t1_ms": _median_ms(times), "t1_note": f"{what}; {torch.get_num_threads()} torch threads"}
 
 
 def measure(cfg: Config) -> dict:
@@ -284,6 +304,8 @@ def run(cfg: Config) -> int:
     out.setdefault("t1_note", "not timed (t1=False)")
     print(f"T1 forward / scene (median):            {'%.1f ms' % t1 if t1 is not None else 'n/a (' + str(out.get('t1_note')) + ')'}"
           "   target < 150 ms, paper 240 ms (RTX 3090)")
+    if t1 is not None:
+        print(f"   ({out['t1_note']})")
     print(f"T2 triangulation + order / scene:       {out['t2_ms']:.2f} ms   target < 5 ms, paper 1790 ms")
     print(f"   solver + order, ours / gradient:     {out['t2_solver_ms']:.2f} ms / {out['t2_gradient_ms']:.1f} ms"
           f"   (gradient is {out['gradient_over_ours']:.0f}x slower)")

@@ -180,7 +180,7 @@ def format_tables(result: dict) -> str:
     thr = result.get("thresholds", {})
     lines.append("")
     lines.append(f"thresholds: position {thr.get('position')} units, rotation {thr.get('rotation_deg')} deg; "
-                 f"view confidence {result.get('threshold', 'as stored')}; split {result.get('split')}; "
+                 f"view confidence {result.get('threshold') or 'as stored'}; split {result.get('split')}; "
                  f"source {result.get('source')}")
     return "\n".join(lines)
 
