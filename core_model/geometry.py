@@ -197,7 +197,7 @@ def triangulate(
             ``"lstsq"``: the closed-form point only. ``"gradient"``: the paper's solver, plain gradient
             descent on h(Z), kept for comparison (:func:`triangulate_gradient`, ~100x slower).
         prior: (3,) point that fixes what the rays leave free (default: the world origin, the centre
-            of a scene). A tiny Tikhonov term 1e-6 * trace(A) * |Z - prior|^2 is added to the normal
+            of a scene). A tiny Tikhonov term 1e-9 * trace(A) * |Z - prior|^2 is added to the normal
             equations, so the result is always finite.
         iterations: Weiszfeld steps (10 bring h within ~0.2 % of its minimum for 2-4 rays).
         smoothing: world units (see ``method``).
@@ -267,7 +267,7 @@ def triangulate_batch(
     def solve(wi: np.ndarray) -> np.ndarray:
         A = _normal_matrices(d, wi)
         rhs = np.matmul(wi[:, None, :], o - do[..., None] * d)[:, 0]
-        lam = 1e-6 * np.trace(A, axis1=1, axis2=2)[:, None]
+        lam = 1e-9 * np.trace(A, axis1=1, axis2=2)[:, None]
         return np.linalg.solve(A + lam[:, :, None] * eye, (rhs + lam * prior)[..., None])[..., 0]
 
     def distances(p: np.ndarray) -> np.ndarray:
