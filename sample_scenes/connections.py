@@ -9,7 +9,8 @@ overhangs without tipping. Friction-only boxes cannot do that, so the playback m
   within ``xy_tol`` of ``j``'s (stud pitch 1), with at least one stud of ``j`` under ``i``'s footprint;
 * **snap**: the brick is then moved onto the exact seat (lattice offset and yaw rounded, bottom on the
   top face), its velocity zeroed, and one ``JOINT_FIXED`` constraint per brick it sits on is created
-  (:func:`connect`). From then on the two move as one rigid body (until the constraint is removed).
+  (:func:`connect`), and collisions between the two are switched off (their touching faces would otherwise
+  fight the constraint). From then on the two move as one rigid body (until the constraint is removed).
 
 The ground has no studs: a base brick rests on it by friction. Geometry from the library: ``shape.size``
 (body without studs), ``shape.studs`` (S, 2) stud centres in the brick frame, units of one stud pitch.
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from core_model.geometry import quat_from_yaw, quat_to_matrix, quat_xyzw, yaw_from_quat
+from core_model.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
 
 from .physics import BrickWorld
 
@@ -127,17 +128,13 @@ def connect(world: BrickWorld, child: int, parents: list[int]) -> list[Connectio
         pp, qp = pb.getBasePositionAndOrientation(hp, physicsClientId=c)
         inv_p, inv_q = pb.invertTransform(pp, qp)
         rel_p, rel_q = pb.multiplyTransforms(inv_p, inv_q, pc, qc)
-        # PyBullet's fixed joint frames are relative to the centre of mass: express them there
-        com_p = pb.getDynamicsInfo(hp, -1, physicsClientId=c)[3]
-        com_c = pb.getDynamicsInfo(hc, -1, physicsClientId=c)[3]
-        parent_frame = np.asarray(rel_p) - np.asarray(com_p)
-        child_frame = -np.asarray(com_c)
-        # child frame (at its origin, no rotation) expressed in the parent frame with the relative rotation
-        cid = pb.createConstraint(hp, -1, hc, -1, pb.JOINT_FIXED, [0, 0, 0],
-                                  parentFramePosition=parent_frame.tolist(), childFramePosition=child_frame.tolist(),
-                                  parentFrameOrientation=rel_q, childFrameOrientation=[0, 0, 0, 1],
-                                  physicsClientId=c)
-        pb.changeConstraint(cid, maxForce=1e6, physicsClientId=c)
+        # frames relative to each body's frame origin (PyBullet applies the inertial offsets itself)
+        cid = pb.createConstraint(hp, -1, hc, -1, pb.JOINT_FIXED, [0, 0, 0], parentFramePosition=list(rel_p),
+                                  childFramePosition=[0, 0, 0], parentFrameOrientation=rel_q,
+                                  childFrameOrientation=[0, 0, 0, 1], physicsClientId=c)
+        pb.changeConstraint(cid, maxForce=1e6, erp=0.9, physicsClientId=c)
+        # the two now act as one body: their touching faces must not push them apart against the constraint
+        pb.setCollisionFilterPair(hp, hc, -1, -1, 0, physicsClientId=c)
         out.append(Connection(j, child, cid))
     return out
 
@@ -148,9 +145,6 @@ def seat_and_connect(world: BrickWorld, i: int, **tols) -> list[Connection]:
     if seat is None or not seat[2]:
         return []
     p, q, parents = seat
-    h = world.handles[i]
-    pb.resetBasePositionAndOrientation(h, p.tolist(), quat_xyzw(q), physicsClientId=world.client)
-    # keep the parents' motion (a brick plugged onto a moving model moves with it)
-    v, w = pb.getBaseVelocity(world.handles[parents[0]], physicsClientId=world.client)
-    pb.resetBaseVelocity(h, v, w, physicsClientId=world.client)
+    world.set_pose(world.handles[i], p, q)  # (also zeroes its velocity; PyBullet reports a pose reset
+    # without a velocity reset at the centre of mass instead of the frame origin)
     return connect(world, i, parents)

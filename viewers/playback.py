@@ -8,10 +8,11 @@ judge every step (docs/playback.md). No viser here: the inspector's Playback tab
     player.goto(0)                        # back to the empty world (a saved snapshot, not reversed physics)
     report = play_scene(scene, library, "truth")   # every step + the final check, as report.json holds it
 
-Step s spawns brick s of the sequence ``drop_gap`` above its pose and simulates until everything settles.
-Every step starts from the *snapshot* saved after the previous one (poses, velocities, stud connections),
-rebuilt into a fresh PyBullet world, so a step simulated after going back is bit-identical to the same step
-of a fresh replay (PyBullet is deterministic for identical calls in a fresh world). LEGO bricks that seat
+Step s spawns brick s of the sequence ``drop_gap`` above its pose and simulates until everything settles,
+in one live PyBullet world (as the CLEVR generator builds its scenes). After every step the world state is
+saved (PyBullet ``saveState``: poses, velocities, contact caches); going back restores that state (bricks
+and stud constraints added since are removed first), never a reversed simulation, and a step simulated
+again after going back is bit-identical to the same step of a fresh replay (tested). LEGO bricks that seat
 on studs are locked by fixed constraints (:mod:`sample_scenes.connections`).
 
 Per step a :class:`Verdict`: problems (missing shape, non-finite or huge pose: the brick is skipped), spawn
@@ -38,7 +39,7 @@ from core_model.library import BrickLibrary, load_library
 from core_model.metrics import Thresholds, per_scene_metrics
 from core_model.prediction import PREDICTION_FILE, Prediction, PredictedBrick, PredictionFormatError, load_prediction
 from core_model.scene import Scene, SceneFormatError, load_scene
-from sample_scenes.connections import connect, seat_and_connect
+from sample_scenes.connections import seat_and_connect
 from sample_scenes.physics import BrickWorld
 
 SEQUENCES = ("predicted", "truth")
@@ -243,6 +244,8 @@ class Player:
         self.world = BrickWorld(library, time_step=self.params.time_step)
         self.snapshots: list[Snapshot] = [Snapshot.empty()]
         self.verdicts: list[Verdict] = []
+        self._states = [self.world.save_state()]  # PyBullet states after s steps
+        self._constraints: list[list[int]] = []  # per step, the stud constraints it created
         self.current = 0
         self.physics_steps = 0  # total simulated, for the benchmark
 
@@ -256,23 +259,26 @@ class Player:
     def done(self) -> bool:
         return self.current >= len(self.items)
 
-    # -------------------------------------------------------------- world <-> snapshot
-
-    def _rebuild(self, snap: Snapshot) -> None:
-        """A fresh world holding exactly ``snap`` (same add order, poses, velocities, constraints)."""
-        w = self.world
-        w.reset()
-        for s, p, q, v, a in zip(snap.steps, snap.positions, snap.quaternions, snap.linear, snap.angular):
-            it = self.items[s]
-            h = w.add_brick(self.library.shapes[it.shape], self.library.textures[it.texture], p, q)
-            pb.resetBaseVelocity(h, v.tolist(), a.tolist(), physicsClientId=w.client)
-        for parent, child in snap.connections:
-            connect(w, child, [parent])
+    # -------------------------------------------------------------- saved states
 
     def _snapshot(self, steps: list[int], connections: list[tuple[int, int]]) -> Snapshot:
         pos, quat = self.world.poses()
         lin, ang = self.world.velocities()
         return Snapshot(list(steps), pos, quat, lin, ang, list(connections))
+
+    def _restore(self, step: int) -> None:
+        """Put the live world back to the saved state after ``step`` steps (PyBullet ``restoreState``:
+        bricks and stud constraints added since are removed first)."""
+        for ids in self._constraints[step:]:
+            for cid in ids:
+                pb.removeConstraint(cid, physicsClientId=self.world.client)
+        del self._constraints[step:]
+        self.world.restore_state(self._states[step])
+        for st in self._states[step + 1:]:
+            self.world.discard_state(st)
+        del self._states[step + 1:]
+        del self.snapshots[step + 1:]
+        del self.verdicts[step:]
 
     # -------------------------------------------------------------- stepping
 
@@ -300,25 +306,27 @@ class Player:
         s = self.current
         if s >= len(self.items):
             return None
-        del self.snapshots[s + 1:]
-        del self.verdicts[s:]
+        if len(self._states) > s + 1:
+            self._restore(s)
         prev = self.snapshots[s]
         item = self.items[s]
         v = Verdict(step=s, source=item.source, shape=item.shape, texture=item.texture)
         v.problem = self.pose_problem(item)
+        created: list[int] = []
         if v.problem:
             v.settled = True
             self.snapshots.append(prev)
         else:
-            self.snapshots.append(self._simulate(prev, s, item, v, on_frame))
+            self.snapshots.append(self._simulate(prev, s, item, v, on_frame, created))
+        self._constraints.append(created)
+        self._states.append(self.world.save_state())
         self.verdicts.append(v)
         self.current = s + 1
         return v
 
-    def _simulate(self, prev: Snapshot, s: int, item: Item, v: Verdict, on_frame) -> Snapshot:
+    def _simulate(self, prev: Snapshot, s: int, item: Item, v: Verdict, on_frame, created: list[int]) -> Snapshot:
         p = self.params
         w = self.world
-        self._rebuild(prev)
         q = np.asarray(item.quaternion, float) / np.linalg.norm(item.quaternion)
         spawn = np.asarray(item.position, float) + np.array([0.0, 0.0, p.drop_gap])
         h = w.add_brick(self.library.shapes[item.shape], self.library.textures[item.texture], spawn, q)
@@ -348,6 +356,7 @@ class Player:
                 if links:
                     seated = True
                     connections += [(c.parent, c.child) for c in links]
+                    created += [c.constraint for c in links]
                     v.connected_to = [steps[c.parent] for c in links]
             if on_frame is not None:
                 on_frame(self, taken)
@@ -382,6 +391,8 @@ class Player:
         """Show the world after ``step`` steps: back = restore that saved snapshot, forward = simulate."""
         step = max(0, min(int(step), len(self.items)))
         if step <= self.current:
+            if step < len(self._states) - 1:
+                self._restore(step)
             self.current = step
             return
         while self.current < step:
@@ -401,10 +412,12 @@ class Player:
         (percent, None without a target), ``matching`` (the metrics' per-scene correctness), final poses."""
         self.goto(len(self.items))
         last = self.snapshots[-1]
-        self._rebuild(last)
+        held = self.world.save_state()
         self.world.step(self.params.hold_steps)
         self.physics_steps += self.params.hold_steps
         pos, quat = self.world.poses()
+        self.world.restore_state(held)
+        self.world.discard_state(held)
         moved = np.linalg.norm(pos - last.positions, axis=1) if len(pos) else np.zeros(0)
         turned = np.array([_angle_deg(a, b) for a, b in zip(quat, last.quaternions)])
         stable = bool(len(pos) == 0 or (moved.max() <= self.params.disturb_pos
