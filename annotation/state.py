@@ -616,9 +616,11 @@ class Annotation:
 
         Returns the number of bricks added. Undoable like any change.
         """
-        from core_model.checkpoint import load_model
+        from core_model.checkpoint import bundled_checkpoint_path, load_model
         from core_model.predict import predict_scene
 
+        if checkpoint is None and self.scene.library in ("clevr", "lego"):
+            checkpoint = bundled_checkpoint_path(self.scene.library)
         raw = load_model(checkpoint).run(self.scene)
         pred = predict_scene(raw, self.scene, self.library)
         with self._change("pre-annotate"):
