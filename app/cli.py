@@ -18,11 +18,17 @@ import importlib
 import sys
 from pathlib import Path
 
+from core_model.errors import InputError  # light: no numpy, no torch
+
 COMMANDS_DIR = Path(__file__).resolve().parent / "commands"
 
 
-class UserError(Exception):
-    """A mistake in the user's input: printed as one line, exit code 2 (or ``code``)."""
+class UserError(InputError):
+    """A mistake in the user's input: printed as one line, exit code 2 (or ``code``).
+
+    Subclasses InputError so it is caught the same way when this module runs as ``python -m app.cli``
+    (then ``__main__.UserError`` and ``app.cli.UserError`` are two classes).
+    """
 
     def __init__(self, message: str, code: int = 2):
         super().__init__(message)
@@ -78,20 +84,15 @@ def main(argv: list[str] | None = None) -> int:
 
             cfg = tyro.cli(module.Config, args=rest, prog=f"{prog} {name}", description=module.HELP)
             code = module.run(cfg)
-    except UserError as e:
+    except InputError as e:
         print(f"{prog} {name}: error: {e}", file=sys.stderr)
-        return e.code
+        return getattr(e, "code", 2)
     except KeyboardInterrupt:
         print(f"{prog} {name}: interrupted", file=sys.stderr)
         return 130
-    except Exception as e:  # user-input errors from the packages below carry their own one-line message
-        from core_model.library import LibraryError
-        from core_model.scene import SceneFormatError
-
-        if isinstance(e, (SceneFormatError, LibraryError, FileNotFoundError)):
-            print(f"{prog} {name}: error: {e}", file=sys.stderr)
-            return 2
-        raise
+    except FileNotFoundError as e:
+        print(f"{prog} {name}: error: {e}", file=sys.stderr)
+        return 2
     return int(code or 0)
 
 

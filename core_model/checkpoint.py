@@ -17,6 +17,7 @@ Any missing, corrupt or incompatible file raises :class:`CheckpointError`, one l
 
 from __future__ import annotations
 
+from .errors import InputError
 import io
 import os
 import subprocess
@@ -36,7 +37,7 @@ CHECKPOINT_VERSION = 1
 CHECKPOINTS_DIR = Path(__file__).resolve().parent / "checkpoints"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint file is missing, corrupt or does not fit this code; one line naming the file."""
 
 

@@ -11,6 +11,7 @@ The result dict has the keys of :func:`core_model.metrics.evaluate_predictions` 
 
 from __future__ import annotations
 
+from .errors import InputError
 import os
 from pathlib import Path
 from typing import Callable, Iterable
@@ -56,7 +57,7 @@ PER_STEP_COLUMNS = [("Per-Step Acc", "per_step_acc"), ("Pos Acc", "pos_acc"), ("
                     ("Kps Mse", "kps_mse"), ("F1", "edge_f1")]
 
 
-class EvaluateError(ValueError):
+class EvaluateError(InputError):
     """The evaluation inputs do not fit together (one line)."""
 
 

@@ -15,6 +15,7 @@ one plate is 0.4 high (3.2 mm), so a brick is 1.2 high; see ``docs/format.md``.
 
 from __future__ import annotations
 
+from .errors import InputError
 import functools
 import json
 import math
@@ -34,7 +35,7 @@ LEGO_STUD_RADIUS = 0.3
 LEGO_STUD_HEIGHT = 0.2
 
 
-class LibraryError(ValueError):
+class LibraryError(InputError):
     """A library folder or its ``library.json`` is malformed; the message names the file and field."""
 
 

@@ -17,6 +17,7 @@ symmetry (:class:`Thresholds`).
 
 from __future__ import annotations
 
+from .errors import InputError
 import math
 from dataclasses import asdict, dataclass
 
@@ -29,7 +30,7 @@ from .prediction import Prediction
 from .scene import Scene
 
 
-class MetricsInputError(ValueError):
+class MetricsInputError(InputError):
     """Predictions and scenes do not fit together (one line naming the scene and the field)."""
 
 

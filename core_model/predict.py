@@ -26,6 +26,7 @@ slider and ``evaluate`` share one code path.
 
 from __future__ import annotations
 
+from .errors import InputError
 import dataclasses
 import math
 import os
@@ -47,7 +48,7 @@ MASK_THRESHOLD = 0.5
 MIN_RAY_WEIGHT = 0.05
 
 
-class PredictError(ValueError):
+class PredictError(InputError):
     """Inputs to inference do not fit together; the message is one line naming what is wrong."""
 
 

@@ -15,6 +15,7 @@ Shapes: N queries (or selected bricks), K views, S shapes, T textures, (H, W) im
 
 from __future__ import annotations
 
+from .errors import InputError
 import json
 import os
 from dataclasses import dataclass, field
@@ -154,7 +155,7 @@ def save_prediction(pred: Prediction, scene_dir: str | os.PathLike) -> Path:
     return out
 
 
-class PredictionFormatError(ValueError):
+class PredictionFormatError(InputError):
     """``prediction.json`` is malformed; the message names the file and the field."""
 
 

@@ -15,6 +15,7 @@ raises :class:`SceneFormatError` with the first one, ``validate_scene`` returns 
 
 from __future__ import annotations
 
+from .errors import InputError
 import json
 import math
 import os
@@ -45,7 +46,7 @@ class Problem:
         return f"{self.file}: {self.field}: {self.message}" if self.field else f"{self.file}: {self.message}"
 
 
-class SceneFormatError(ValueError):
+class SceneFormatError(InputError):
     """A scene or dataset file is malformed. ``str(err)`` is one line naming the file and the field."""
 
     def __init__(self, problems: list[Problem] | Problem):

@@ -15,6 +15,7 @@ ship or predict with), ``log.json`` (config, per-epoch losses, validation losses
 
 from __future__ import annotations
 
+from .errors import InputError
 import json
 import math
 import os
@@ -87,7 +88,7 @@ class TrainConfig:
     extra_meta: dict = field(default_factory=dict)
 
 
-class TrainError(ValueError):
+class TrainError(InputError):
     """A mistake in the training arguments; one line."""
 
 
