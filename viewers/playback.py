@@ -248,6 +248,7 @@ class Player:
         self._constraints: list[list[int]] = []  # per step, the stud constraints it created
         self.current = 0
         self.physics_steps = 0  # total simulated, for the benchmark
+        self.live_steps: list[int] = []  # during forward(): the step of each brick in the world, in world order
 
     def close(self) -> None:
         self.world.close()
@@ -332,6 +333,7 @@ class Player:
         h = w.add_brick(self.library.shapes[item.shape], self.library.textures[item.texture], spawn, q)
         new = w.index(h)
         steps = prev.steps + [s]
+        self.live_steps = steps
         pb.performCollisionDetection(physicsClientId=w.client)
         body_step = {hd: steps[i] for i, hd in enumerate(w.handles)}
         body_step[w.ground] = -1
