@@ -16,6 +16,7 @@ OpenCV 4.7+/5.x API (``cv2.aruco.CharucoBoard``, ``CharucoDetector.detectBoard``
 
 from __future__ import annotations
 
+from core_model.errors import InputError
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
@@ -26,7 +27,7 @@ MIN_CORNERS = 6
 MAX_ERROR_PX = 2.0
 
 
-class CalibrationError(ValueError):
+class CalibrationError(InputError):
     """A view or a set of views cannot be calibrated; the message names the image."""
 
 

@@ -21,6 +21,7 @@ Photos with a distortion are undistorted on import (the scene format is pinhole 
 
 from __future__ import annotations
 
+from core_model.errors import InputError
 import json
 import math
 import os
@@ -36,7 +37,7 @@ PHOTO_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MAX_PIXELS = 40_000_000
 
 
-class CaptureError(ValueError):
+class CaptureError(InputError):
     """The capture cannot be imported at all (one line naming the file and field)."""
 
 

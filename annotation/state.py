@@ -29,6 +29,7 @@ tab's change is lost. ``annotation.json`` also carries a revision number that a 
 
 from __future__ import annotations
 
+from core_model.errors import InputError
 import contextlib
 import copy
 import datetime as _dt
@@ -65,7 +66,7 @@ NUDGE = {
 NUDGE_AXES = ("x+", "x-", "y+", "y-", "z+", "z-", "yaw+", "yaw-")
 
 
-class AnnotationError(ValueError):
+class AnnotationError(InputError):
     """A bad operation or bad input (one line naming the field)."""
 
 

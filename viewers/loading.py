@@ -13,6 +13,7 @@ cached beside the scene with ``core_model.prediction.save_prediction``::
 
 from __future__ import annotations
 
+from core_model.errors import InputError
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,7 +53,7 @@ class SceneEntry:
         return self.scene is not None and self.prediction is not None and not self.error
 
 
-class InspectorInputError(ValueError):
+class InspectorInputError(InputError):
     """PATH holds nothing the inspector can open; the message names it."""
 
 
