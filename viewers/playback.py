@@ -87,8 +87,9 @@ class PlaybackParams:
     """A spawned brick penetrating an earlier brick or the ground deeper than this collided at spawn."""
     max_coordinate: float = 100.0
     """A pose coordinate beyond this is refused (reported, brick skipped)."""
-    hold_steps: int = 120
-    """After the last step the structure is simulated this long (1 s): it stands when nothing moves."""
+    hold_steps: int = 240
+    """After the last step the structure is simulated this long (2 s): it stands when nothing moves
+    more than ``disturb_pos`` / ``disturb_rot_deg`` (a creeping tower has moved well past that by then)."""
     connections: bool | None = None
     """Lock LEGO bricks seated on studs with fixed constraints; None = on for LEGO libraries."""
 
