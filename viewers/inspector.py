@@ -413,6 +413,9 @@ class Inspector:
             self.gui_scene.on_update(lambda _: self._on_scene_dropdown())
             prev_btn.on_click(lambda _: self.step(-1))
             next_btn.on_click(lambda _: self.step(+1))
+        from .playback_tab import add_playback_tab  # the Playback tab: viewers/playback_tab.py, docs/playback.md
+
+        self.playback = add_playback_tab(self, tabs)
 
     def listed(self) -> list[int]:
         """Entry indices in the dataset browser's current order and filter."""
