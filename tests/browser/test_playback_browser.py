@@ -7,7 +7,7 @@ import pytest
 from tests.browser.conftest import canvas_variance, save_screenshot, wait_connected, wait_drawn
 from tests.viewers.conftest import make_dataset
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 class _App:
