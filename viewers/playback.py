@@ -34,6 +34,7 @@ from typing import Callable
 import numpy as np
 import pybullet as pb
 
+from core_model.errors import InputError
 from core_model.geometry import quat_to_matrix, wrap_angle, yaw_from_quat
 from core_model.library import BrickLibrary, load_library
 from core_model.metrics import Thresholds, per_scene_metrics
@@ -45,7 +46,7 @@ from sample_scenes.physics import BrickWorld
 SEQUENCES = ("predicted", "truth")
 
 
-class PlaybackInputError(ValueError):
+class PlaybackInputError(InputError):
     """What the user pointed the playback at cannot be played (one line naming the file and field)."""
 
 
