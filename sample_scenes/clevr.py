@@ -8,7 +8,19 @@ The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *unstable*
 * an earlier brick moved by more than ``pos_tol`` or turned by more than ``rot_tol_deg``;
 * the new brick ends tilted by more than ``tilt_tol_deg`` (poses are yaw-only), or slid more than
   ``slide_tol`` horizontally from where it was dropped (it fell off an edge);
-* the new brick ends up *below* another brick (the placement order must be an assembly order).
+* the new brick ends up *below* another brick (the placement order must be an assembly order);
+* the new brick's centre lies less than ``support_margin`` inside the convex hull of its contact
+  points with what carries it (a slab balanced on a prism's ridge, a corner on an edge: stable in one
+  simulation, toppled by the smallest difference in the next);
+* anything creeps during a hold of ``hold_steps`` after settling (slow creep of tall towers that
+  only fall seconds later).
+
+Finally the true sequence is *replayed* in a fresh world exactly as playback does it (each brick
+spawned ``drop_gap`` above its yaw-only pose, settled, then the structure held ``final_hold_steps``).
+When a brick ends more than ``pos_tol`` / ``rot_tol_deg`` from its pose, or anything moves during the
+hold, the whole scene is generated again from the same random stream (deterministic); the stored
+poses are those of the replayed world. So every generated scene's true sequence plays back to a
+standing structure that matches it.
 
 The support graph comes from the contacts of the settled world: edge [i, j] (brick j rests on brick i)
 when the two touch with a contact normal within ~45 degrees of vertical. Bricks on the ground have no
@@ -39,7 +51,7 @@ class ClevrParams:
     """Most bricks in a scene."""
     area: float = 3.0
     """Drop positions are uniform in [-area, area]^2."""
-    stack_prob: float = 0.8
+    stack_prob: float = 0.7
     """Probability that a drop aims at a random earlier brick (uniform within +-stack_offset of its centre)
     instead of uniformly in the area; without it almost nothing stacks and graphs stay shallow."""
     stack_offset: float = 0.35
@@ -58,6 +70,16 @@ class ClevrParams:
     max_steps: int = 240
     lin_tol: float = 0.02
     ang_tol: float = 0.05
+    support_margin: float = 0.1
+    """The new brick's centre must lie this far inside the xy convex hull of its support contacts."""
+    hold_steps: int = 120
+    """After a drop settles, simulate this much longer (1 s) and reject the drop if anything moves."""
+    replay_max_steps: int = 360
+    """Settling budget per brick in the replay check (playback's)."""
+    final_hold_steps: int = 240
+    """The replayed structure must stand still for this long (2 s, as playback holds), else it is redone."""
+    scene_attempts: int = 6
+    """How many times a scene is redone when its replay fails (the last attempt is kept)."""
 
 
 def _rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
@@ -83,6 +105,68 @@ def _drop_height(world: BrickWorld, shape, xy: np.ndarray, yaw: float, gap: floa
         if np.all(v[:, :2].max(0) > lo) and np.all(v[:, :2].min(0) < hi):
             top = max(top, float(v[:, 2].max()))
     return top + gap + shape.size[2] / 2
+
+
+def support_depth(points_xy: np.ndarray, centre_xy: np.ndarray) -> float:
+    """How far (units) ``centre_xy`` lies inside the convex hull of the support contact points.
+
+    Negative outside; 0 when the contacts are fewer than three or collinear (a line or point support).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points_xy) < 3:
+        return 0.0
+    try:
+        hull = ConvexHull(points_xy)
+    except QhullError:  # collinear contacts: a ridge or an edge
+        return 0.0
+    # hull.equations rows: (nx, ny, d) with n . x + d <= 0 inside, |n| = 1
+    return float(-(hull.equations[:, :2] @ centre_xy + hull.equations[:, 2]).max())
+
+
+def _creeps(world: BrickWorld, steps: int, p: ClevrParams) -> bool:
+    """Simulate ``steps`` more and say whether any brick moved past the rollback tolerances."""
+    pos0, q0 = world.poses()
+
+    def moved() -> bool:
+        pos, q = world.poses()
+        return bool(np.linalg.norm(pos - pos0, axis=1).max() > p.pos_tol
+                    or max(_rotation_angle(a, b) for a, b in zip(q, q0)) > math.radians(p.rot_tol_deg))
+
+    for _ in range(0, steps, 8):
+        world.step(8)
+        if moved():
+            return True
+    return False
+
+
+def _replay_stands(world: BrickWorld, yaws: list[float], p: ClevrParams) -> bool:
+    """Rebuild ``world`` by replaying its bricks in order from their yaw-only poses; True when each brick
+    settles within the tolerances of its pose and the result stands still for ``final_hold_steps``.
+
+    The replay is done once from ``3 * drop_gap`` (a harsher drop than playback's, as a margin against
+    towers balanced so finely that a tiny difference topples them) and then from ``drop_gap``, which
+    leaves ``world`` in the state that is rendered and stored.
+    """
+    target, _ = world.poses()
+    items = [(world.shape_of(i), world.texture_of(i)) for i in range(len(world))]
+    for gap in (3 * p.drop_gap, p.drop_gap):
+        world.reset()
+        states = []
+        for (shape, texture), pos, yaw in zip(items, target, yaws):
+            world.add_brick(shape, texture, (pos[0], pos[1], pos[2] + gap), quat_from_yaw(yaw))
+            world.detect_collisions()  # as playback does before simulating (it checks spawn contacts)
+            world.step_until_settled(p.replay_max_steps, p.lin_tol, p.ang_tol)
+            states.append(world.save_state())  # as playback does after each step (saving changes nothing
+        for st in states:                       # physical, but keeps the two worlds' solver caches alike)
+            world.discard_state(st)
+        pos, q = world.poses()
+        if len(pos) and (np.linalg.norm(pos - target, axis=1).max() > p.pos_tol
+                         or max(_rotation_angle(a, quat_from_yaw(y)) for a, y in zip(q, yaws)) > math.radians(p.rot_tol_deg)):
+            return False
+        if p.final_hold_steps and _creeps(world, p.final_hold_steps, p):
+            return False
+    return True
 
 
 def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParams) -> tuple[bool, str, list]:
@@ -111,10 +195,16 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
         reason = "the new brick slid off"
     elif steps >= p.max_steps:
         reason = "did not settle"
+    elif p.hold_steps and _creeps(world, p.hold_steps, p):
+        reason = "the structure crept after settling"
     edges: list[tuple[int, int]] = []
     if not reason:
+        support: list[np.ndarray] = []
         for c in world.contacts():
-            if new not in (c.a, c.b) or c.b == -1 or abs(c.normal[2]) < 0.7:
+            if new not in (c.a, c.b) or abs(c.normal[2]) < 0.7:
+                continue
+            support.append(c.point_a[:2] if c.a == new else c.point_b[:2])
+            if c.b == -1:
                 continue
             upper, lower = (c.a, c.b) if c.normal[2] > 0 else (c.b, c.a)
             if upper != new:
@@ -122,6 +212,8 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
                 break
             if (lower, new) not in edges:
                 edges.append((lower, new))
+        if not reason and support_depth(np.array(support), pos[new, :2]) < p.support_margin:
+            reason = "balanced on an edge (centre too close to the edge of its support)"
     if reason:
         world.restore_state(state)
     world.discard_state(state)
@@ -140,33 +232,15 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
     world.reset()
     try:
         shapes, textures = list(lib.shapes.values()), list(lib.textures.values())
-        target = int(rng.integers(p.min_bricks, p.max_bricks + 1))
-        yaws: list[float] = []
-        edges: list[tuple[int, int]] = []
-        rejected = 0
         t0 = time.perf_counter()
-        for _ in range(p.attempts_per_brick * target):
-            if len(yaws) >= target:
+        for attempt in range(p.scene_attempts):
+            world.reset()
+            yaws, edges, rejected = _build_structure(world, rng, shapes, textures, p)
+            if _replay_stands(world, yaws, p):
                 break
-            shape = shapes[rng.integers(len(shapes))]
-            texture = textures[rng.integers(len(textures))]
-            if yaws and rng.uniform() < p.stack_prob:
-                centre, _ = world.poses()
-                xy = centre[rng.integers(len(yaws)), :2] + rng.uniform(-p.stack_offset, p.stack_offset, size=2)
-                xy = np.clip(xy, -p.area, p.area)
-            else:
-                xy = rng.uniform(-p.area, p.area, size=2)
-            yaw = float(wrap_angle(rng.uniform(-math.pi, math.pi)))
-            kept, _, new_edges = place_brick(world, shape, texture, xy, yaw, p)
-            if kept:
-                _, q = world.poses()
-                yaws.append(float(wrap_angle(yaw_from_quat(q[-1]))))
-                edges += new_edges
-            else:
-                rejected += 1
         t_physics = time.perf_counter() - t0
         src = {"generator": "clevr-assembly", **(source or {}), "parameters": params_dict(p),
-               "rejected_drops": rejected}
+               "rejected_drops": rejected, "scene_attempts": attempt + 1}
         out = finish_scene(world, rng, yaws=yaws, edges=edges, order=list(range(len(yaws))), library="clevr",
                            views=p.views, image_size=p.image_size, fov_deg=p.fov_deg, source=src)
         out.timings["physics"] = t_physics
@@ -174,3 +248,31 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
     finally:
         if own:
             world.close()
+
+
+def _build_structure(world: BrickWorld, rng: np.random.Generator, shapes, textures, p: ClevrParams):
+    """Drop bricks until the target count (or the attempt budget) is reached: (yaws, edges, rejected)."""
+    target = int(rng.integers(p.min_bricks, p.max_bricks + 1))
+    yaws: list[float] = []
+    edges: list[tuple[int, int]] = []
+    rejected = 0
+    for _ in range(p.attempts_per_brick * target):
+        if len(yaws) >= target:
+            break
+        shape = shapes[rng.integers(len(shapes))]
+        texture = textures[rng.integers(len(textures))]
+        if yaws and rng.uniform() < p.stack_prob:
+            centre, _ = world.poses()
+            xy = centre[rng.integers(len(yaws)), :2] + rng.uniform(-p.stack_offset, p.stack_offset, size=2)
+            xy = np.clip(xy, -p.area, p.area)
+        else:
+            xy = rng.uniform(-p.area, p.area, size=2)
+        yaw = float(wrap_angle(rng.uniform(-math.pi, math.pi)))
+        kept, _, new_edges = place_brick(world, shape, texture, xy, yaw, p)
+        if kept:
+            _, q = world.poses()
+            yaws.append(float(wrap_angle(yaw_from_quat(q[-1]))))
+            edges += new_edges
+        else:
+            rejected += 1
+    return yaws, edges, rejected

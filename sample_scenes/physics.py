@@ -272,6 +272,10 @@ class BrickWorld:
 
     # ------------------------------------------------------------------ simulation
 
+    def detect_collisions(self) -> None:
+        """Refresh PyBullet's contact points without stepping (e.g. to inspect a spawn)."""
+        pb.performCollisionDetection(physicsClientId=self.client)
+
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)

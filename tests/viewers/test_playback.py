@@ -17,9 +17,6 @@ from viewers.playback import (Item, PlaybackInputError, PlaybackParams, Player, 
                               truth_sequence)
 
 BUNDLED = Path(__file__).resolve().parents[2] / "sample_scenes" / "data" / "clevr"
-# Bundled samples whose true tower the generator accepted although it creeps and falls within 2-3 s (it has
-# no hold check; docs/playback.md). The playback must keep reporting them; regenerate to clear the list.
-KNOWN_UNSTABLE = {"scene_000005", "scene_000006"}
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +67,7 @@ def test_back_and_forth_equals_a_fresh_replay(generated, clevr):
     assert p.finish()["stable"] == fresh.finish()["stable"]
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, pytest.param(5, marks=pytest.mark.xfail(
-    reason="generator accepts a marginal pillar placement (no hold check): see docs/playback.md", strict=False))])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
 def test_true_sequence_of_a_generated_scene_stands_and_matches(generated, clevr, seed):
     rep = play_scene(generated[seed], clevr, "truth")
     assert rep["stable"], [s["message"] for s in rep["steps"] if not s["ok"]]
@@ -82,9 +78,9 @@ def test_true_sequences_of_the_bundled_scenes(clevr):
     if not (BUNDLED.exists() and any(BUNDLED.iterdir())):
         pytest.skip("no bundled CLEVR samples in sample_scenes/data/clevr yet")
     report = play_path(BUNDLED, "truth")
-    bad = {r["scene"] for r in report["scenes"] if not (r["stable"] and r["matching"])}
-    assert bad <= KNOWN_UNSTABLE, [r for r in report["scenes"] if r["scene"] in bad - KNOWN_UNSTABLE]
-    assert all(r["complete_rate"] == pytest.approx(100.0) for r in report["scenes"] if r["scene"] not in bad)
+    bad = [r for r in report["scenes"] if not (r["stable"] and r["matching"])]
+    assert not bad, bad
+    assert all(r["complete_rate"] == pytest.approx(100.0) for r in report["scenes"])
 
 
 def _two_brick_scene(tmp_path):
