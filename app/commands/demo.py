@@ -19,7 +19,8 @@ def run(cfg: Config) -> int:
     from viewers.loading import DEMO_DATA, InspectorInputError, open_path
 
     try:
-        entries = open_path(DEMO_DATA, progress=True)
+        # cache=False: the bundled scenes stay untouched (a model run on 8 scenes takes about a second)
+        entries = open_path(DEMO_DATA, progress=True, cache=False)
     except InspectorInputError as e:
         raise UserError(f"{e} (the bundled sample scenes are missing: reinstall the package)") from None
     Inspector(entries, host=cfg.host, port=cfg.port).serve_forever()
