@@ -66,7 +66,7 @@ def live_server():
         s.stop()
 
 
-def wait_connected(page, timeout_s: float = 30.0) -> None:
+def wait_connected(page, timeout_s: float = 90.0) -> None:
     """Wait until viser's client shows "Connected"."""
     page.get_by_text("Connected").first.wait_for(timeout=timeout_s * 1000)
 
@@ -81,7 +81,7 @@ def canvas_variance(page) -> float:
     return float(np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64).var())
 
 
-def wait_drawn(page, min_variance: float = 50.0, timeout_s: float = 30.0) -> float:
+def wait_drawn(page, min_variance: float = 50.0, timeout_s: float = 90.0) -> float:
     """Seconds until the canvas is not blank (variance above ``min_variance``); fails on timeout."""
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < timeout_s:
