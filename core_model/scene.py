@@ -27,7 +27,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from .io import atomic_write_json, image_size, read_image, write_png
+from .io import _UMASK, atomic_write_json, image_size, read_image, write_png
 
 SCENE_FORMAT = "neural-assembler-scene"
 DATASET_FORMAT = "neural-assembler-dataset"
@@ -536,6 +536,7 @@ def save_scene(
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    os.chmod(tmp, 0o777 & ~_UMASK)  # mkdtemp makes 0700; give the folder the permissions mkdir would
     try:
         for k, cam in enumerate(scene.cameras):
             cam.image = cam.image or f"view_{k}.png"
