@@ -1,0 +1,60 @@
+"""The command line: the command list, every subcommand's --help, unknown commands, the nasm alias."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.cli import _commands
+
+REPO = Path(__file__).resolve().parents[2]
+EXPECTED = {"generate", "stats", "validate", "train", "predict", "evaluate", "view", "demo", "export-rerun",
+            "playback", "annotate", "capture", "calibrate", "board", "bench"}
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, cwd=REPO)
+
+
+def test_help_lists_every_subcommand() -> None:
+    out = cli("--help")
+    assert out.returncode == 0
+    listed = {ln.split()[0] for ln in out.stdout.splitlines() if ln.startswith("  ")}
+    assert EXPECTED <= listed == set(_commands())
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_every_subcommand_has_help(name: str) -> None:
+    out = cli(name, "--help")
+    assert out.returncode == 0, out.stderr
+    assert "usage:" in out.stdout and name.split("-")[0] in out.stdout
+
+
+@pytest.mark.parametrize("target", ["generate", "predict", "playback"])
+def test_bench_targets_have_help(target: str) -> None:
+    out = cli("bench", target, "--help")
+    assert out.returncode == 0, out.stderr
+    assert f"bench {target}" in out.stdout
+
+
+def test_unknown_command_is_one_clear_error() -> None:
+    out = cli("frobnicate")
+    assert out.returncode == 2 and "unknown command 'frobnicate'" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_console_scripts_installed() -> None:
+    for name in ("neural-assembler", "nasm"):
+        exe = shutil.which(name) or str(Path(sys.executable).parent / name)
+        out = subprocess.run([exe, "--help"], capture_output=True, text=True)
+        assert out.returncode == 0 and "commands:" in out.stdout
+
+
+def test_cli_docs_are_current() -> None:
+    """docs/cli.md is generated from --help; regenerate it with scripts/gen_cli_docs.py after a CLI change."""
+    documented = (REPO / "docs" / "cli.md").read_text()
+    for name in _commands():
+        assert f"## {name}\n" in documented, f"docs/cli.md lacks '{name}': run scripts/gen_cli_docs.py"
