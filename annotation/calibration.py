@@ -16,12 +16,13 @@ OpenCV 4.7+/5.x API (``cv2.aruco.CharucoBoard``, ``CharucoDetector.detectBoard``
 
 from __future__ import annotations
 
-from core_model.errors import InputError
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
 import numpy as np
+
+from core_model.errors import InputError
 
 MIN_CORNERS = 6
 MAX_ERROR_PX = 2.0

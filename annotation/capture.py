@@ -21,7 +21,6 @@ Photos with a distortion are undistorted on import (the scene format is pinhole 
 
 from __future__ import annotations
 
-from core_model.errors import InputError
 import json
 import math
 import os
@@ -30,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core_model.errors import InputError
 from core_model.io import read_image
 from core_model.scene import Camera, Scene, save_scene
 

@@ -29,7 +29,6 @@ tab's change is lost. ``annotation.json`` also carries a revision number that a 
 
 from __future__ import annotations
 
-from core_model.errors import InputError
 import contextlib
 import copy
 import datetime as _dt
@@ -45,6 +44,7 @@ from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
+from core_model.errors import InputError
 from core_model.geometry import pixel_rays, quat_from_yaw, wrap_angle
 from core_model.io import atomic_write_json
 from core_model.library import LEGO_PLATE_HEIGHT, BrickLibrary, Shape, load_library
@@ -696,8 +696,14 @@ class Annotation:
 
         The scene is checked by ``core_model.scene.validate_scene``; returns the scene folder.
         """
-        from core_model.scene import (DATASET_FILE, SceneFormatError, is_dataset_dir, load_dataset,
-                                      save_dataset_index, validate_scene)
+        from core_model.scene import (
+            DATASET_FILE,
+            SceneFormatError,
+            is_dataset_dir,
+            load_dataset,
+            save_dataset_index,
+            validate_scene,
+        )
 
         name = name or self.path.name
         if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):

@@ -17,17 +17,16 @@ Any missing, corrupt or incompatible file raises :class:`CheckpointError`, one l
 
 from __future__ import annotations
 
-from .errors import InputError
 import io
 import os
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from .config import ModelConfig
+from .errors import InputError
 from .io import atomic_write_bytes
 from .library import BrickLibrary, LibraryError, load_library
 from .prediction import RawOutputs

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from .config import ModelConfig
 from .geometry import camera_yaw
 from .library import BrickLibrary, load_library
-from .scene import Scene, SceneFormatError, Problem, is_scene_dir, load_dataset, load_scene
+from .scene import Problem, Scene, SceneFormatError, is_scene_dir, load_dataset, load_scene
 
 
 def select_views(available: int, k: int, rng: np.random.Generator | None = None) -> list[int]:

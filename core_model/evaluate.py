@@ -11,11 +11,11 @@ The result dict has the keys of :func:`core_model.metrics.evaluate_predictions` 
 
 from __future__ import annotations
 
-from .errors import InputError
 import os
 from pathlib import Path
 from typing import Callable, Iterable
 
+from .errors import InputError
 from .metrics import evaluate_predictions, per_scene_metrics
 from .predict import DEFAULT_THRESHOLD, PredictError, predict_scene, repose, scene_dirs
 

@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 

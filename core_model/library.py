@@ -15,7 +15,6 @@ one plate is 0.4 high (3.2 mm), so a brick is 1.2 high; see ``docs/format.md``.
 
 from __future__ import annotations
 
-from .errors import InputError
 import functools
 import json
 import math
@@ -24,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from .errors import InputError
 
 LIBRARIES_DIR = Path(__file__).resolve().parent / "libraries"
 N_POINTS = 1024

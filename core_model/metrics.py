@@ -17,13 +17,13 @@ symmetry (:class:`Thresholds`).
 
 from __future__ import annotations
 
-from .errors import InputError
 import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .errors import InputError
 from .geometry import yaw_error
 from .library import BrickLibrary
 from .prediction import Prediction

@@ -26,7 +26,6 @@ slider and ``evaluate`` share one code path.
 
 from __future__ import annotations
 
-from .errors import InputError
 import dataclasses
 import math
 import os
@@ -37,9 +36,10 @@ from typing import Callable, Iterable
 import numpy as np
 
 from . import geometry
+from .errors import InputError
 from .graph import assembly_order
 from .library import LEGO_PLATE_HEIGHT, BrickLibrary
-from .prediction import Prediction, PredictedBrick, RawOutputs, save_prediction
+from .prediction import PredictedBrick, Prediction, RawOutputs, save_prediction
 from .scene import Scene
 
 DEFAULT_THRESHOLD = 0.66

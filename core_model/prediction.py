@@ -15,7 +15,6 @@ Shapes: N queries (or selected bricks), K views, S shapes, T textures, (H, W) im
 
 from __future__ import annotations
 
-from .errors import InputError
 import json
 import os
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
 from .io import atomic_write_json, read_image, write_png
 
 PREDICTION_FORMAT = "neural-assembler-prediction"

@@ -15,7 +15,6 @@ raises :class:`SceneFormatError` with the first one, ``validate_scene`` returns 
 
 from __future__ import annotations
 
-from .errors import InputError
 import json
 import math
 import os
@@ -27,6 +26,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from .errors import InputError
 from .io import _UMASK, atomic_write_json, image_size, read_image, write_png
 
 SCENE_FORMAT = "neural-assembler-scene"

@@ -15,9 +15,6 @@ ship or predict with), ``log.json`` (config, per-epoch losses, validation losses
 
 from __future__ import annotations
 
-from .errors import InputError
-import json
-import math
 import os
 import time
 import warnings
@@ -32,6 +29,7 @@ import torch.distributed as dist
 from .checkpoint import LoadedModel, git_commit, read_checkpoint, save_checkpoint
 from .config import ModelConfig, preset
 from .data import SceneDataset, collate, library_tensors
+from .errors import InputError
 from .io import atomic_write_json
 from .scene import is_scene_dir, load_dataset, load_scene
 

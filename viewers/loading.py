@@ -13,12 +13,12 @@ cached beside the scene with ``core_model.prediction.save_prediction``::
 
 from __future__ import annotations
 
-from core_model.errors import InputError
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from core_model.errors import InputError
 from core_model.prediction import PREDICTION_FILE, Prediction, PredictionFormatError, load_prediction, save_prediction
 from core_model.scene import Scene, SceneFormatError, is_dataset_dir, is_scene_dir, load_dataset, load_scene
 

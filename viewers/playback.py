@@ -38,7 +38,7 @@ from core_model.errors import InputError
 from core_model.geometry import quat_to_matrix, wrap_angle, yaw_from_quat
 from core_model.library import BrickLibrary, load_library
 from core_model.metrics import Thresholds, per_scene_metrics
-from core_model.prediction import PREDICTION_FILE, Prediction, PredictedBrick, PredictionFormatError, load_prediction
+from core_model.prediction import PREDICTION_FILE, PredictedBrick, Prediction, PredictionFormatError, load_prediction
 from core_model.scene import Scene, SceneFormatError, load_scene
 from sample_scenes.connections import seat_and_connect
 from sample_scenes.physics import BrickWorld

@@ -25,8 +25,16 @@ from ..config import ModelConfig
 from .backbone import build_backbone
 from .consensus import Consensus
 from .decoder import TemplateDecoder
-from .heads import (ConfidenceHead, CountHead, DenseHead, ExistHead, LibraryClassifier, ObjectConditioning,
-                    RotationHead, mask_pool)
+from .heads import (
+    ConfidenceHead,
+    CountHead,
+    DenseHead,
+    ExistHead,
+    LibraryClassifier,
+    ObjectConditioning,
+    RotationHead,
+    mask_pool,
+)
 from .relation import LSTMOrderHead, RelationGCN
 from .templates import TemplateEncoder
 

@@ -10,13 +10,14 @@ Two backbones behind one interface (:func:`build_backbone`):
 
 from __future__ import annotations
 
-from ..errors import InputError
 import warnings
 from collections import OrderedDict
 from pathlib import Path
 
 import torch
 from torch import nn
+
+from ..errors import InputError
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)

@@ -15,7 +15,7 @@ CLI = str(__import__("pathlib").Path(sys.executable).parent / "neural-assembler"
 from annotation.capture import CaptureError, import_capture
 from annotation.depth import fuse_depth, refine_pose_icp
 from annotation.render import PyBulletRenderer
-from annotation.state import AnnotatedBrick, Annotation
+from annotation.state import Annotation
 from core_model.geometry import yaw_error
 from core_model.io import write_png
 from core_model.library import load_library

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -13,7 +12,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from annotation.state import ANNOTATION_FILE, HISTORY_DIR, Annotation, AnnotationError, CaptureLockedError
+from annotation.state import ANNOTATION_FILE, HISTORY_DIR, Annotation, AnnotationError
 from core_model.geometry import yaw_error
 from core_model.scene import check_order, load_dataset, load_scene, validate_scene
 

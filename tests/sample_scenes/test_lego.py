@@ -1,6 +1,5 @@
 import math
 
-import numpy as np
 
 from core_model.library import LEGO_PLATE_HEIGHT, load_library
 from core_model.scene import load_dataset
