@@ -146,14 +146,18 @@ class LoadedModel:
 
     @torch.no_grad()
     def run_batch(self, scenes: list, num_views: int | None = None) -> list[RawOutputs]:
-        """RawOutputs per scene, for views 0..K-1 with K = min(num_views or config.num_views, scene views)."""
+        """RawOutputs per scene, for views 0..K-1 with K = min(num_views, scene views).
+
+        Without ``num_views`` every view of the scene is used (the network does not depend on the view
+        count: consensus and object features are means/sums over views), so a capture with more views
+        than the model was trained with still gets a prediction for each of its views.
+        """
         from .data import scene_images, select_views
         from .network.postprocess import to_raw_outputs
 
         if not scenes:
             return []
-        k_want = num_views or self.config.num_views
-        views = [select_views(s.num_views, k_want) for s in scenes]
+        views = [select_views(s.num_views, num_views or s.num_views) for s in scenes]
         if len({len(v) for v in views}) != 1:  # scenes with different view counts: run one by one
             return [r for s in scenes for r in self.run_batch([s], num_views)]
         for s in scenes:
