@@ -712,13 +712,6 @@ class Annotation:
             raise AnnotationError(f"{self.path}: nothing to export, the capture has no bricks yet")
         ds = Path(dataset)
         scene, masks = self.to_scene(grabcut=grabcut, annotator=annotator)
-        folder = scene_path = ds / name
-        from core_model.scene import save_scene
-
-        save_scene(scene, scene_path, masks=masks)
-        problems = validate_scene(folder)
-        if problems:
-            raise SceneFormatError(problems)
         splits: dict[str, list[str]] = {}
         generator: dict = {}
         if is_dataset_dir(ds):
@@ -726,6 +719,20 @@ class Annotation:
             if old.library and old.library != scene.library:
                 raise AnnotationError(f"{ds / DATASET_FILE}: library: dataset is {old.library!r}, capture is {scene.library!r}")
             splits, generator = old.splits, old.generator
+        import shutil
+
+        from core_model.scene import save_scene
+
+        # Write and validate beside the target first, so a refused export leaves the dataset as it was.
+        staging = ds / f".{name}.export"
+        shutil.rmtree(staging, ignore_errors=True)
+        save_scene(scene, staging, masks=masks)
+        problems = validate_scene(staging)
+        if problems:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise SceneFormatError(problems)
+        folder = save_scene(load_scene(staging), ds / name)
+        shutil.rmtree(staging, ignore_errors=True)
         splits.setdefault(split, [])
         if name not in splits[split]:
             splits[split].append(name)

@@ -46,7 +46,8 @@ class ModelConfig:
     use_consensus: bool = True
     """Ablation: disperse the scene consensus g over the image features (off = skip both products)."""
     num_views: int = 4
-    """K views used per scene (2, 3 or 4): the first K at inference, a random K-subset when training."""
+    """K views per scene when training (2, 3 or 4; a random K-subset) and validating (the first K);
+    inference (``LoadedModel.run``) uses every view of the scene."""
     order_head: str = "gcn"
     """'gcn' (the paper's relation GCN) or 'lstm' (the paper's LSTM baseline)."""
     gcn_layers: int = 2

@@ -195,7 +195,7 @@ def triangulate(
             paper's objective h(Z) (eq. 9). The smoothing keeps the steps from sticking to one ray (the
             classic Weiszfeld stall); it changes h at the optimum by less than L * smoothing.
             ``"lstsq"``: the closed-form point only. ``"gradient"``: the paper's solver, plain gradient
-            descent on h(Z), kept for comparison (:func:`triangulate_gradient`, ~100x slower).
+            descent on h(Z), kept for comparison (:func:`triangulate_gradient`, ~600x slower (docs/metrics.md)).
         prior: (3,) point that fixes what the rays leave free (default: the world origin, the centre
             of a scene). A tiny Tikhonov term 1e-9 * trace(A) * |Z - prior|^2 is added to the normal
             equations, so the result is always finite.
@@ -301,7 +301,7 @@ def triangulate_gradient(
 
     Starts at the centroid of the ray origins and takes ``steps`` steps of size lr * decay^t
     along -grad h / sum(w) (grad d_i = (I - d d^T)(Z - O_i) / d_i). Returns the point (3,).
-    Kept to compare against :func:`triangulate` (``core_model.bench``); it is ~100x slower.
+    Kept to compare against :func:`triangulate` (``core_model.bench``); it is ~600x slower (docs/metrics.md).
     """
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)

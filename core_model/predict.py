@@ -139,7 +139,7 @@ def predict_scene(
         count=float(raw.count), threshold=float(threshold), masks=label_masks(np.asarray(raw.masks)[sel]),
     )
     out = repose(pred, scene, library, threshold)
-    out.timing = {"inference_s": time.perf_counter() - t0}
+    out.timing = {**out.timing, "inference_s": time.perf_counter() - t0}
     return out
 
 

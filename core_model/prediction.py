@@ -67,7 +67,7 @@ class PredictedBrick:
 
     ``shape_probs``/``texture_probs`` are over the library (index order) so viewers can show the top
     alternatives. ``views_used`` are the views whose confidence passed the threshold (or the fallback,
-    see docs/model.md), ``residual`` the mean distance of the used rays to the triangulated point.
+    see docs/metrics.md), ``residual`` the mean distance of the used rays to the triangulated point.
     ``query`` is the index of the network query the brick came from.
     """
 

@@ -12,7 +12,7 @@ metrics) comes from ``core_model.predict.repose`` and ``core_model.metrics`` thr
 
 ====================  =======================================================================
 ``/cameras/view_k``   frustum with the view's image (JPEG); click = move the browser camera there
-``/rays/used``        keypoint rays of views at or above the threshold, coloured by confidence
+``/rays/used``        keypoint rays of views above the threshold, coloured by confidence
 ``/rays/faint``       rays of views below the threshold, pale (hidden by "hide faint rays")
 ``/rays/selected``    rays of the selected brick, thick and yellow
 ``/pred/brick_i``     predicted brick i: library mesh, texture colour, predicted pose (click = select)
@@ -375,7 +375,7 @@ class Inspector:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Scene", viser.Icon.CUBE):
             self.gui_threshold = gui.add_slider("View threshold", 0.0, 1.0, 0.01, DEFAULT_THRESHOLD,
-                                                hint="views whose confidence reaches this are used for triangulation")
+                                                hint="views whose confidence exceeds this are used for triangulation")
             self.gui_threshold.on_update(lambda _: self.set_threshold(float(self.gui_threshold.value)))
             self.gui_layers = {name: gui.add_checkbox(name.capitalize(), True) for name in LAYERS}
             for name, cb in self.gui_layers.items():
@@ -515,8 +515,8 @@ class Inspector:
             msgs += e.notes
             if c is not None:
                 for i, b in enumerate(c.pred.bricks):
-                    if not any(b.confidence[k] >= c.pred.threshold for k in range(len(b.confidence))):
-                        msgs.append(f"Brick {i} has no view at or above the threshold"
+                    if not any(b.confidence[k] > c.pred.threshold for k in range(len(b.confidence))):
+                        msgs.append(f"Brick {i} has no view above the threshold"
                                     f"{f' (placed by fallback: {b.fallback})' if b.fallback else ''}.")
             self.gui_messages.content = "\n\n".join(f"⚠ {m}" for m in msgs)
             opts = self._brick_options()

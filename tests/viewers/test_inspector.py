@@ -210,7 +210,7 @@ def test_scene_without_ground_truth_one_view_and_no_confident_view(tmp_path):
     try:
         ins._go(0)
         assert "single view" in ins.gui_messages.content
-        assert "Brick 0 has no view at or above the threshold" in ins.gui_messages.content
+        assert "Brick 0 has no view above the threshold" in ins.gui_messages.content
         assert "/pred/brick_0" in ins.cur.nodes  # still placed (fallback)
         ins._go(1)
         assert "views, the scene has 4" in ins.gui_messages.content  # mismatched prediction: a message
