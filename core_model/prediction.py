@@ -83,7 +83,7 @@ class PredictedBrick:
     quaternion: np.ndarray  # (4,) w, x, y, z
     views_used: list[int]
     residual: float
-    fallback: str = ""  # "" | "two_most_confident" | "ground_plane" | ... (docs/model.md)
+    fallback: str = ""  # "" | "two_most_confident" | "ground_plane" | ... (docs/metrics.md)
     query: int = -1
     exist: float = 1.0
     mask_iou_pred: np.ndarray | None = None  # (K,) same as confidence, kept for clarity in viewers
