@@ -22,10 +22,14 @@ class PointNet(nn.Module):
         self.mlp = nn.Sequential(nn.Conv1d(3, w, 1), nn.ReLU(inplace=True), nn.Conv1d(w, 2 * w, 1), nn.ReLU(inplace=True),
                                  nn.Conv1d(2 * w, 4 * w, 1))
         self.head = nn.Sequential(nn.Linear(4 * w, 2 * w), nn.ReLU(inplace=True), nn.Linear(2 * w, d_model))
+        # The bricks differ mostly in their extents; give the bounding box and spread of the cloud a direct
+        # path (at initialisation the max-pooled features of the six CLEVR shapes have cosine 0.999).
+        self.extent = nn.Sequential(nn.Linear(6, d_model), nn.ReLU(inplace=True), nn.Linear(d_model, d_model))
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         x = self.mlp(points.transpose(1, 2))  # (S, 4w, P)
-        return self.head(x.max(dim=2).values)
+        stats = torch.cat([points.amax(dim=1) - points.amin(dim=1), points.std(dim=1)], dim=1) * 2.0
+        return self.head(x.max(dim=2).values) + self.extent(stats)
 
 
 class BasicBlock(nn.Module):
@@ -58,12 +62,17 @@ class TextureCNN(nn.Module):
             layers += [BasicBlock(cin, c, 1 if i == 0 else 2), BasicBlock(c, c, 1)]
             cin = c
         self.layers = nn.Sequential(*layers)
-        # the mean colour is the texture's defining trait; give it a direct path next to the pooled features
-        self.fc = nn.Linear(8 * w + 3, d_model)
+        self.fc = nn.Linear(8 * w, d_model)
+        # Colour is a texture's defining trait, and GroupNorm removes much of it from the CNN path: the
+        # per-channel mean and spread of the image get their own MLP, added to the pooled features.
+        # (Without it the 16 CLEVR texture templates collapsed to one feature, cosine 0.9998, and the
+        # texture classifier stayed at chance.)
+        self.color = nn.Sequential(nn.Linear(6, d_model), nn.ReLU(inplace=True), nn.Linear(d_model, d_model))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = self.layers(self.stem((images - 0.5) * 2.0))
-        return self.fc(torch.cat([x.mean(dim=(2, 3)), images.mean(dim=(2, 3))], dim=1))
+        stats = torch.cat([images.mean(dim=(2, 3)) * 2.0 - 1.0, images.std(dim=(2, 3)) * 4.0], dim=1)
+        return self.fc(x.mean(dim=(2, 3))) + self.color(stats)
 
 
 class TemplateEncoder(nn.Module):
