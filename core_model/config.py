@@ -48,6 +48,11 @@ class ModelConfig:
     num_views: int = 4
     """K views per scene when training (2, 3 or 4; a random K-subset) and validating (the first K);
     inference (``LoadedModel.run``) uses every view of the scene."""
+    num_shapes: int = 0
+    """Learned shape-class weights beside the template similarity: the library's shape count (training
+    sets it from the data's library; 0 = template similarity only)."""
+    num_textures: int = 0
+    """The same for textures."""
     order_head: str = "gcn"
     """'gcn' (the paper's relation GCN) or 'lstm' (the paper's LSTM baseline)."""
     gcn_layers: int = 2

@@ -210,6 +210,8 @@ def train(tc: TrainConfig) -> dict:
     val_loader = (torch.utils.data.DataLoader(val_ds, batch_size=tc.batch_size, collate_fn=coll, num_workers=tc.workers)
                   if val_ds is not None else None)
 
+    if resumed is None:  # size the learned class weights of the shape / texture heads to the library
+        cfg = cfg.replace(num_shapes=len(library.shapes), num_textures=len(library.textures))
     model = NeuralAssembler(cfg, backbone_weights=tc.backbone_weights if resumed is None else None).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=tc.lr_decay)

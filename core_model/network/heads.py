@@ -66,16 +66,26 @@ class CountHead(nn.Module):
 class LibraryClassifier(nn.Module):
     """forward(f (B, N, d), templates (C, d)) -> logits (B, N, C)."""
 
-    def __init__(self, d: int):
+    def __init__(self, d: int, num_classes: int = 0):
         super().__init__()
         self.mlp = mlp(d, d, d, 3)
         self.tmpl = nn.Linear(d, d)
         self.logit_scale = nn.Parameter(torch.tensor(math.log(10.0)))
+        # Learned class weights beside the template similarity (num_classes = the library's size; 0 = none).
+        # Template similarity alone sits on a saddle: when the object features carry no colour yet, the
+        # cross-entropy pulls every texture template towards the same mean feature, the templates
+        # collapse, and then the gradient to the object features vanishes (measured: texture accuracy at
+        # chance after three CPU epochs, templates at cosine 0.9998).
+        self.classes = nn.Linear(d, num_classes) if num_classes > 0 else None
 
     def forward(self, f: torch.Tensor, templates: torch.Tensor) -> torch.Tensor:
-        q = F.normalize(self.mlp(f), dim=-1)
+        h = self.mlp(f)
+        q = F.normalize(h, dim=-1)
         t = F.normalize(self.tmpl(templates), dim=-1)
-        return self.logit_scale.exp().clamp(max=100) * q @ t.t()
+        logits = self.logit_scale.exp().clamp(max=100) * q @ t.t()
+        if self.classes is not None and self.classes.out_features == logits.shape[-1]:
+            logits = logits + self.classes(h)
+        return logits
 
 
 class DenseHead(nn.Module):

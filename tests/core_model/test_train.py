@@ -64,7 +64,8 @@ def test_checkpoint_round_trip_and_resume(dataset, tmp_path):
     on_disk = json.loads((out / "log.json").read_text())
     assert on_disk["epochs"][0]["train"]["loss"] == pytest.approx(log["epochs"][0]["train"]["loss"])
     ck = read_checkpoint(out / "last.pt")
-    assert ck["epoch"] == 1 and ck["config"] == preset("tiny") and "optimizer" in ck and "scheduler" in ck
+    assert ck["epoch"] == 1 and ck["config"] == preset("tiny").replace(num_shapes=6, num_textures=16)
+    assert "optimizer" in ck and "scheduler" in ck
     assert ck["meta"]["library"] == "clevr" and ck["meta"]["git_commit"]
     lm = load_model(out / "last.pt")
     assert not lm.model.training and lm.config.name == "tiny" and lm.library.name == "clevr" and lm.meta["epoch"] == 1
