@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 NA=.venv/bin/neural-assembler
 $NA generate --kind clevr --count 3000 --seed 2026 --out data/clevr3k --workers 0
-$NA train --data data/clevr3k --config small --epochs 10 --batch-size 8 --lr 5e-4 --lr-decay 0.8 \
+$NA train --data data/clevr3k --config small --epochs 8 --batch-size 8 --lr 5e-4 --lr-decay 0.8 \
     --out runs/clevr_small --max-minutes 52 "$@"
 cp runs/clevr_small/model.pt core_model/checkpoints/clevr_small.pt
 $NA evaluate --data data/clevr3k --split test --json docs/results/clevr_small_test.json
