@@ -31,6 +31,7 @@ from .heads import (
     DenseHead,
     ExistHead,
     LibraryClassifier,
+    MaskColour,
     ObjectConditioning,
     RotationHead,
     mask_pool,
@@ -53,6 +54,7 @@ class NeuralAssembler(nn.Module):
         self.count_head = CountHead(d)
         self.shape_head = LibraryClassifier(d, cfg.num_shapes)
         self.texture_head = LibraryClassifier(d, cfg.num_textures)
+        self.colour = MaskColour(d)
         self.dense_head = DenseHead(d, cfg.heatmap_upsample)
         self.rotation_head = RotationHead(d)
         self.confidence_head = ConfidenceHead(d)
@@ -94,7 +96,7 @@ class NeuralAssembler(nn.Module):
             "exist": self.exist_head(f_global),
             "count": self.count_head(cond),
             "shape_logits": self.shape_head(f_global, shape_t),
-            "texture_logits": self.texture_head(f_global, texture_t),
+            "texture_logits": self.texture_head(f_global + self.colour(images, mask.view(b, n, k, hh, wh)), texture_t),
             "heatmap": heat.view(b, n, k, hh, wh),
             "mask": mask.view(b, n, k, hh, wh),
             "rotation": self.rotation_head(pooled).view(b, n, k, 2),

@@ -122,6 +122,29 @@ class ResidualMLP(nn.Module):
         return self.out(x)
 
 
+class MaskColour(nn.Module):
+    """forward(images (B, K, 3, H, W) in [0, 1], mask logits (B, N, K, h, w)) -> (B, N, d).
+
+    The mean and spread of each query's pixels under its (detached) predicted masks over all views, as a
+    feature for the texture classifier. Measured: without it the decoder's object features carried no
+    usable colour on the CPU budget (texture loss stayed at ln 16 for an epoch even with learned class
+    weights), although colour is what tells most textures apart.
+    """
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.proj = nn.Sequential(nn.Linear(6, d), nn.ReLU(inplace=True), nn.Linear(d, d))
+
+    def forward(self, images: torch.Tensor, mask_logits: torch.Tensor) -> torch.Tensor:
+        b, n, k, h, w = mask_logits.shape
+        img = F.adaptive_avg_pool2d(images.flatten(0, 1), (h, w)).view(b, 1, k, 3, h, w)
+        wts = torch.sigmoid(mask_logits.detach()).unsqueeze(3)  # (B, N, K, 1, h, w)
+        mass = wts.sum(dim=(2, 4, 5)).clamp(min=1e-4)  # (B, N, 1)
+        mean = (img * wts).sum(dim=(2, 4, 5)) / mass  # (B, N, 3)
+        var = ((img - mean[:, :, None, :, None, None]) ** 2 * wts).sum(dim=(2, 4, 5)) / mass
+        return self.proj(torch.cat([mean * 2.0 - 1.0, var.clamp(min=0).sqrt() * 4.0], dim=-1))
+
+
 def mask_pool(x: torch.Tensor, mask_logits: torch.Tensor) -> torch.Tensor:
     """Average of x (M, d, h, w) weighted by sigmoid(mask) resized to (h, w), plus the plain mean: (M, 2d)."""
     w = F.adaptive_avg_pool2d(torch.sigmoid(mask_logits).unsqueeze(1), x.shape[-2:])  # (M, 1, h, w)
