@@ -72,7 +72,8 @@ def test_exported_dataset_can_be_evaluated(clevr_scene, tmp_path):
     except (CheckpointError, FileNotFoundError) as e:
         pytest.skip(f"no bundled checkpoint yet: {e}")
     result = evaluate.evaluate_dataset(tmp_path / "dataset", model=model)
-    assert result
+    assert result["scenes"] == 1 and result["split"] == "test"
+    assert all(0.0 <= result[k] <= 100.0 for k in ("count_acc", "pos_acc", "shape_acc", "texture_acc"))
 
 
 def test_lego_freedoms_and_round_trip(tmp_path):

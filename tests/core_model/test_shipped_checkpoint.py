@@ -1,0 +1,59 @@
+"""The shipped CPU checkpoint: it loads, says what it is, and predicts the bundled samples well enough.
+
+The minimum figures are set below what the checkpoint measured on the 8 bundled CLEVR sample scenes
+(which are not in its training data: samples seed 0, training data seed 2026); see docs/training.md.
+A broken checkpoint, loader, preprocessing or inference step falls below them.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from core_model.checkpoint import bundled_checkpoint_path, load_model
+from core_model.evaluate import evaluate_dataset
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLES = REPO / "sample_scenes" / "data" / "clevr"
+
+# measured on the 8 samples: count 50, shape 56, texture 34, position 70 (%); chance is ~17 % for shape
+# and ~6 % for texture. The minimums leave room for other CPUs' arithmetic.
+MINIMUM = {"count_acc": 25.0, "shape_acc": 35.0, "texture_acc": 15.0, "pos_acc": 45.0}
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(None)
+
+
+def test_the_shipped_file_is_small_and_self_describing(model):
+    path = bundled_checkpoint_path("clevr")
+    assert path.stat().st_size < 20 * 2**20
+    meta = model.meta
+    assert meta["library"] == "clevr" and model.library.name == "clevr"
+    assert meta["data_seed"] == 2026
+    assert len(meta["git_commit"]) == 40
+    assert model.config.name == "small" and model.config.num_textures == 16
+
+
+@pytest.fixture(scope="module")
+def result(model):
+    return evaluate_dataset(SAMPLES, model=model, split="all")
+
+
+@pytest.mark.parametrize("key", sorted(MINIMUM))
+def test_predictions_on_the_bundled_samples_reach_the_stated_minimums(result, key):
+    assert result["scenes"] == 8
+    assert result[key] >= MINIMUM[key], f"{key} = {result[key]:.1f} % < {MINIMUM[key]} %"
+
+
+def test_evaluate_without_checkpoint_uses_the_shipped_one(tmp_path):
+    out = tmp_path / "m.json"
+    run = subprocess.run([sys.executable, "-m", "app.cli", "evaluate", "--data", str(SAMPLES), "--split", "all",
+                          "--json", str(out), "--no-progress"], capture_output=True, text=True, cwd=REPO)
+    assert run.returncode == 0, run.stderr
+    assert "Ours, this run (clevr, 8 scenes)" in run.stdout and "CLEVR-Assembly (paper)" in run.stdout
+    assert out.exists()
