@@ -42,11 +42,11 @@ def test_inspector_in_chromium(browser_page, live_server, browser_dataset):
     page.get_by_text("scene_000").first.wait_for()
 
     # the threshold slider: End moves it to 1.0, no view passes, the UI says so
-    assert page.get_by_text("has no view at or above the threshold").count() == 0
+    assert page.get_by_text("has no view above the threshold").count() == 0
     slider = page.get_by_role("slider").first
     slider.focus()
     page.keyboard.press("End")
-    page.get_by_text("has no view at or above the threshold").first.wait_for(timeout=10_000)
+    page.get_by_text("has no view above the threshold").first.wait_for(timeout=10_000)
     assert ins.cur.pred.threshold == pytest.approx(1.0)
     page.keyboard.press("Home")
     page.wait_for_timeout(300)
