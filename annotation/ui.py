@@ -31,7 +31,6 @@ import io
 import math
 import os
 import threading
-import time
 import warnings
 from pathlib import Path
 
@@ -180,14 +179,10 @@ class AnnotatorUI:
         self.ann.close()
 
     def serve_forever(self) -> None:
-        print(f"Annotating {self.ann.path} at {self.url}  (Ctrl+C to stop; every change is saved)", flush=True)
-        try:
-            while True:
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            print("stopping the annotation server", flush=True)
-        finally:
-            self.stop()
+        from viewers.serving import serve_until_interrupted
+
+        serve_until_interrupted(self.stop, started=f"Annotating {self.ann.path} at {self.url}  (Ctrl+C to stop; "
+                                "every change is saved)", stopping="stopping the annotation server")
 
     # ------------------------------------------------------------------ scene
 

@@ -130,15 +130,11 @@ class Inspector:
         return f"http://{'localhost' if host in ('0.0.0.0', '127.0.0.1') else host}:{self.server.get_port()}"
 
     def serve_forever(self) -> None:
-        """Block until Ctrl+C, then stop the server."""
-        try:
-            print(f"Inspector running at {self.url}  (Ctrl+C to stop)", flush=True)
-            while True:
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            print("stopping the inspector", flush=True)
-        finally:
-            self.stop()
+        """Block until Ctrl+C (or SIGTERM), then stop the server."""
+        from .serving import serve_until_interrupted
+
+        serve_until_interrupted(self.stop, started=f"Inspector running at {self.url}  (Ctrl+C to stop)",
+                                stopping="stopping the inspector")
 
     def stop(self) -> None:
         self.server.stop()

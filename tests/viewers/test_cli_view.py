@@ -1,4 +1,4 @@
-"""`neural-assembler view`: prints the URL, warns on a non-local host, and stops cleanly on Ctrl+C."""
+"""`neural-assembler view`: prints the URL, warns on a non-local host, and stops cleanly on Ctrl+C or SIGTERM."""
 
 from __future__ import annotations
 
@@ -9,12 +9,15 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from .conftest import free_port
 
 CLI = Path(sys.executable).with_name("neural-assembler")
 
 
-def test_view_prints_url_warns_and_stops_on_ctrl_c(dataset):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_view_prints_url_warns_and_stops_cleanly(dataset, sig):
     port = free_port()
     proc = subprocess.Popen([str(CLI), "view", str(dataset / "scene_000"), "--host", "0.0.0.0", "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -29,7 +32,7 @@ def test_view_prints_url_warns_and_stops_on_ctrl_c(dataset):
             out += line
         assert f":{port}" in out and "Ctrl+C to stop" in out, out
         assert "no authentication" in out
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         rest, _ = proc.communicate(timeout=30)
         out += rest
     finally:
