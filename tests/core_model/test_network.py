@@ -27,15 +27,6 @@ from .test_network_synth import make_dataset
 D = 32
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny modules run faster on one thread, above all on a shared, busy CPU."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def test_backbones_shapes():
     f, v = SmallCNN(D, 8)(torch.rand(3, 3, 64, 48))
     assert f.shape == (3, D, 8, 6) and v.shape == (3, D)
