@@ -53,6 +53,10 @@ class ModelConfig:
     sets it from the data's library; 0 = template similarity only)."""
     num_textures: int = 0
     """The same for textures."""
+    pixel_cues: bool = False
+    """Ours: colour, pattern, edge-orientation and silhouette statistics of each query's pixels at full
+    image resolution, fed to the shape, texture and rotation heads (docs/model.md). False in checkpoints
+    from before it existed; on in every preset."""
     order_head: str = "gcn"
     """'gcn' (the paper's relation GCN) or 'lstm' (the paper's LSTM baseline)."""
     gcn_layers: int = 2
@@ -121,15 +125,16 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    "small": ModelConfig(),
+    "small": ModelConfig(pixel_cues=True),
     "paper": ModelConfig(
         name="paper", backbone="vit-b16", image_size=224, d_model=256, num_queries=16, dec_layers=3,
         nheads=8, dim_feedforward=1024, dropout=0.1, texture_size=224, texture_width=64, pointnet_width=128,
-        heatmap_upsample=4,
+        heatmap_upsample=4, pixel_cues=True,
     ),
     "tiny": ModelConfig(
         name="tiny", image_size=64, d_model=32, backbone_width=16, num_queries=6, dec_layers=1, nheads=2,
         dim_feedforward=64, texture_size=32, texture_width=8, pointnet_width=32,
+        pixel_cues=True,
     ),
 }
 

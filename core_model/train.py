@@ -51,6 +51,13 @@ class TrainConfig:
     """Run folder: checkpoints and log.json."""
     resume: Path | None = None
     """Checkpoint to continue from (weights, optimizer, scheduler, epoch count)."""
+    init_from: Path | None = None
+    """Start a new run (epoch 0, fresh optimizer and schedule, the --config preset) from this checkpoint's
+    weights: tensors with the same name and shape are copied, the others keep their fresh initialisation
+    and are listed in log.json (for a model that gained a module since the checkpoint was trained)."""
+    head_weight: float | None = None
+    """Loss weight of the rotation, shape and texture terms (gamma 1-3; the paper and the presets: 0.1).
+    Ignored with --resume (the checkpoint's config is used)."""
     max_scenes: int | None = None
     """Use at most this many training scenes."""
     max_minutes: float | None = None
@@ -117,10 +124,22 @@ def _model_config(tc: TrainConfig, resumed: dict | None) -> ModelConfig:
         over["order_head"] = tc.order_head
     if tc.num_queries is not None:
         over["num_queries"] = tc.num_queries
+    if tc.head_weight is not None:
+        if not tc.head_weight >= 0:
+            raise TrainError(f"head_weight: must be >= 0, got {tc.head_weight}")
+        over.update(gamma_rotation=tc.head_weight, gamma_shape=tc.head_weight, gamma_texture=tc.head_weight)
     try:
         return preset(tc.config, **over)
     except ValueError as e:
         raise TrainError(str(e)) from None
+
+
+def init_from_weights(model: torch.nn.Module, state: dict) -> list[str]:
+    """Copy the tensors of ``state`` whose name and shape match the model's; return the names left fresh."""
+    own = model.state_dict()
+    fit = {k: v.to(own[k].dtype) for k, v in state.items() if k in own and tuple(v.shape) == tuple(own[k].shape)}
+    model.load_state_dict(fit, strict=False)
+    return sorted(k for k in own if k not in fit)
 
 
 def _splits(data: Path, tc: TrainConfig) -> tuple[str, str | None]:
@@ -190,7 +209,10 @@ def train(tc: TrainConfig) -> dict:
         torch.cuda.set_device(device)
     main = rank == 0
     data = Path(tc.data)
+    if tc.resume is not None and tc.init_from is not None:
+        raise TrainError("give --resume (continue a run) or --init-from (start a new run from weights), not both")
     resumed = read_checkpoint(tc.resume) if tc.resume is not None else None
+    initial = read_checkpoint(tc.init_from) if tc.init_from is not None else None
     cfg = _model_config(tc, resumed)
     train_split, val_split = _splits(data, tc)
     torch.manual_seed(tc.seed)
@@ -226,6 +248,12 @@ def train(tc: TrainConfig) -> dict:
             scheduler.load_state_dict(resumed["scheduler"])
         start_epoch = int(resumed["epoch"])
         history = list(resumed["meta"].get("history", []))
+    init_meta = {"init_from": resumed["meta"]["init_from"]} if resumed is not None and "init_from" in resumed["meta"] else {}
+    if initial is not None:
+        init_meta = {"init_from": {"path": str(tc.init_from), "epoch": int(initial["epoch"]),
+                                   "git_commit": initial["meta"].get("git_commit"),
+                                   "history": initial["meta"].get("history", []),
+                                   "fresh_tensors": init_from_weights(model, initial["state_dict"])}}
     net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
         if distributed else model
     criterion = build_criterion(cfg)
@@ -235,7 +263,7 @@ def train(tc: TrainConfig) -> dict:
     if main:
         out.mkdir(parents=True, exist_ok=True)
     meta = {"library": library.name, "git_commit": git_commit(), "data": str(data), "data_seed": _data_seed(data),
-            "train_seed": tc.seed, "train_scenes": len(train_ds), "world_size": world, **tc.extra_meta}
+            "train_seed": tc.seed, "train_scenes": len(train_ds), "world_size": world, **init_meta, **tc.extra_meta}
     log = {"train_config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(tc).items()},
            "model_config": cfg.to_dict(), "meta": meta, "epochs": history, "status": "running"}
     t_start = time.time()
@@ -307,7 +335,7 @@ def train(tc: TrainConfig) -> dict:
         if history:  # the shippable file: weights only, float16
             save_checkpoint(out / "model.pt", model, cfg, epoch=history[-1]["epoch"],
                             meta={**meta, "epoch": history[-1]["epoch"], "metrics": history[-1].get("metrics"),
-                                  "val_losses": history[-1].get("val")}, half=True)
+                                  "val_losses": history[-1].get("val"), "history": history}, half=True)
         atomic_write_json(out / "log.json", log)
     if distributed:
         dist.barrier()

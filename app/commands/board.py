@@ -3,6 +3,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from annotation.calibration import BoardSpec
+
 HELP = "Write the ChArUco calibration board to print (PNG), and print its parameters."
 
 
@@ -10,22 +12,22 @@ HELP = "Write the ChArUco calibration board to print (PNG), and print its parame
 class Config:
     out: Path = Path("board.png")
     """PNG file to write."""
-    squares_x: int = 7
+    squares_x: int = BoardSpec.squares_x
     """Chessboard squares along the board's width."""
-    squares_y: int = 5
+    squares_y: int = BoardSpec.squares_y
     """Chessboard squares along the board's height."""
-    square_mm: float = 40.0
+    square_mm: float = BoardSpec.square_m * 1000
     """Side of one square once printed (millimetres): measure the print and pass what you measured to calibrate."""
-    marker_mm: float = 30.0
+    marker_mm: float = BoardSpec.marker_m * 1000
     """Side of one ArUco marker (millimetres)."""
-    dictionary: str = "DICT_5X5_100"
+    dictionary: str = BoardSpec.dictionary
     """OpenCV ArUco dictionary."""
     dpi: float = 300.0
     """Print resolution of the PNG."""
 
 
 def run(cfg: Config) -> int:
-    from annotation.calibration import BoardSpec, CalibrationError, draw_board
+    from annotation.calibration import CalibrationError, draw_board
     from app.cli import UserError
     from core_model.io import write_png
 

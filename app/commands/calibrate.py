@@ -5,6 +5,8 @@ from pathlib import Path
 
 import tyro
 
+from annotation.calibration import BoardSpec
+
 HELP = "Calibrate cameras from a ChArUco board on the ground: intrinsics, each view's pose, reprojection errors."
 
 
@@ -22,12 +24,12 @@ class Config:
     """Folder of extra board photos for the intrinsics (default: the capture photos themselves)."""
     chessboard: tuple[int, int] | None = None
     """Use a plain chessboard for the intrinsics photos: inner corners per row and per column."""
-    squares_x: int = 7
-    squares_y: int = 5
-    square_mm: float = 40.0
+    squares_x: int = BoardSpec.squares_x
+    squares_y: int = BoardSpec.squares_y
+    square_mm: float = BoardSpec.square_m * 1000
     """Measured side of one printed square (millimetres)."""
-    marker_mm: float = 30.0
-    dictionary: str = "DICT_5X5_100"
+    marker_mm: float = BoardSpec.marker_m * 1000
+    dictionary: str = BoardSpec.dictionary
     max_error_px: float = 2.0
     """Refuse a view whose RMS reprojection error exceeds this (pixels)."""
     no_distortion: bool = False
@@ -35,7 +37,7 @@ class Config:
 
 
 def run(cfg: Config) -> int:
-    from annotation.calibration import BoardSpec, CalibrationError, calibrate_folder
+    from annotation.calibration import CalibrationError, calibrate_folder
     from app.cli import UserError
     from core_model.io import atomic_write_json
 

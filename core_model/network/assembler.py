@@ -32,6 +32,7 @@ from .heads import (
     ExistHead,
     LibraryClassifier,
     MaskColour,
+    PixelCues,
     ObjectConditioning,
     RotationHead,
     mask_pool,
@@ -55,6 +56,7 @@ class NeuralAssembler(nn.Module):
         self.shape_head = LibraryClassifier(d, cfg.num_shapes)
         self.texture_head = LibraryClassifier(d, cfg.num_textures)
         self.colour = MaskColour(d)
+        self.cues = PixelCues(d) if cfg.pixel_cues else None
         self.dense_head = DenseHead(d, cfg.heatmap_upsample)
         self.rotation_head = RotationHead(d)
         self.confidence_head = ConfidenceHead(d)
@@ -92,14 +94,21 @@ class NeuralAssembler(nn.Module):
         pooled = mask_pool(flat, mask)
         fv = f_view.permute(0, 2, 1, 3).reshape(b * n * k, d)
         hh, wh = heat.shape[-2:]
+        mask5 = mask.view(b, n, k, hh, wh)
+        f_colour = self.colour(images, mask5)
+        if self.cues is not None:
+            f_cues, view_cues = self.cues(images, mask5)
+            f_shape, f_texture = f_global + f_cues, f_global + f_colour + f_cues
+        else:
+            view_cues, f_shape, f_texture = None, f_global, f_global + f_colour
         return {
             "exist": self.exist_head(f_global),
             "count": self.count_head(cond),
-            "shape_logits": self.shape_head(f_global, shape_t),
-            "texture_logits": self.texture_head(f_global + self.colour(images, mask.view(b, n, k, hh, wh)), texture_t),
+            "shape_logits": self.shape_head(f_shape, shape_t),
+            "texture_logits": self.texture_head(f_texture, texture_t),
             "heatmap": heat.view(b, n, k, hh, wh),
             "mask": mask.view(b, n, k, hh, wh),
-            "rotation": self.rotation_head(pooled).view(b, n, k, 2),
+            "rotation": self.rotation_head(pooled, view_cues).view(b, n, k, 2),
             "confidence": self.confidence_head(pooled, fv).view(b, n, k),
             "edge_logits": self.relation(f_global),
         }

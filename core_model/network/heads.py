@@ -10,6 +10,8 @@
 * :class:`RotationHead` - two-layer residual MLP on mask-pooled conditioned features -> (sin, cos).
 * :class:`ConfidenceHead` - 3-layer MLP -> predicted IoU of the mask, per view.
 * :class:`ExistHead` - objectness logit per query (ours: which queries are bricks).
+* :class:`MaskColour` / :class:`PixelCues` - statistics of each query's pixels under its predicted mask
+  (ours: colour; with ``pixel_cues`` also pattern, edge orientation and silhouette at full resolution).
 """
 
 from __future__ import annotations
@@ -145,6 +147,79 @@ class MaskColour(nn.Module):
         return self.proj(torch.cat([mean * 2.0 - 1.0, var.clamp(min=0).sqrt() * 4.0], dim=-1))
 
 
+class PixelCues(nn.Module):
+    """Statistics of each query's pixels at full image resolution, for the shape, texture and rotation heads.
+
+    forward(images (B, K, 3, H, W) in [0, 1], mask logits (B, N, K, h, w)) -> (per query (B, N, d),
+    per view (B * N * K, d)). The (detached) predicted mask, upsampled to the image, weights per-pixel
+    maps: colour and its square, a Laplacian (pattern energy), Sobel gradients with their angle doubled
+    and quadrupled (edge orientation modulo 180 and 90 degrees: what a box's yaw looks like in a view) and
+    pixel coordinates (the silhouette's second moments: elongation and its axis). One batched product
+    gives every sum. The per-view vector goes to the rotation head, its mass-weighted mean over views to
+    the shape and texture heads.
+
+    Why (measured on the shipped CPU model, docs/training.md): pooling the image to the 32 x 32 mask grid
+    kept the mean colour but lost the patterns that tell 'stripes_gray' from 'gray' (8 of the 16 CLEVR
+    textures share a colour with another), and the mask-pooled features gave the rotation head nothing:
+    its loss stayed at the chance value 4/pi for seven epochs.
+    """
+
+    NUM = 16
+
+    def __init__(self, d: int):
+        super().__init__()
+        sobel = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]]) / 8.0
+        lap = torch.tensor([[0.0, 1.0, 0.0], [1.0, -4.0, 1.0], [0.0, 1.0, 0.0]])
+        self.register_buffer("kernels", torch.stack([sobel, sobel.t(), lap])[:, None], persistent=False)
+        self.view_proj = mlp(self.NUM, d, d, 2)
+        self.query_proj = mlp(self.NUM, d, d, 2)
+        for proj in (self.view_proj, self.query_proj):  # start as a no-op: a model trained without the cues
+            nn.init.zeros_(proj[-1].weight)          # (``train --init-from``) predicts as before at step 0
+            nn.init.zeros_(proj[-1].bias)
+
+    def pixel_maps(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, K, 3, H, W) -> (B, K, C, H * W) per-pixel maps whose mask-weighted sums give the cues."""
+        b, k, _, hgt, wid = images.shape
+        img = images.flatten(0, 1)
+        gray = img.mean(dim=1, keepdim=True)
+        g = F.conv2d(F.pad(gray, (1, 1, 1, 1), mode="replicate"), self.kernels)
+        gx, gy, lap = g[:, 0], g[:, 1], g[:, 2].abs()
+        mag = torch.sqrt(gx * gx + gy * gy + 1e-12)
+        c2, s2 = (gx * gx - gy * gy) / mag, 2 * gx * gy / mag  # |g| (cos 2t, sin 2t)
+        cos2, sin2 = c2 / mag, s2 / mag
+        c4, s4 = mag * (cos2 * cos2 - sin2 * sin2), mag * 2 * cos2 * sin2  # |g| (cos 4t, sin 4t)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, hgt, device=img.device, dtype=img.dtype),
+                                torch.linspace(-1, 1, wid, device=img.device, dtype=img.dtype), indexing="ij")
+        xs, ys = xs.expand_as(mag), ys.expand_as(mag)
+        maps = torch.cat([img, img * img, torch.stack([lap, mag, c2, s2, c4, s4, xs, ys, xs * xs, ys * ys, xs * ys,
+                                                       torch.ones_like(mag)], dim=1)], dim=1)
+        return maps.view(b, k, maps.shape[1], hgt * wid)
+
+    def forward(self, images: torch.Tensor, mask_logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b, n, k, h, w = mask_logits.shape
+        hgt, wid = images.shape[-2:]
+        maps = self.pixel_maps(images)  # (B, K, 18, P)
+        wts = torch.sigmoid(F.interpolate(mask_logits.detach().reshape(b * n * k, 1, h, w), size=(hgt, wid),
+                                          mode="bilinear", align_corners=False)).view(b, n, k, hgt * wid)
+        sums = torch.einsum("bnkp,bkcp->bnkc", wts, maps)  # (B, N, K, 18)
+        mass = sums[..., 17:18].clamp(min=1e-3)
+        m = sums / mass
+        mean, sq = m[..., 0:3], m[..., 3:6]
+        std = (sq - mean * mean).clamp(min=0).sqrt()
+        lap, mag = m[..., 6:7], m[..., 7:8]
+        orient = sums[..., 8:12] / sums[..., 7:8].clamp(min=1e-3)  # mean edge direction, in [-1, 1]
+        mx, my = m[..., 12:13], m[..., 13:14]
+        cxx, cyy, cxy = m[..., 14:15] - mx * mx, m[..., 15:16] - my * my, m[..., 16:17] - mx * my
+        spread = (cxx + cyy).clamp(min=1e-6)
+        anis = torch.cat([(cxx - cyy) / spread, 2 * cxy / spread], dim=-1)
+        area = mass / (hgt * wid)
+        view = torch.cat([mean * 2 - 1, std * 4, lap * 8, mag * 8, orient, anis, spread.sqrt() * 4,
+                          (torch.log(area) + 5) / 2], dim=-1)  # (B, N, K, 16)
+        vw = mass / mass.sum(dim=2, keepdim=True)
+        query = (view * vw).sum(dim=2)
+        return self.query_proj(query), self.view_proj(view.reshape(b * n * k, self.NUM))
+
+
 def mask_pool(x: torch.Tensor, mask_logits: torch.Tensor) -> torch.Tensor:
     """Average of x (M, d, h, w) weighted by sigmoid(mask) resized to (h, w), plus the plain mean: (M, 2d)."""
     w = F.adaptive_avg_pool2d(torch.sigmoid(mask_logits).unsqueeze(1), x.shape[-2:])  # (M, 1, h, w)
@@ -153,15 +228,16 @@ def mask_pool(x: torch.Tensor, mask_logits: torch.Tensor) -> torch.Tensor:
 
 
 class RotationHead(nn.Module):
-    """forward(pooled (M, 2d)) -> (M, 2) = (sin(m phi), cos(m phi)), not normalised."""
+    """forward(pooled (M, 2d), cues (M, d) or None) -> (M, 2) = (sin(m phi), cos(m phi)), not normalised."""
 
     def __init__(self, d: int):
         super().__init__()
         self.inp = nn.Linear(2 * d, d)
         self.res = ResidualMLP(d, 2)
 
-    def forward(self, pooled: torch.Tensor) -> torch.Tensor:
-        return self.res(torch.relu(self.inp(pooled)))
+    def forward(self, pooled: torch.Tensor, cues: torch.Tensor | None = None) -> torch.Tensor:
+        x = self.inp(pooled)
+        return self.res(torch.relu(x if cues is None else x + cues))
 
 
 class ConfidenceHead(nn.Module):

@@ -58,3 +58,14 @@ def test_cli_docs_are_current() -> None:
     documented = (REPO / "docs" / "cli.md").read_text()
     for name in _commands():
         assert f"## {name}\n" in documented, f"docs/cli.md lacks '{name}': run scripts/gen_cli_docs.py"
+
+
+def test_board_and_calibrate_take_their_defaults_from_the_board_spec():
+    """The board you print with the defaults is the board calibrate expects with the defaults."""
+    from annotation.calibration import BoardSpec
+    from app.commands import board, calibrate
+
+    spec = BoardSpec()
+    for cfg in (board.Config(), calibrate.Config(photos=Path("photos"))):
+        got = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
+        assert got == spec
