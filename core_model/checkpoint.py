@@ -171,11 +171,11 @@ class LoadedModel:
         return to_raw_outputs(out, sizes)
 
 
-def load_model(path: str | os.PathLike | None = None, device: str = "cpu") -> LoadedModel:
-    """Load a checkpoint for inference (None = the bundled CLEVR checkpoint). Raises CheckpointError."""
-    p = Path(path) if path is not None else bundled_checkpoint_path("clevr")
+def load_model(path: str | os.PathLike | None = None, device: str = "cpu", library: str = "clevr") -> LoadedModel:
+    """Load a checkpoint for inference (None = the bundled checkpoint of ``library``). Raises CheckpointError."""
+    p = Path(path) if path is not None else bundled_checkpoint_path(library)
     if path is None and not p.exists():
-        raise CheckpointError(f"{p}: no bundled checkpoint yet; train one with 'neural-assembler train' "
+        raise CheckpointError(f"{p}: no bundled checkpoint for library '{library}' yet; train one with 'neural-assembler train' "
                               "and pass --checkpoint")
     obj = read_checkpoint(p)
     meta = dict(obj["meta"])
@@ -187,3 +187,17 @@ def load_model(path: str | os.PathLike | None = None, device: str = "cpu") -> Lo
     model = build_model(obj, p, device)
     meta.setdefault("epoch", obj["epoch"])
     return LoadedModel(model=model, config=obj["config"], meta=meta, library=library, path=p, device=str(device))
+
+
+def load_model_for_data(path: str | os.PathLike | None, data: str | os.PathLike, split: str | None = None,
+                        device: str = "cpu") -> LoadedModel:
+    """``load_model(path)``; without a path, the bundled checkpoint of the library the data's scenes use."""
+    if path is not None:
+        return load_model(path, device)
+    from .predict import scene_dirs
+    from .scene import read_scene_json
+
+    dirs = scene_dirs(data, split or None)
+    raw, _ = read_scene_json(dirs[0] / "scene.json") if dirs else ({}, [])
+    library = raw.get("library") if isinstance(raw, dict) else None
+    return load_model(None, device, library=library if isinstance(library, str) and library else "clevr")

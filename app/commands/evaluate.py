@@ -13,7 +13,7 @@ class Config:
     data: Path
     """Dataset folder (dataset.json + scene folders, or a folder of scene folders) or one scene folder."""
     checkpoint: Path | None = None
-    """Model checkpoint (.pt); default: the bundled one. Not used with --predictions."""
+    """Model checkpoint (.pt); default: the bundled one of the data's library. Not used with --predictions."""
     split: str | None = None
     """Split to score; default: test when the dataset has one, else every scene."""
     json: Path | None = None
@@ -39,7 +39,7 @@ def run(cfg: Config) -> int:
     if not cfg.predictions:
         from app.commands.predict import _load
 
-        model = _load(cfg.checkpoint)
+        model = _load(cfg.checkpoint, cfg.data, cfg.split)
     progress = None
     if cfg.progress:
         from tqdm import tqdm

@@ -15,7 +15,7 @@ class Config:
     path: tyro.conf.Positional[Path]
     """A scene folder (with scene.json) or a dataset folder (with dataset.json, or holding scene folders)."""
     checkpoint: Path | None = None
-    """Model checkpoint (.pt); default: the bundled one."""
+    """Model checkpoint (.pt); default: the bundled one of the scenes' library."""
     threshold: float = 0.66
     """A view is used for a brick's pose when its confidence (predicted mask IoU) exceeds this (paper: 0.66)."""
     split: str | None = None
@@ -29,7 +29,7 @@ def run(cfg: Config) -> int:
 
     if not 0.0 <= cfg.threshold <= 1.0:
         raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
-    model = _load(cfg.checkpoint)
+    model = _load(cfg.checkpoint, cfg.path, cfg.split)
     progress = None
     if cfg.progress:
         from tqdm import tqdm
@@ -44,17 +44,17 @@ def run(cfg: Config) -> int:
     return 0
 
 
-def _load(checkpoint: Path | None):
-    """The loaded model, or a UserError with one line."""
+def _load(checkpoint: Path | None, data: Path | None = None, split: str | None = None):
+    """The loaded model (default: the bundled one for the data's library), or a UserError with one line."""
     from app.cli import UserError
 
     if checkpoint is not None and not checkpoint.is_file():
         raise UserError(f"{checkpoint}: --checkpoint: file not found")
     try:
-        from core_model.checkpoint import CheckpointError, load_model
+        from core_model.checkpoint import CheckpointError, load_model, load_model_for_data
     except ImportError as e:
         raise UserError(f"no model code available ({e})") from None
     try:
-        return load_model(checkpoint)
+        return load_model(checkpoint) if data is None else load_model_for_data(checkpoint, data, split)
     except CheckpointError as e:
         raise UserError(str(e)) from None

@@ -128,3 +128,20 @@ def test_cli_train_and_user_errors(dataset, tmp_path, capsys):
     code = cli_main(["train", "--data", str(dataset), "--resume", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "y")])
     err = capsys.readouterr().err
     assert code == 2 and "nope.pt: checkpoint file not found" in err
+
+
+def test_default_checkpoint_follows_the_data_library(tmp_path, monkeypatch, capsys):
+    """evaluate/predict without --checkpoint pick the bundled model of the scenes' library."""
+    import core_model.checkpoint as ckmod
+    from core_model.checkpoint import load_model_for_data
+
+    lego = ckmod.CHECKPOINTS_DIR.parent.parent / "sample_scenes" / "data" / "lego"
+    monkeypatch.setattr(ckmod, "CHECKPOINTS_DIR", tmp_path)
+    with pytest.raises(CheckpointError, match="lego_small.pt: no bundled checkpoint for library 'lego'"):
+        load_model_for_data(None, lego)
+    cfg = preset("tiny").replace(num_shapes=12, num_textures=8)
+    save_checkpoint(tmp_path / "lego_small.pt", NeuralAssembler(cfg), cfg, epoch=0, meta={"library": "lego"})
+    model = load_model_for_data(None, lego)
+    assert model.library.name == "lego" and model.path == tmp_path / "lego_small.pt"
+    assert cli_main(["evaluate", "--data", str(lego), "--no-progress"]) == 0
+    assert "Ours, this run (lego, " in capsys.readouterr().out
