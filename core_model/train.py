@@ -78,6 +78,8 @@ class TrainConfig:
     """Ablation: K views per scene (2, 3 or 4)."""
     no_consensus: bool = False
     """Ablation: switch off the scene consensus."""
+    no_pixel_cues: bool = False
+    """Ablation: no PixelCues (the model as it was before them; docs/model.md)."""
     order_head: str | None = None
     """Ablation: gcn | lstm."""
     num_queries: int | None = None
@@ -120,6 +122,8 @@ def _model_config(tc: TrainConfig, resumed: dict | None) -> ModelConfig:
         over["num_views"] = tc.num_views
     if tc.no_consensus:
         over["use_consensus"] = False
+    if tc.no_pixel_cues:
+        over["pixel_cues"] = False
     if tc.order_head is not None:
         over["order_head"] = tc.order_head
     if tc.num_queries is not None:

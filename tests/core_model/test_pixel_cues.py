@@ -97,11 +97,15 @@ def test_old_configs_without_the_field_load_without_cues():
 def test_train_init_from_and_head_weight(tmp_path):
     data = make_dataset(tmp_path / "ds", n_scenes=2)
     first = tmp_path / "old"
-    train(TrainConfig(data=data, config="tiny", epochs=1, batch_size=2, out=first, progress=False, max_val_scenes=1))
+    old = train(TrainConfig(data=data, config="tiny", epochs=1, batch_size=2, out=first, progress=False,
+                            max_val_scenes=1, no_pixel_cues=True))
+    assert old["model_config"]["pixel_cues"] is False
     log = train(TrainConfig(data=data, config="tiny", epochs=1, batch_size=2, out=tmp_path / "new", progress=False,
                             init_from=first / "model.pt", head_weight=0.3, lr=1e-4, max_val_scenes=1))
     info = log["meta"]["init_from"]
-    assert info["epoch"] == 1 and len(info["history"]) == 1 and info["fresh_tensors"] == []
+    assert info["epoch"] == 1 and len(info["history"]) == 1
+    assert info["fresh_tensors"] and all(k.startswith("cues.") for k in info["fresh_tensors"])
+    assert log["model_config"]["pixel_cues"] is True
     assert log["model_config"]["gamma_texture"] == 0.3 and log["model_config"]["gamma_rotation"] == 0.3
     assert [e["epoch"] for e in log["epochs"]] == [1] and log["epochs"][0]["lr"] == pytest.approx(1e-4)
     with pytest.raises(TrainError, match="not both"):
