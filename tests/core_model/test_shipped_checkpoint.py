@@ -19,9 +19,11 @@ from core_model.evaluate import evaluate_dataset
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "sample_scenes" / "data" / "clevr"
 
-# measured on the 8 samples: count 50, shape 56, texture 34, position 70 (%); chance is ~17 % for shape
-# and ~6 % for texture. The minimums leave room for other CPUs' arithmetic.
-MINIMUM = {"count_acc": 25.0, "shape_acc": 35.0, "texture_acc": 15.0, "pos_acc": 45.0}
+# measured on the 8 samples (50 bricks): count 87.5, shape 88, texture 76, position 74, rotation 68,
+# per-step 54 (%); chance is ~17 % for shape, ~6 % for texture and ~35 % for rotation. The minimums leave
+# room for other CPUs' arithmetic (one brick is 2 %, one scene 12.5 %).
+MINIMUM = {"count_acc": 60.0, "shape_acc": 65.0, "texture_acc": 55.0, "pos_acc": 55.0, "rot_acc": 45.0,
+           "per_step_acc": 30.0}
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +38,8 @@ def test_the_shipped_file_is_small_and_self_describing(model):
     assert meta["library"] == "clevr" and model.library.name == "clevr"
     assert meta["data_seed"] == 2026
     assert len(meta["git_commit"]) == 40
-    assert model.config.name == "small" and model.config.num_textures == 16
+    assert model.config.name == "small" and model.config.num_textures == 16 and model.config.pixel_cues
+    assert meta["init_from"]["epoch"] == 7 and len(meta["history"]) >= 10  # the two stages of docs/training.md
 
 
 @pytest.fixture(scope="module")
