@@ -1,4 +1,4 @@
-"""The shipped CPU checkpoint: it loads, says what it is, and predicts the bundled samples well enough.
+"""The shipped CPU checkpoints (CLEVR and LEGO): they load, say what they are, and predict the bundled samples well enough.
 
 The minimum figures are set below what the checkpoint measured on the 8 bundled CLEVR sample scenes
 (which are not in its training data: samples seed 0, training data seed 2026); see docs/training.md.
@@ -60,3 +60,28 @@ def test_evaluate_without_checkpoint_uses_the_shipped_one(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "Ours, this run (clevr, 8 scenes)" in run.stdout and "CLEVR-Assembly (paper)" in run.stdout
     assert out.exists()
+
+
+# LEGO: measured on the 4 LEGO samples (29 bricks): count 50, shape 41, texture 62, position 41, rotation
+# 90 (%); chance is ~8 % for shape and 12.5 % for texture. One brick is 3.4 %, one scene 25 %.
+LEGO_SAMPLES = REPO / "sample_scenes" / "data" / "lego"
+LEGO_MINIMUM = {"count_acc": 25.0, "shape_acc": 20.0, "texture_acc": 35.0, "pos_acc": 20.0, "rot_acc": 60.0}
+
+
+@pytest.fixture(scope="module")
+def lego_result():
+    model = load_model(None, library="lego")
+    meta = model.meta
+    assert bundled_checkpoint_path("lego").stat().st_size < 20 * 2**20
+    assert meta["library"] == "lego" and model.library.name == "lego" and meta["data_seed"] == 2027
+    assert model.config.num_shapes == 12 and model.config.num_textures == 8 and model.config.pixel_cues
+    # started from the CLEVR model: only the library-sized class layers were fresh
+    assert sorted(meta["init_from"]["fresh_tensors"]) == ["shape_head.classes.bias", "shape_head.classes.weight",
+                                                          "texture_head.classes.bias", "texture_head.classes.weight"]
+    return evaluate_dataset(LEGO_SAMPLES, model=model, split="all")
+
+
+@pytest.mark.parametrize("key", sorted(LEGO_MINIMUM))
+def test_the_lego_checkpoint_reaches_its_minimums_on_the_lego_samples(lego_result, key):
+    assert lego_result["scenes"] == 4 and lego_result["library"] == "lego"
+    assert lego_result[key] >= LEGO_MINIMUM[key], f"{key} = {lego_result[key]:.1f} % < {LEGO_MINIMUM[key]} %"
