@@ -197,7 +197,7 @@ def load_model_for_data(path: str | os.PathLike | None, data: str | os.PathLike,
     from .predict import scene_dirs
     from .scene import read_scene_json
 
-    dirs = scene_dirs(data, split or None)
+    dirs = scene_dirs(data, split)
     raw, _ = read_scene_json(dirs[0] / "scene.json") if dirs else ({}, [])
     library = raw.get("library") if isinstance(raw, dict) else None
     return load_model(None, device, library=library if isinstance(library, str) and library else "clevr")

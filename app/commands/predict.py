@@ -44,17 +44,17 @@ def run(cfg: Config) -> int:
     return 0
 
 
-def _load(checkpoint: Path | None, data: Path | None = None, split: str | None = None):
+def _load(checkpoint: Path | None, data: Path, split: str | None = None):
     """The loaded model (default: the bundled one for the data's library), or a UserError with one line."""
     from app.cli import UserError
 
     if checkpoint is not None and not checkpoint.is_file():
         raise UserError(f"{checkpoint}: --checkpoint: file not found")
     try:
-        from core_model.checkpoint import CheckpointError, load_model, load_model_for_data
+        from core_model.checkpoint import CheckpointError, load_model_for_data
     except ImportError as e:
         raise UserError(f"no model code available ({e})") from None
     try:
-        return load_model(checkpoint) if data is None else load_model_for_data(checkpoint, data, split)
+        return load_model_for_data(checkpoint, data, split)
     except CheckpointError as e:
         raise UserError(str(e)) from None
