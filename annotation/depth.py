@@ -26,7 +26,7 @@ from core_model.scene import Scene
 def backproject(depth: np.ndarray, K: np.ndarray, world_from_camera: np.ndarray, stride: int = 1) -> np.ndarray:
     """(H, W) depth along the optical axis (world units, 0/inf/NaN = none) -> (N, 3) world points.
 
-    Pixel (u, v) is taken at its centre (u + 0.5, v + 0.5), as ``sample_scenes.physics`` renders.
+    Pixel (u, v) is taken at its centre (u + 0.5, v + 0.5), as ``core_model.sim.world`` renders.
     """
     h, w = depth.shape
     vs, us = np.mgrid[0:h:stride, 0:w:stride]

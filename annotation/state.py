@@ -649,7 +649,7 @@ class Annotation:
     @property
     def renderer(self):
         if self._renderer is None:
-            from .render import default_renderer
+            from core_model.sim.render import default_renderer
 
             self._renderer = default_renderer(self.library)
         return self._renderer
@@ -666,7 +666,9 @@ class Annotation:
         """The annotated scene (cameras of the capture, bricks with rendered keypoints and visibility) and its masks."""
         from core_model.scene import Brick
 
-        from .render import observations, refine_masks_grabcut
+        from core_model.sim.render import observations
+
+        from .render import refine_masks_grabcut
 
         with self.lock:
             bricks = copy.deepcopy(self.bricks)

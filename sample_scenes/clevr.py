@@ -39,7 +39,7 @@ from core_model.geometry import quat_from_yaw, quat_to_matrix, wrap_angle, yaw_f
 from core_model.library import BrickLibrary, load_library
 
 from .common import Rendered, finish_scene, params_dict
-from .physics import BrickWorld
+from core_model.sim.world import BrickWorld
 
 
 @dataclass
@@ -182,7 +182,7 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
         return bool((new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol)
                     or _tilt(q[new]) > 2 * math.radians(p.tilt_tol_deg))
 
-    steps = world.step_until_settled(p.max_steps, p.lin_tol, p.ang_tol, abort=moved)
+    settled = world.step_until_settled(p.max_steps, p.lin_tol, p.ang_tol, abort=moved).settled
     pos, q = world.poses()
     reason = ""
     if len(before_pos) and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol:
@@ -193,7 +193,7 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
         reason = "the new brick tilted"
     elif np.linalg.norm(pos[new, :2] - np.asarray(xy)) > p.slide_tol:
         reason = "the new brick slid off"
-    elif steps >= p.max_steps:
+    elif not settled:
         reason = "did not settle"
     elif p.hold_steps and _creeps(world, p.hold_steps, p):
         reason = "the structure crept after settling"

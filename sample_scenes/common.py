@@ -10,7 +10,8 @@ from core_model.geometry import quat_from_yaw
 from core_model.scene import Brick, Camera, Scene
 
 from .cameras import sample_cameras
-from .physics import BrickWorld, visibility
+from core_model.sim.visibility import visibility
+from core_model.sim.world import BrickWorld
 
 
 def scene_rng(dataset_seed: int, index: int) -> np.random.Generator:

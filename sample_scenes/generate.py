@@ -76,7 +76,7 @@ _WORKER: dict = {}
 def _init_worker(kind: str, seed: int, params, out: str) -> None:
     from core_model.library import load_library
 
-    from .physics import BrickWorld
+    from core_model.sim.world import BrickWorld
 
     _WORKER.update(kind=kind, seed=seed, params=params, out=Path(out))
     _WORKER["world"] = BrickWorld(load_library(kind), **({"time_step": params.time_step} if kind == "clevr" else {}))

@@ -28,7 +28,7 @@ from core_model.geometry import quat_from_yaw
 from core_model.library import LEGO_PLATE_HEIGHT, BrickLibrary, load_library
 
 from .common import Rendered, finish_scene, params_dict
-from .physics import BrickWorld
+from core_model.sim.world import BrickWorld
 
 
 @dataclass

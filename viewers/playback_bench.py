@@ -2,7 +2,7 @@
 a headless playback of a dataset (docs/playback.md has the figures).
 
 * headless: ``scenes`` freshly generated CLEVR-Assembly scenes (in memory), their true sequences played
-  to the end with :func:`viewers.playback.play_scene`; physics steps/s = simulated steps / playback time.
+  to the end with :func:`core_model.sim.playback.play_scene`; physics steps/s = simulated steps / playback time.
 * streaming: one 8-brick scene (``viewers.testing.make_scene``) in a viser server with the Playback tab,
   played to the end at speed 1 (paced to real time: the frame rate a user sees) and at the top speed (how
   many frames per second the server can push).
@@ -35,7 +35,7 @@ def headless(scenes: int, seed: int = 0) -> dict:
     from sample_scenes.clevr import generate_clevr_scene
     from sample_scenes.common import scene_rng
 
-    from .playback import play_scene, summarize
+    from core_model.sim.playback import play_scene, summarize
 
     lib = load_library("clevr")
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """The inspector's Playback tab: step through the assembly under physics in viser (docs/playback.md).
 
-All simulation and verdicts come from :mod:`viewers.playback`; this module only draws and paces them.
+All simulation and verdicts come from :mod:`core_model.sim.player`; this module only draws and paces them.
 
     tab = PlaybackTab(server, source)      # source() -> (scene, prediction or None, library) or None
     tab.next(); tab.wait()                 # place the next brick (animated), block until it settled
@@ -25,7 +25,7 @@ from core_model.library import BrickLibrary
 from core_model.prediction import Prediction
 from core_model.scene import Scene
 
-from .playback import Item, PlaybackParams, Player, predicted_sequence, truth_sequence
+from core_model.sim.player import Item, PlaybackParams, Player, predicted_sequence, truth_sequence
 
 MODES = ("predicted", "truth", "side by side", "overlay")
 GHOST_RGB = (160, 160, 160)

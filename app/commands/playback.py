@@ -26,7 +26,7 @@ class Config:
 def run(cfg: Config) -> int:
     from app.cli import UserError
     from core_model.io import atomic_write_json
-    from viewers.playback import PlaybackInputError, play_path, report_json
+    from core_model.sim.playback import PlaybackInputError, play_path, report_json
 
     if not cfg.path.exists():
         raise UserError(f"{cfg.path}: not found")

@@ -14,7 +14,7 @@ CLI = str(__import__("pathlib").Path(sys.executable).parent / "neural-assembler"
 
 from annotation.capture import CaptureError, import_capture
 from annotation.depth import fuse_depth, refine_pose_icp
-from annotation.render import PyBulletRenderer
+from core_model.sim.render import PyBulletRenderer
 from annotation.state import Annotation
 from core_model.geometry import yaw_error
 from core_model.io import write_png

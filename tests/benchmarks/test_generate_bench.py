@@ -4,7 +4,7 @@ import pytest
 
 from core_model.library import load_library
 from sample_scenes.generate import generate_scene, make_params
-from sample_scenes.physics import BrickWorld
+from core_model.sim.world import BrickWorld
 
 
 @pytest.mark.parametrize("kind", ["clevr", "lego"])

@@ -6,7 +6,7 @@ from core_model.geometry import quat_from_yaw
 from core_model.library import load_library
 from core_model.scene import load_dataset, validate_path
 from sample_scenes.clevr import ClevrParams, place_brick
-from sample_scenes.physics import BrickWorld
+from core_model.sim.world import BrickWorld
 
 
 def test_overhanging_brick_is_rolled_back():

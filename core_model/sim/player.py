@@ -1,8 +1,10 @@
-"""Assembly playback under physics: place the bricks of an instruction sequence one by one in PyBullet and
-judge every step (docs/playback.md). No viser here: the inspector's Playback tab
-(:mod:`viewers.playback_tab`) and the headless ``neural-assembler playback`` both drive this module.
+"""The step player: place the bricks of an instruction sequence one by one in the brick world and judge
+every step (docs/playback.md). This is what "stands" means everywhere: the inspector's Playback tab
+(:mod:`viewers.playback_tab`), the headless ``neural-assembler playback`` (:mod:`core_model.sim.playback`)
+and the CLEVR generator's stand check all drive this player.
 
-    from viewers.playback import Player, truth_sequence, play_scene
+    from core_model.sim.player import Player, truth_sequence
+    from core_model.sim.playback import play_scene
     player = Player(library, truth_sequence(scene), scene=scene)
     verdict = player.forward()            # place the next brick, simulate until it settles
     player.goto(0)                        # back to the empty world (a saved snapshot, not reversed physics)
@@ -13,7 +15,7 @@ in one live PyBullet world (as the CLEVR generator builds its scenes). After eve
 saved (PyBullet ``saveState``: poses, velocities, contact caches); going back restores that state (bricks
 and stud constraints added since are removed first), never a reversed simulation, and a step simulated
 again after going back is bit-identical to the same step of a fresh replay (tested). LEGO bricks that seat
-on studs are locked by fixed constraints (:mod:`sample_scenes.connections`).
+on studs are locked by fixed constraints (:mod:`core_model.sim.connections`).
 
 Per step a :class:`Verdict`: problems (missing shape, non-finite or huge pose: the brick is skipped), spawn
 collision (penetration into earlier bricks or the ground), settled or not, position / rotation error to
@@ -25,29 +27,19 @@ of the settled result is ``core_model.metrics.per_scene_metrics`` on the settled
 from __future__ import annotations
 
 import math
-import time
-from collections import Counter
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import pybullet as pb
 
-from core_model.errors import InputError
 from core_model.geometry import quat_to_matrix, wrap_angle, yaw_from_quat
-from core_model.library import BrickLibrary, load_library
+from core_model.library import BrickLibrary
 from core_model.metrics import Thresholds, per_scene_metrics
-from core_model.prediction import PREDICTION_FILE, PredictedBrick, Prediction, PredictionFormatError, load_prediction
-from core_model.scene import Scene, SceneFormatError, load_scene
-from sample_scenes.connections import seat_and_connect
-from sample_scenes.physics import BrickWorld
+from core_model.prediction import PredictedBrick, Prediction
+from core_model.scene import Scene
 
-SEQUENCES = ("predicted", "truth")
-
-
-class PlaybackInputError(InputError):
-    """What the user pointed the playback at cannot be played (one line naming the file and field)."""
+from .connections import seat_and_connect
+from .world import BrickWorld
 
 
 @dataclass
@@ -274,7 +266,7 @@ class Player:
         bricks and stud constraints added since are removed first)."""
         for ids in self._constraints[step:]:
             for cid in ids:
-                pb.removeConstraint(cid, physicsClientId=self.world.client)
+                self.world.remove_constraint(cid)
         del self._constraints[step:]
         self.world.restore_state(self._states[step])
         for st in self._states[step + 1:]:
@@ -336,41 +328,30 @@ class Player:
         new = w.index(h)
         steps = prev.steps + [s]
         self.live_steps = steps
-        pb.performCollisionDetection(physicsClientId=w.client)
         body_step = {hd: steps[i] for i, hd in enumerate(w.handles)}
         body_step[w.ground] = -1
-        deepest = 0.0
-        hit = set()
-        for cp in pb.getContactPoints(bodyA=h, physicsClientId=w.client):
-            depth = -float(cp[8])
-            if depth > p.spawn_penetration and cp[2] in body_step:
-                hit.add(body_step[cp[2]])
-                deepest = max(deepest, depth)
-        v.spawn_collision, v.spawn_penetration, v.collided_with = bool(hit), deepest, sorted(hit)
+        hits = {body_step[b]: d for b, d in w.spawn_contacts(h, p.spawn_penetration).items() if b in body_step}
+        v.spawn_collision, v.spawn_penetration, v.collided_with = bool(hits), max(hits.values(), default=0.0), sorted(hits)
         connections = list(prev.connections)
-        seated = not self.connections or self.library.shapes[item.shape].kind != "lego"
+        seated = [not self.connections or self.library.shapes[item.shape].kind != "lego"]
         if on_frame is not None:
             on_frame(self, 0)
-        calm = taken = 0
-        while taken < p.max_steps:
-            w.step(p.frame_every)
-            taken += p.frame_every
-            if not seated:
+
+        def between_steps(taken: int) -> None:  # seat LEGO studs as soon as they touch, then stream a frame
+            if not seated[0]:
                 links = seat_and_connect(w, new)
                 if links:
-                    seated = True
-                    connections += [(c.parent, c.child) for c in links]
-                    created += [c.constraint for c in links]
+                    seated[0] = True
+                    connections.extend((c.parent, c.child) for c in links)
+                    created.extend(c.constraint for c in links)
                     v.connected_to = [steps[c.parent] for c in links]
             if on_frame is not None:
                 on_frame(self, taken)
-            lin, ang = w.velocities()
-            calm = calm + 1 if (np.abs(lin).max() < p.lin_tol and np.abs(ang).max() < p.ang_tol) else 0
-            if calm >= p.calm_checks:
-                break
+
+        taken, v.settled = w.step_until_settled(p.max_steps, p.lin_tol, p.ang_tol, check_every=p.frame_every,
+                                                calm_checks=p.calm_checks, on_check=between_steps)
         self.physics_steps += taken
         v.physics_steps = taken
-        v.settled = calm >= p.calm_checks
         pos, quat = w.poses()
         v.position_error = float(np.linalg.norm(pos[new] - item.position))
         sym = self.library.shapes[item.shape].symmetry
@@ -464,181 +445,3 @@ def settled_prediction(scene: Scene, items: list[Item], positions: np.ndarray, q
     n = len(bricks)
     return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
                       edges=[], order=list(range(n)), count=float(n), threshold=0.5)
-
-
-# ----------------------------------------------------------------------------- headless
-
-
-def scene_sequence(scene: Scene, sequence: str, prediction: Prediction | None = None) -> tuple[list[Item], list[str]]:
-    """Items of ``sequence`` ("predicted" | "truth") for ``scene`` and scene-level problems."""
-    if sequence == "truth":
-        return truth_sequence(scene), []
-    if sequence != "predicted":
-        raise PlaybackInputError(f"sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
-    if prediction is None:
-        raise PlaybackInputError(f"{scene.path / PREDICTION_FILE if scene.path else PREDICTION_FILE}: file not found "
-                                 f"(the predicted sequence needs a prediction; or use --sequence truth)")
-    return predicted_sequence(prediction)
-
-
-def play_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth", prediction: Prediction | None = None,
-               params: PlaybackParams | None = None, *, on_frame: FrameCallback | None = None) -> dict:
-    """Play one scene to the end: the report.json entry of the scene (see docs/playback.md)."""
-    t0 = time.perf_counter()
-    items, problems = scene_sequence(scene, sequence, prediction)
-    if not items:
-        problems.append("the sequence has no bricks: nothing to place")
-    player = Player(library, items, params, scene=scene)
-    try:
-        player.goto(len(items), on_frame)
-        end = player.finish()
-    finally:
-        player.close()
-    steps = [v.to_dict() for v in player.verdicts]
-    first = next((v.step for v in player.verdicts if not v.ok), None)
-    if first is None and not items and scene.bricks:
-        first = 0
-    return {
-        "scene": scene.name, "sequence": sequence, "num_steps": len(items), "num_target": len(scene.bricks),
-        "stable": end["stable"], "matching": end["matching"], "complete_rate": end["complete_rate"],
-        "first_failure": first, "moved_in_hold": end["moved_in_hold"], "problems": problems, "steps": steps,
-        "physics_steps": player.physics_steps, "time_s": time.perf_counter() - t0,
-    }
-
-
-def summarize(reports: list[dict]) -> dict:
-    """Dataset-level shares (percent) over scene reports: stable, matching, stable and matching, the mean
-    Complete Rate, and the histogram of the first failing step ("none" = no failure)."""
-    n = len(reports)
-
-    def share(pred) -> float | None:
-        return 100.0 * sum(1 for r in reports if pred(r)) / n if n else None
-
-    crs = [r["complete_rate"] for r in reports if r["complete_rate"] is not None]
-    hist = Counter("none" if r["first_failure"] is None else str(r["first_failure"]) for r in reports)
-    keys = sorted((k for k in hist if k != "none"), key=int) + (["none"] if "none" in hist else [])
-    return {
-        "scenes": n,
-        "stable_share": share(lambda r: r["stable"]),
-        "matching_share": share(lambda r: bool(r["matching"])),
-        "stable_and_matching_share": share(lambda r: r["stable"] and bool(r["matching"])),
-        "mean_complete_rate": float(np.mean(crs)) if crs else None,
-        "first_failure_histogram": {k: hist[k] for k in keys},
-        "steps": sum(r["num_steps"] for r in reports),
-        "time_s": sum(r["time_s"] for r in reports),
-    }
-
-
-def scene_dirs(path: str | Path) -> list[Path]:
-    """Scene folders under ``path`` (a scene, a dataset, or a folder of scenes)."""
-    from .loading import InspectorInputError, find_scene_dirs
-
-    try:
-        return [d for d in find_scene_dirs(path) if (d / "scene.json").exists()]
-    except (InspectorInputError, SceneFormatError) as e:
-        raise PlaybackInputError(str(e)) from None
-
-
-def play_path(path: str | Path, sequence: str = "predicted", params: PlaybackParams | None = None, *,
-              gif_dir: str | Path | None = None, progress: bool = False) -> dict:
-    """Play every scene under ``path``: ``{"scenes": [...], "summary": {...}}`` (report.json).
-
-    A scene whose files are broken gets ``{"scene", "error"}`` and counts as not stable. With ``gif_dir``
-    an animated GIF per scene is written there (see :func:`write_gif`).
-    """
-    if sequence not in SEQUENCES:
-        raise PlaybackInputError(f"--sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
-    dirs = scene_dirs(path)
-    if not dirs:
-        raise PlaybackInputError(f"{path}: no scene folders found")
-    if sequence == "predicted":
-        missing = [d for d in dirs if not (d / PREDICTION_FILE).exists()]
-        if missing:
-            more = f" (and {len(missing) - 1} more scenes)" if len(missing) > 1 else ""
-            raise PlaybackInputError(f"{missing[0] / PREDICTION_FILE}: file not found{more}: the predicted sequence "
-                                     f"needs a prediction beside each scene (or use --sequence truth)")
-    it = dirs
-    if progress and len(dirs) > 1:
-        from tqdm import tqdm
-
-        it = tqdm(dirs, desc="playback", unit="scene")
-    libraries: dict[str, BrickLibrary] = {}
-    reports = []
-    t0 = time.perf_counter()
-    for d in it:
-        try:
-            scene = load_scene(d)
-            pred = load_prediction(d) if sequence == "predicted" else None
-            lib = libraries.get(scene.library) or libraries.setdefault(scene.library, load_library(scene.library))
-        except (SceneFormatError, PredictionFormatError, ValueError, OSError) as e:
-            reports.append({"scene": d.name, "error": str(e), "stable": False, "matching": False,
-                            "complete_rate": None, "first_failure": 0, "num_steps": 0, "steps": [], "time_s": 0.0})
-            continue
-        frames: list[np.ndarray] = []
-        on_frame = _gif_recorder(scene, frames) if gif_dir is not None else None
-        rep = play_scene(scene, lib, sequence, pred, params, on_frame=on_frame)
-        if gif_dir is not None:
-            rep["gif"] = str(write_gif(frames, Path(gif_dir) / f"{scene.name}.gif"))
-        reports.append(rep)
-    summary = summarize(reports)
-    summary["wall_s"] = time.perf_counter() - t0
-    summary["sequence"] = sequence
-    return {"scenes": reports, "summary": summary}
-
-
-def _gif_recorder(scene: Scene, frames: list, every: int = 2, width: int = 240) -> FrameCallback:
-    """A frame callback rendering the scene's first camera every ``every``-th frame (scaled to ``width``)."""
-    from core_model.scene import Camera
-
-    cam = scene.cameras[0]
-    s = min(1.0, width / cam.width)
-    K = cam.K.copy()
-    K[:2] *= s
-    small = Camera(K=K, world_from_camera=cam.world_from_camera, width=round(cam.width * s),
-                   height=round(cam.height * s))
-    count = [0]
-
-    def record(player: Player, physics_step: int) -> None:
-        count[0] += 1
-        if count[0] % every == 0 or physics_step == 0:
-            rgb, _ = player.world.render_view(small)
-            frames.append(rgb)
-
-    return record
-
-
-def write_gif(frames: list[np.ndarray], path: Path, fps: float = 15.0) -> Path:
-    """An animated GIF of (H, W, 3) uint8 frames (Pillow), written atomically."""
-    import io
-
-    from PIL import Image
-
-    from core_model.io import atomic_write_bytes
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not frames:
-        frames = [np.full((8, 8, 3), 255, np.uint8)]
-    imgs = [Image.fromarray(f) for f in frames]
-    buf = io.BytesIO()
-    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=round(1000 / fps), loop=0)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
-
-
-def report_json(report: dict) -> dict:
-    """``report`` with numpy values made JSON-serialisable."""
-
-    def conv(x):
-        if isinstance(x, dict):
-            return {k: conv(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [conv(v) for v in x]
-        if isinstance(x, np.ndarray):
-            return x.tolist()
-        if isinstance(x, np.generic):
-            return x.item()
-        if isinstance(x, float) and not math.isfinite(x):
-            return None
-        return x
-
-    return conv(report)

@@ -1,4 +1,4 @@
-"""LEGO stud connections in a :class:`~sample_scenes.physics.BrickWorld`: a brick that seats on studs is
+"""LEGO stud connections in a :class:`~core_model.sim.world.BrickWorld`: a brick that seats on studs is
 locked to the bricks under it by PyBullet fixed constraints.
 
 Real LEGO bricks hold by the clutch of their studs, not by friction: a 1x4 brick held by one end stud
@@ -26,7 +26,7 @@ import pybullet as pb
 
 from core_model.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
 
-from .physics import BrickWorld
+from .world import BrickWorld
 
 
 @dataclass(frozen=True)

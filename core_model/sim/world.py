@@ -1,11 +1,12 @@
 """A PyBullet brick world: spawn library bricks, simulate, read contacts, render RGB + instance masks.
 
-Shared by the synthetic generators (``sample_scenes.clevr``, ``sample_scenes.lego``) and the assembly
-playback. Always PyBullet DIRECT mode with its own client id (never the GUI), so several worlds can live
+The one simulated world of the project: the synthetic generators (``sample_scenes.clevr``,
+``sample_scenes.lego``), the step player (:mod:`core_model.sim.player`) and the annotation renderer
+(:mod:`core_model.sim.render`) all stand on it. Always PyBullet DIRECT mode with its own client id (never the GUI), so several worlds can live
 in one process::
 
     from core_model.library import load_library
-    from sample_scenes.physics import BrickWorld
+    from core_model.sim.world import BrickWorld
     lib = load_library("clevr")
     with BrickWorld(lib) as world:
         h = world.add_brick(lib.shapes["cube"], lib.textures["red"], (0, 0, 0.6), (1, 0, 0, 0))
@@ -21,6 +22,7 @@ world point through ``K`` lands on the pixel whose centre the renderer samples t
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import pybullet as pb
@@ -71,6 +73,13 @@ class Contact:
     normal: np.ndarray
     distance: float
     force: float
+
+
+class Settling(NamedTuple):
+    """What :meth:`BrickWorld.step_until_settled` did: physics ``steps`` taken and whether it ``settled``."""
+
+    steps: int
+    settled: bool
 
 
 @dataclass
@@ -290,13 +299,15 @@ class BrickWorld:
         return np.array(lin, dtype=np.float64).reshape(-1, 3), np.array(ang, dtype=np.float64).reshape(-1, 3)
 
     def step_until_settled(self, max_steps: int = 480, lin_tol: float = 0.02, ang_tol: float = 0.05, *,
-                           check_every: int = 4, calm_checks: int = 3, abort=None) -> int:
+                           check_every: int = 4, calm_checks: int = 3, abort=None, on_check=None) -> Settling:
         """Step until every brick moves slower than ``lin_tol`` (units/s) and ``ang_tol`` (rad/s).
 
         Velocities are checked every ``check_every`` steps; the world counts as settled after
-        ``calm_checks`` calm checks in a row. ``abort`` (optional callable, no arguments) is called at each
-        check and stops early when it returns True (e.g. a brick already moved too far).
-        Returns the number of steps taken, or ``max_steps`` when it never settled or was aborted.
+        ``calm_checks`` calm checks in a row. At each check, before the velocities are read,
+        ``on_check(steps_taken)`` (optional) is called (the player seats LEGO studs and streams a frame
+        there), then ``abort()`` (optional): when it returns True the loop stops at once (e.g. a brick
+        already moved too far) and counts as not settled.
+        Returns :class:`Settling` (steps taken, settled or not).
         """
         calm = 0
         steps = 0
@@ -305,14 +316,30 @@ class BrickWorld:
             for _ in range(n):
                 pb.stepSimulation(physicsClientId=self.client)
             steps += n
+            if on_check is not None:
+                on_check(steps)
             if abort is not None and abort():
-                return max_steps
+                return Settling(steps, False)
             lin, ang = self.velocities()
             still = len(lin) == 0 or (np.abs(lin).max() < lin_tol and np.abs(ang).max() < ang_tol)
             calm = calm + 1 if still else 0
             if calm >= calm_checks:
-                return steps
-        return max_steps
+                return Settling(steps, True)
+        return Settling(steps, False)
+
+    def spawn_contacts(self, handle: int, min_depth: float) -> dict[int, float]:
+        """Bodies that brick ``handle`` penetrates deeper than ``min_depth`` right now (collision detection
+        refreshed, no step): {other body handle (the ground's is :attr:`ground`): deepest penetration}."""
+        pb.performCollisionDetection(physicsClientId=self.client)
+        out: dict[int, float] = {}
+        for cp in pb.getContactPoints(bodyA=handle, physicsClientId=self.client):
+            depth = -float(cp[8])
+            if depth > min_depth:
+                out[cp[2]] = max(out.get(cp[2], 0.0), depth)
+        return out
+
+    def remove_constraint(self, constraint: int) -> None:
+        pb.removeConstraint(constraint, physicsClientId=self.client)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """((N, 3) positions of the brick centres, (N, 4) wxyz quaternions with w >= 0).
@@ -395,54 +422,3 @@ def _is_plain(texture: Texture) -> bool:
     """True for a flat colour texture (its image is one colour): drawn with rgbaColor, no texture lookup."""
     img = texture.image()
     return bool(np.ptp(img.reshape(-1, 3), axis=0).max() <= 2)
-
-
-def silhouette_pixels(vertices_world: np.ndarray, camera: Camera) -> np.ndarray:
-    """(H, W) bool unoccluded silhouette of a convex-ish brick: filled convex hull of its projected vertices.
-
-    Pixel (u, v) is inside when its centre (u + 0.5, v + 0.5) is, as the renderer samples.
-    """
-    import cv2
-
-    uvz = camera.project(vertices_world)
-    img = np.zeros((camera.height, camera.width), np.uint8)
-    if np.any(uvz[:, 2] <= 1e-6):
-        return img.astype(bool)
-    pts = uvz[:, :2] - 0.5
-    hull = cv2.convexHull(np.round(pts * 16).astype(np.int32))
-    cv2.fillConvexPoly(img, hull, 1, lineType=cv2.LINE_8, shift=4)
-    return img.astype(bool)
-
-
-def silhouette_area(vertices_world: np.ndarray, camera: Camera) -> float:
-    """Area (pixels) of the convex hull of the projected vertices, *not* clipped to the image.
-
-    Parts outside the image count as hidden, so a brick cut by the image border has a lower fraction.
-    """
-    import cv2
-
-    uvz = camera.project(vertices_world)
-    if np.any(uvz[:, 2] <= 1e-6):
-        return float("inf")
-    return float(cv2.contourArea(cv2.convexHull(uvz[:, :2].astype(np.float32))))
-
-
-def visibility(world: BrickWorld, cameras: list[Camera], masks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per brick and view: ((N, K) visible pixel counts, (N, K) fraction of the unoccluded silhouette).
-
-    The visible count comes from the rendered instance mask; the unoccluded silhouette area from
-    :func:`silhouette_area` (no re-rendering; the part outside the image counts as hidden).
-    """
-    n, k = len(world), len(cameras)
-    pixels = np.zeros((n, k), dtype=np.int64)
-    frac = np.zeros((n, k), dtype=np.float64)
-    for v, (cam, m) in enumerate(zip(cameras, masks)):
-        counts = np.bincount(m.ravel(), minlength=n + 1)
-        for i in range(n):
-            pixels[i, v] = counts[i + 1]
-            if counts[i + 1] == 0:
-                continue
-            area = silhouette_area(world.world_vertices(i), cam)
-            frac[i, v] = min(1.0, counts[i + 1] / max(area, 1.0))
-    return pixels, frac
-

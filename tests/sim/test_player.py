@@ -1,4 +1,4 @@
-"""Playback under physics (viewers.playback): determinism, saved-state stepping, verdicts, robustness,
+"""The step player and headless playback (core_model.sim.player, core_model.sim.playback): determinism, saved-state stepping, verdicts, robustness,
 LEGO stud connections, the headless report and command."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import pytest
 from core_model.geometry import quat_from_yaw
 from core_model.library import load_library
 from core_model.prediction import load_prediction, save_prediction
-from viewers.playback import (Item, PlaybackInputError, PlaybackParams, Player, play_path, play_scene,
-                              truth_sequence)
+from core_model.sim.playback import PlaybackInputError, play_path, play_scene
+from core_model.sim.player import Item, PlaybackParams, Player, truth_sequence
 
 BUNDLED = Path(__file__).resolve().parents[2] / "sample_scenes" / "data" / "clevr"
 

@@ -4,7 +4,8 @@ import pytest
 from core_model.geometry import intrinsics, look_at, quat_from_yaw
 from core_model.library import load_library
 from core_model.scene import Camera
-from sample_scenes.physics import BrickWorld, silhouette_pixels
+from core_model.sim.visibility import silhouette_pixels
+from core_model.sim.world import BrickWorld
 
 
 @pytest.fixture()
@@ -64,8 +65,8 @@ def test_contacts_report_support_normal(world):
     lib = world.library
     world.add_brick(lib.shapes["plate"], lib.textures["gray"], (0, 0, 0.25))
     world.add_brick(lib.shapes["cube"], lib.textures["red"], (0.2, 0.1, 1.02))
-    steps = world.step_until_settled()
-    assert steps < 480
+    steps, settled = world.step_until_settled()
+    assert settled and steps < 480
     pairs = {(c.a, c.b) for c in world.contacts()}
     assert (0, -1) in pairs  # the plate on the ground
     between = [c for c in world.contacts() if {c.a, c.b} == {0, 1}]
