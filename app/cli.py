@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import sys
 from pathlib import Path
 
@@ -63,6 +64,24 @@ def _usage(prog: str, commands: dict[str, tuple[str, str]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns its exit code. A closed stdout (``nasm stats DATA | head -1``) ends quietly.
+
+    The Python docs' recipe for SIGPIPE: on ``BrokenPipeError`` (raised by a print, or by the final
+    flush of buffered output), point stdout at /dev/null so the interpreter's own flush at exit cannot
+    fail again, and return 1 with no traceback.
+    """
+    try:
+        try:
+            return _dispatch(argv)
+        finally:
+            sys.stdout.flush()  # buffered output meets a closed pipe here, inside the handler
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+
+
+def _dispatch(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "neural-assembler"
     if prog not in ("neural-assembler", "nasm"):

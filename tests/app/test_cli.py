@@ -69,3 +69,25 @@ def test_board_and_calibrate_take_their_defaults_from_the_board_spec():
     for cfg in (board.Config(), calibrate.Config(photos=Path("photos"))):
         got = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
         assert got == spec
+
+
+@pytest.mark.parametrize("unbuffered", [False, True], ids=["flush-at-exit", "print-mid-run"])
+@pytest.mark.parametrize("args", [["--help"], ["stats", "sample_scenes/data/clevr"], ["calibrate", "--help"]],
+                         ids=["usage", "stats", "tyro-help"])
+def test_closed_pipe_ends_quietly(args: list[str], unbuffered: bool) -> None:
+    """``nasm stats DATA | head -1``: the reader is gone before the first write; no traceback, exit 1.
+
+    Buffered, the error surfaces at the final flush; with ``-u`` every print hits the closed pipe at once.
+    """
+    flags = ["-u"] if unbuffered else []
+    p = subprocess.Popen([sys.executable, *flags, "-m", "app.cli", *args], cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdout.close()  # closed before the child (still importing) writes anything
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 1, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err, err
+
+
+def test_open_pipe_still_gets_everything() -> None:
+    out = cli("stats", "sample_scenes/data/clevr")
+    assert out.returncode == 0 and out.stdout.startswith("8 scenes") and not out.stderr
