@@ -24,9 +24,12 @@ setup: system-deps $(STAMP)
 demo: setup
 	$(BIN)/neural-assembler demo
 
+# pytest's exit code 5 means it collected no tests: a broken suite (a bad path, an import error in a
+# conftest, a wrong testpaths), never a success.
 test: setup
 	@set +e; $(BIN)/python -m pytest $(PYTEST_ARGS); rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; rc=0; fi; exit $$rc
+	if [ $$rc -eq 5 ]; then echo "make test: FAILED: pytest collected no tests (exit 5): the suite is broken" >&2; fi; \
+	exit $$rc
 
 bench: setup
 	$(BIN)/python -m pytest tests/benchmarks --benchmark-enable --benchmark-only

@@ -91,3 +91,11 @@ def test_closed_pipe_ends_quietly(args: list[str], unbuffered: bool) -> None:
 def test_open_pipe_still_gets_everything() -> None:
     out = cli("stats", "sample_scenes/data/clevr")
     assert out.returncode == 0 and out.stdout.startswith("8 scenes") and not out.stderr
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make not installed")
+def test_make_test_fails_when_no_test_is_collected() -> None:
+    """pytest's exit 5 ("no tests collected") is a broken suite: `make test` (and .ci/run, which runs it) fails."""
+    out = subprocess.run(["make", "-o", "setup", "test", "PYTEST_ARGS=tests/app/test_cli.py -q -k no_such_test_zzz"],
+                         capture_output=True, text=True, cwd=REPO)
+    assert out.returncode != 0 and "collected no tests" in out.stderr, out.stdout + out.stderr
