@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from core_model.palette import brick_colors
+
 
 def refine_masks_grabcut(photo: np.ndarray, mask: np.ndarray, *, band: int = 4, iterations: int = 3) -> np.ndarray:
     """Refine a rendered instance mask (H, W, index + 1) on the photo (H, W, 3 uint8) with GrabCut.
@@ -41,14 +43,6 @@ def refine_masks_grabcut(photo: np.ndarray, mask: np.ndarray, *, band: int = 4, 
         fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
         out[fg & ((out == 0) | (mask == idx))] = idx
     return out
-
-
-def brick_colors(n: int) -> np.ndarray:
-    """(n, 3) uint8 distinct overlay colours (golden-angle hues)."""
-    import colorsys
-
-    return np.array([[int(255 * c) for c in colorsys.hsv_to_rgb((0.61803 * i) % 1.0, 0.85, 1.0)]
-                     for i in range(n)], np.uint8).reshape(n, 3)
 
 
 def overlay(photo: np.ndarray, mask: np.ndarray, *, opacity: float = 0.5, mode: str = "both",

@@ -20,113 +20,35 @@ Ctrl+Z undo, Ctrl+Y redo.
 Concurrency: all tabs share one :class:`Annotation` (one lock, changes broadcast to every tab); a
 second process on the same capture is refused by the capture lock (docs/annotation.md).
 
-Whatever the browser sends is checked: numbers must be finite (``state.finite_vector``), names are
-plain file names that cannot leave the capture folder (:func:`safe_child`), uploads are size-limited
-and must decode as an image of the view's size (:func:`replace_photo`).
+Whatever the browser sends is checked (:mod:`annotation.browser_input`, whose checks are importable from
+here too): numbers must be finite (``state.finite_vector``), names are plain file names that cannot leave
+the capture folder (:func:`safe_child`), uploads are size-limited and must decode as an image of the
+view's size (:func:`replace_photo`). The viser drawing shared with the inspector (frustums from K, library
+brick meshes, image sizes, the host warning, the URL) is :mod:`viewers.viser_helpers`.
 """
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import threading
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from core_model.geometry import quat_from_yaw, yaw_from_quat
+from viewers.viser_helpers import (add_brick_mesh, add_camera_frustum, resize_to_width, serve_until_interrupted,
+                                   server_url, warn_if_exposed)
 
+from .browser_input import (FRUSTUM_SCALE, MAX_UPLOAD_BYTES, decode_upload, pixel_from_frustum_click, replace_photo,
+                            safe_child)
 from .state import NUDGE_AXES, Annotation, AnnotationError, finite_vector
 
-MAX_UPLOAD_BYTES = 20 * 1024 * 1024
+__all__ = ["AnnotatorUI", "MAX_UPLOAD_BYTES", "decode_upload", "pixel_from_frustum_click", "replace_photo",
+           "safe_child"]
+
 PANEL_WIDTH = 320
-FRUSTUM_SCALE = 0.6
 HOTKEYS = {"x+": "W", "x-": "S", "y+": "D", "y-": "A", "z+": "R", "z-": "F", "yaw+": "E", "yaw-": "Q"}
-
-
-# ----------------------------------------------------------------------------- input checks
-
-
-def safe_child(folder: Path, name: str) -> Path:
-    """``folder / name`` for a plain file name; AnnotationError if it could leave ``folder``."""
-    if not isinstance(name, str) or not name or len(name) > 200 or "\x00" in name:
-        raise AnnotationError(f"name: {name!r} is not a file name")
-    p = Path(name)
-    if p.is_absolute() or len(p.parts) != 1 or name in (".", "..") or "\\" in name or name.startswith("."):
-        raise AnnotationError(f"name: {name!r} must be a plain file name inside {folder}")
-    full = (folder / p).resolve()
-    if full.parent != folder.resolve():
-        raise AnnotationError(f"name: {name!r} leaves {folder}")
-    return full
-
-
-def decode_upload(name: str, content: bytes, *, max_bytes: int = MAX_UPLOAD_BYTES) -> np.ndarray:
-    """(H, W, 3) uint8 of an uploaded image; AnnotationError when too large or not an image."""
-    from PIL import Image
-
-    if not isinstance(content, (bytes, bytearray)):
-        raise AnnotationError(f"{name}: upload carries no bytes")
-    if len(content) > max_bytes:
-        raise AnnotationError(f"{name}: upload is {len(content)} bytes, the limit is {max_bytes}")
-    try:
-        with Image.open(io.BytesIO(content)) as im:
-            if im.width * im.height > 40_000_000:
-                raise AnnotationError(f"{name}: image is {im.width}x{im.height}, too large")
-            im.load()
-            return np.array(im.convert("RGB"))
-    except (OSError, SyntaxError, Image.DecompressionBombError) as e:
-        raise AnnotationError(f"{name}: not a decodable image ({type(e).__name__})") from None
-
-
-def replace_photo(ann: Annotation, view: int, name: str, content: bytes) -> Path:
-    """Replace view ``view``'s photo by an upload (same size as its camera). Returns the file written."""
-    from core_model.io import write_png
-
-    safe_child(ann.path, name)  # the browser's name is checked but the file keeps the view's own name
-    if not isinstance(view, int) or not 0 <= view < ann.scene.num_views:
-        raise AnnotationError(f"view: no view {view!r}")
-    img = decode_upload(name, content)
-    cam = ann.scene.cameras[view]
-    if (img.shape[1], img.shape[0]) != (cam.width, cam.height):
-        raise AnnotationError(f"{name}: image is {img.shape[1]}x{img.shape[0]}, view {view} is {cam.width}x{cam.height}")
-    return write_png(safe_child(ann.path, cam.image), img)
-
-
-def pixel_from_frustum_click(cam, ray_origin, ray_direction, scale: float = FRUSTUM_SCALE) -> tuple[float, float] | None:
-    """Pixel (u, v) of view ``cam`` hit by a browser click ray on its frustum's photo, or None.
-
-    viser draws the frustum's photo on the camera-frame plane z = ``scale``; the hit point on that
-    plane projects through ``K`` to the pixel.
-    """
-    o = finite_vector(ray_origin, 3, "ray_origin")
-    d = finite_vector(ray_direction, 3, "ray_direction")
-    cfw = cam.camera_from_world
-    oc, dc = cfw[:3, :3] @ o + cfw[:3, 3], cfw[:3, :3] @ d
-    if abs(dc[2]) < 1e-12:
-        return None
-    t = (scale - oc[2]) / dc[2]
-    if t <= 0:
-        return None
-    p = oc + t * dc
-    uvw = cam.K @ p
-    u, v = float(uvw[0] / uvw[2]), float(uvw[1] / uvw[2])
-    if not (0 <= u <= cam.width and 0 <= v <= cam.height):
-        return None
-    return u, v
-
-
-def _resize(img: np.ndarray, width: int) -> np.ndarray:
-    import cv2
-
-    h, w = img.shape[:2]
-    if w <= width:
-        return img
-    return cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
-
-
-# ----------------------------------------------------------------------------- the UI
 
 
 class AnnotatorUI:
@@ -145,8 +67,7 @@ class AnnotatorUI:
         import viser
 
         self.ann = capture if isinstance(capture, Annotation) else Annotation.open(capture)
-        if host not in ("127.0.0.1", "localhost", "::1"):
-            warnings.warn(f"binding {host}: the annotation UI has no authentication", stacklevel=2)
+        warn_if_exposed(host, "annotation UI")
         self.dataset = Path(dataset) if dataset else self.ann.path.parent / "annotated"
         self.annotator = annotator
         self.checkpoint = checkpoint
@@ -172,15 +93,13 @@ class AnnotatorUI:
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+        return server_url(self.server)
 
     def stop(self) -> None:
         self.server.stop()
         self.ann.close()
 
     def serve_forever(self) -> None:
-        from viewers.serving import serve_until_interrupted
-
         serve_until_interrupted(self.stop, started=f"Annotating {self.ann.path} at {self.url}  (Ctrl+C to stop; "
                                 "every change is saved)", stopping="stopping the annotation server")
 
@@ -190,12 +109,8 @@ class AnnotatorUI:
         sc = self.server.scene
         self.frustums = []
         for k, cam in enumerate(self.ann.scene.cameras):
-            fov = 2 * math.atan(cam.height / (2 * cam.K[1, 1]))
-            from core_model.geometry import matrix_to_quat
-
-            h = sc.add_camera_frustum(f"/cameras/view_{k}", fov=fov, aspect=cam.width / cam.height,
-                                      scale=FRUSTUM_SCALE, image=_resize(self._photos[k], 256), format="jpeg",
-                                      wxyz=matrix_to_quat(cam.world_from_camera[:3, :3]), position=cam.center)
+            h = add_camera_frustum(sc, f"/cameras/view_{k}", cam, scale=FRUSTUM_SCALE,
+                                   image=resize_to_width(self._photos[k], 256), format="jpeg")
             h.on_click(lambda ev, k=k: self._guard(self.frustum_clicked, k, ev.ray_origin, ev.ray_direction))
             self.frustums.append(h)
         self.gizmo = sc.add_transform_controls("/gizmo", scale=1.5, visible=False, disable_sliders=True)
@@ -207,18 +122,14 @@ class AnnotatorUI:
             self._guard(self.gizmo_moved, np.asarray(self.gizmo.position), np.asarray(self.gizmo.wxyz))
 
     def _brick_mesh(self, i: int, b) -> None:
-        lib = self.ann.library
         key = (b.shape, b.texture, i == self.selected)
         node = self.brick_nodes.get(i)
         if node is None or self._brick_keys.get(i) != key:
             if node is not None:
                 node.remove()
-            mesh = lib.shapes[b.shape].mesh
-            color = tuple(int(255 * c) for c in lib.textures[b.texture].color)
-            node = self.server.scene.add_mesh_simple(
-                f"/bricks/brick_{i}", vertices=np.asarray(mesh.vertices, np.float32),
-                faces=np.asarray(mesh.faces, np.uint32), color=color, opacity=1.0 if i == self.selected else 0.85,
-                position=b.position, wxyz=b.quaternion)
+            node = add_brick_mesh(self.server.scene, f"/bricks/brick_{i}", self.ann.library, b.shape,
+                                  texture=b.texture, opacity=1.0 if i == self.selected else 0.85,
+                                  position=b.position, wxyz=b.quaternion)
             node.on_click(lambda ev, i=i: self._guard(self.select, i))
             self.brick_nodes[i] = node
             self._brick_keys[i] = key
@@ -237,7 +148,7 @@ class AnnotatorUI:
             self.shape_in = gui.add_dropdown("Shape", options=lib.shape_names)
             self.shape_thumb = gui.add_image(self._shape_thumbnail(lib.shape_names[0]), label="shape")
             self.texture_in = gui.add_dropdown("Texture", options=lib.texture_names)
-            self.texture_thumb = gui.add_image(_resize(lib.textures[lib.texture_names[0]].image(), 96), label="texture")
+            self.texture_thumb = gui.add_image(resize_to_width(lib.textures[lib.texture_names[0]].image(), 96), label="texture")
             self.shape_in.on_update(lambda _: self._guard(self._pickers_changed))
             self.texture_in.on_update(lambda _: self._guard(self._pickers_changed))
             gui.add_button("Add brick").on_click(lambda _: self._guard(self.add_clicked))
@@ -266,7 +177,7 @@ class AnnotatorUI:
             self.mode_in = gui.add_dropdown("Overlay", options=["both", "outline", "fill"])
             self.opacity_in.on_update(lambda _: self._guard(self.refresh_overlays))
             self.mode_in.on_update(lambda _: self._guard(self.refresh_overlays))
-            self.photo_imgs = [gui.add_image(_resize(p, PANEL_WIDTH), label=f"view {k}") for k, p in enumerate(self._photos)]
+            self.photo_imgs = [gui.add_image(resize_to_width(p, PANEL_WIDTH), label=f"view {k}") for k, p in enumerate(self._photos)]
             self.upload_view = gui.add_number("Replace photo of view", initial_value=0, min=0,
                                               max=max(self.ann.scene.num_views - 1, 0), step=1)
             gui.add_upload_button("Upload photo", mime_type="image/*").on_upload(
@@ -325,7 +236,7 @@ class AnnotatorUI:
     def _pickers_changed(self) -> None:
         lib = self.ann.library
         self.shape_thumb.image = self._shape_thumbnail(self.shape_in.value)
-        self.texture_thumb.image = _resize(lib.textures[self.texture_in.value].image(), 96)
+        self.texture_thumb.image = resize_to_width(lib.textures[self.texture_in.value].image(), 96)
 
     def add_clicked(self) -> int:
         i = self.ann.add_brick(self.shape_in.value, self.texture_in.value, position=self._free_spot())
@@ -444,7 +355,7 @@ class AnnotatorUI:
     def upload(self, view: int, name: str, content: bytes) -> None:
         replace_photo(self.ann, view, name, content)
         self._photos[view] = self.ann.scene.image(view)
-        self.frustums[view].image = _resize(self._photos[view], 256)
+        self.frustums[view].image = resize_to_width(self._photos[view], 256)
         self._status(f"Photo of view {view} replaced by {name}.")
         self.refresh_overlays()
 
@@ -512,4 +423,4 @@ class AnnotatorUI:
 
     def refresh_overlays(self) -> None:
         for h, img in zip(self.photo_imgs, self.overlay_images()):
-            h.image = _resize(img, PANEL_WIDTH)
+            h.image = resize_to_width(img, PANEL_WIDTH)

@@ -2,28 +2,21 @@
 
 All functions take and return (H, W, 3) uint8 RGB arrays and never modify their input::
 
-    from viewers.overlays import brick_colors, draw_view
+    from core_model.palette import brick_colors
+    from viewers.overlays import draw_view
     img = draw_view(scene.image(k), pred_mask=pred.masks[k], pred_keypoints=kps, true_keypoints=true_kps,
                     colors=brick_colors(len(pred.bricks)), highlight=2)
 """
 
 from __future__ import annotations
 
-import colorsys
-
 import cv2
 import numpy as np
 
+from core_model.palette import brick_colors
+
 TRUE_COLOR = (255, 255, 255)
 HIGHLIGHT_COLOR = (255, 230, 0)
-
-
-def brick_colors(n: int) -> np.ndarray:
-    """(n, 3) uint8 well-separated colours (golden-ratio hues), one per predicted brick index."""
-    return np.array(
-        [[int(255 * c) for c in colorsys.hsv_to_rgb((0.1 + i * 0.618034) % 1.0, 0.75, 0.95)] for i in range(n)],
-        dtype=np.uint8,
-    ).reshape(n, 3)
 
 
 def confidence_color(c: float | np.ndarray) -> np.ndarray:
@@ -57,7 +50,7 @@ def draw_view(
         pred_keypoints: (B, 2) predicted keypoints (pixels) of the B predicted bricks: filled dots with
             the brick index; bricks not ``confident`` in this view get a hollow dot.
         true_keypoints: (T, 2) true keypoints (pixels): white crosses.
-        colors: (B, 3) uint8 colour per predicted brick (default :func:`brick_colors`).
+        colors: (B, 3) uint8 colour per predicted brick (default :func:`core_model.palette.brick_colors`).
         confident: (B,) bool, the view's confidence passed the threshold for brick b.
         highlight: a predicted brick index: its mask is outlined and the others are dimmed.
         alpha: opacity of the mask colours.

@@ -27,6 +27,8 @@ from core_model.scene import Scene
 
 from core_model.sim.player import Item, PlaybackParams, Player, predicted_sequence, truth_sequence
 
+from .viser_helpers import add_brick_mesh
+
 MODES = ("predicted", "truth", "side by side", "overlay")
 GHOST_RGB = (160, 160, 160)
 HIGHLIGHT_RGB = (255, 212, 0)
@@ -283,23 +285,13 @@ class PlaybackTab:
         for name in list(self.nodes):
             self._remove(name)
 
-    def _mesh(self, shape_name: str):
-        shape = self.library.shapes[shape_name]
-        return np.asarray(shape.mesh.vertices, np.float32), np.asarray(shape.mesh.faces, np.uint32)
-
-    def _color(self, texture: str) -> tuple[int, int, int]:
-        tex = self.library.textures.get(texture)
-        return tuple(int(255 * c) for c in tex.color) if tex else (128, 128, 128)
-
     def _brick_node(self, name: str, step: int, player: Player):
         key = f"/playback/{name}/brick_{step}"
         if key not in self.nodes:
             it = player.items[step]
-            v, f = self._mesh(it.shape)
             overlay_truth = name == "truth" and self.gui_mode.value == "overlay"
-            self._add(key, self.server.scene.add_mesh_simple(
-                key, v, f, color=self._color(it.texture), flat_shading=True,
-                opacity=0.45 if overlay_truth else 1.0))
+            self._add(key, add_brick_mesh(self.server.scene, key, self.library, it.shape, texture=it.texture,
+                                          flat_shading=True, opacity=0.45 if overlay_truth else 1.0))
         return self.nodes[key]
 
     def _highlight(self, name: str, step: int, player: Player):
@@ -308,9 +300,8 @@ class PlaybackTab:
         h = self.nodes.get(key)
         if h is None or self._highlighted.get(name) != step:
             self._remove(key)
-            v, f = self._mesh(it.shape)
-            h = self._add(key, self.server.scene.add_mesh_simple(key, v, f, color=HIGHLIGHT_RGB, wireframe=True,
-                                                                 scale=1.06))
+            h = self._add(key, add_brick_mesh(self.server.scene, key, self.library, it.shape, color=HIGHLIGHT_RGB,
+                                              wireframe=True, scale=1.06))
             self._highlighted[name] = step
         return h
 
@@ -346,10 +337,10 @@ class PlaybackTab:
                 it = player.items[s]
                 if key in self.nodes or player.pose_problem(it):
                     continue
-                v, f = self._mesh(it.shape)
-                self._add(key, self.server.scene.add_mesh_simple(
-                    key, v, f, color=GHOST_RGB, opacity=0.2, flat_shading=True, cast_shadow=False,
-                    receive_shadow=False, position=np.asarray(it.position) + off, wxyz=it.quaternion))
+                self._add(key, add_brick_mesh(
+                    self.server.scene, key, self.library, it.shape, color=GHOST_RGB, opacity=0.2, flat_shading=True,
+                    cast_shadow=False, receive_shadow=False, position=np.asarray(it.position) + off,
+                    wxyz=it.quaternion))
 
     def _update_panels(self) -> None:
         lines = []
@@ -387,13 +378,8 @@ def add_playback_tab(inspector, tabs) -> PlaybackTab:
     """
 
     def source():
-        cur = getattr(inspector, "cur", None)
+        cur = inspector.cur
         return None if cur is None else (cur.scene, cur.base, cur.library)
 
-    def set_layers(visible: bool) -> None:
-        for name, g in getattr(inspector, "_groups", {}).items():
-            if name != "/cameras":
-                g.visible = visible
-
     with tabs.add_tab("Playback", viser.Icon.PLAYER_PLAY):
-        return PlaybackTab(inspector.server, source, set_other_layers=set_layers)
+        return PlaybackTab(inspector.server, source, set_other_layers=inspector.set_layers_visible)

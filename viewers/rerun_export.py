@@ -22,10 +22,11 @@ import numpy as np
 
 from core_model.geometry import pixel_rays, quat_to_matrix
 from core_model.library import load_library
+from core_model.palette import brick_colors, texture_rgb
 
 from .dag import layout
 from .loading import SceneEntry
-from .overlays import brick_colors, confidence_color
+from .overlays import confidence_color
 
 APP_ID = "neural_assembler"
 
@@ -95,8 +96,7 @@ def _log_scene(rec, e: SceneEntry) -> None:
             mesh = lib.shapes[b.shape].mesh if b.shape in lib.shapes else None
             if mesh is not None:
                 v = np.asarray(mesh.vertices) @ quat_to_matrix(b.quaternion).T + b.position
-                tex = lib.textures.get(b.texture)
-                rgb = [int(255 * c) for c in (tex.color if tex else (0.5, 0.5, 0.5))]
+                rgb = list(texture_rgb(lib, b.texture))
                 rec.log(f"{root}/world/pred/brick_{i}", rr.Mesh3D(
                     vertex_positions=v, triangle_indices=np.asarray(mesh.faces), vertex_normals=None,
                     albedo_factor=rgb))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import free_port
+from tests.fixtures.viser import free_port
 
 CLI = Path(sys.executable).with_name("neural-assembler")
 

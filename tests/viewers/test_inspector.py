@@ -9,19 +9,9 @@ from viser import _messages
 
 from core_model.library import load_library
 from core_model.predict import repose
+from tests.fixtures.viser import buffered, free_port
 from viewers.inspector import Inspector
 from viewers.loading import open_path
-
-from .conftest import free_port
-
-
-def buffered(ins: Inspector, cls) -> dict[str, object]:
-    """{node name: latest create message of type ``cls``} in the broadcast buffer."""
-    out = {}
-    for m in ins.server._websock_server._broadcast_buffer.message_from_id.values():
-        if isinstance(m, cls):
-            out[getattr(m, "name", None)] = m
-    return out
 
 
 def test_frustums_carry_jpeg_images_in_opencv_pose(inspector):
@@ -102,10 +92,10 @@ def test_layer_toggles_hide_their_groups(inspector):
                        ("error lines", "/errors")):
         inspector.gui_layers[name].value = False
         inspector._set_layer(name)
-        assert inspector._groups[node].visible is False
+        assert inspector._groups[node].visible is False and not inspector.layer_visible(name)
         inspector.gui_layers[name].value = True
         inspector._set_layer(name)
-        assert inspector._groups[node].visible is True
+        assert inspector._groups[node].visible is True and inspector.layer_visible(name)
     inspector.gui_layers["images"].value = False
     inspector._set_layer("images")
     assert all(inspector.cur.nodes[f"/cameras/view_{k}"].image is None for k in range(4))
@@ -181,22 +171,22 @@ def test_dataset_browser_next_previous_and_broken_scene(inspector):
     inspector._set_layer("truth")
     inspector.step(+1)
     assert inspector.index == (start + 1) % len(names)
-    assert inspector._groups["/truth"].visible is False, "layer settings survive a scene switch"
+    assert not inspector.layer_visible("truth"), "layer settings survive a scene switch"
     inspector.step(-1)
     assert inspector.index == start
     broken = names.index("scene_broken")
-    inspector._go(broken)
+    inspector.show(broken)
     assert inspector.cur is None
     assert "Cannot show this scene" in inspector.gui_messages.content and "cameras" in inspector.gui_messages.content
-    inspector.gui_failures.value = True
-    inspector._update_dataset_panel()
+    inspector.browser.gui_failures.value = True
+    inspector.browser.update()
     assert broken in inspector.listed()
-    inspector.gui_sort.value = "worst first"
+    inspector.browser.gui_sort.value = "worst first"
     assert inspector.listed()[0] == broken
 
 
 def test_scene_without_ground_truth_one_view_and_no_confident_view(tmp_path):
-    from viewers.testing import make_scene, noisy_prediction
+    from tests.fixtures.rendered import make_scene, noisy_prediction
     from core_model.prediction import save_prediction
 
     s = make_scene(tmp_path / "gt", n_views=1, seed=4)
@@ -208,22 +198,22 @@ def test_scene_without_ground_truth_one_view_and_no_confident_view(tmp_path):
     entries = open_path(tmp_path, run_model=False)
     ins = Inspector(entries, port=free_port(), verbose=False)
     try:
-        ins._go(0)
+        ins.show(0)
         assert "single view" in ins.gui_messages.content
         assert "Brick 0 has no view above the threshold" in ins.gui_messages.content
         assert "/pred/brick_0" in ins.cur.nodes  # still placed (fallback)
-        ins._go(1)
+        ins.show(1)
         assert "views, the scene has 4" in ins.gui_messages.content  # mismatched prediction: a message
     finally:
         ins.stop()
 
 
 def test_scene_without_ground_truth_opens(tmp_path):
-    from viewers.testing import make_scene
+    from tests.fixtures.rendered import make_scene
     from core_model.prediction import save_prediction
 
     s = make_scene(tmp_path / "gtsrc", seed=6)
-    from viewers.testing import noisy_prediction
+    from tests.fixtures.rendered import noisy_prediction
 
     pred = noisy_prediction(s, seed=6)
     nogt = make_scene(tmp_path / "nogt", seed=6, ground_truth=False)
@@ -250,7 +240,7 @@ def test_metrics_and_correctness_are_evaluates(inspector):
     """The inspector's numbers are core_model.metrics' on core_model.predict's output at the slider value."""
     from core_model.metrics import per_scene_metrics
 
-    inspector._go([e.name for e in inspector.entries].index("scene_001"))  # brick 3 (true) is wrong there
+    inspector.show([e.name for e in inspector.entries].index("scene_001"))  # brick 3 (true) is wrong there
     c = inspector.cur
     lib = load_library(c.scene.library)
     for t in (0.5, 0.8):
@@ -276,7 +266,7 @@ def test_metrics_and_correctness_are_evaluates(inspector):
     nodes = [tr for tr in inspector.gui_dag.figure.data if tr.name == "bricks"][0]
     assert [col == "#d62728" for col in nodes.marker.color] == [not ok for ok in s.correct]
     # the dataset browser: failures only keeps scene_001 and the broken scene
-    inspector.gui_failures.value = True
+    inspector.browser.gui_failures.value = True
     listed = {inspector.entries[i].name for i in inspector.listed()}
     assert {"scene_001", "scene_broken"} <= listed and "scene_000" not in listed
-    inspector.gui_failures.value = False
+    inspector.browser.gui_failures.value = False

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from viser import _messages
 
+from tests.fixtures.viser import buffered
 from viewers.playback_tab import PlaybackTab, add_playback_tab
-
-from .test_inspector import buffered
 
 
 @pytest.fixture
@@ -110,7 +109,8 @@ def test_add_playback_tab_reloads_when_the_inspector_switches_scene(inspector):
     t.next()
     t.wait()
     first = t.players["predicted"].scene
-    assert not inspector._groups["/pred"].visible  # the inspector's own layers make room
+    assert not inspector.layer_visible("predicted")  # the inspector's own layers make room
+    assert inspector._groups["/cameras"].visible  # but not its cameras
     inspector.show(1)
     t.next()
     t.wait()

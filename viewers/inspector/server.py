@@ -1,0 +1,300 @@
+"""The :class:`Inspector`: the viser server, what it has on screen, and the wiring of the widgets to the 3D
+layers (:mod:`.layers`), the panels (:mod:`.panels`) and the dataset browser (:mod:`.browser`).
+
+Every change goes through one of :meth:`Inspector.show`, :meth:`Inspector.set_threshold` and
+:meth:`Inspector.select` (what the widgets call, and what a test or script calls), under one lock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import viser
+
+from ..dag import confidence_figure, dag_figure
+from ..loading import DEFAULT_THRESHOLD, SceneEntry
+from ..viser_helpers import look_through, resize_to_width, serve_until_interrupted, server_url, warn_if_exposed
+from . import layers, panels
+from .browser import DatasetBrowser
+from .state import Current
+
+PANEL_IMAGE_WIDTH = 400
+
+
+class Inspector:
+    """A viser server showing one :class:`SceneEntry` at a time (docs/inspector.md, :mod:`viewers.inspector`).
+
+    Args:
+        entries: the scenes (from :func:`viewers.loading.open_path`); broken ones are listed with their error.
+        host, port: where the server binds. Binding anything but 127.0.0.1/localhost warns: the UI has no
+            authentication.
+        threshold: initial view-confidence threshold (default: the first prediction's own threshold).
+        verbose: let viser print its banner (the URL).
+
+    Attributes:
+        entries, index: the entries and the index of the one on screen.
+        cur: what is on screen (:class:`viewers.inspector.state.Current`), None for a broken entry.
+        selected: the selected predicted brick, or None.
+        browser: the Dataset tab (:class:`viewers.inspector.browser.DatasetBrowser`).
+        playback: the Playback tab (:class:`viewers.playback_tab.PlaybackTab`).
+        last_timing: ``{"show_s": seconds}`` of the last :meth:`show`.
+    """
+
+    def __init__(
+        self,
+        entries: list[SceneEntry],
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        threshold: float | None = None,
+        verbose: bool = True,
+    ):
+        if not entries:
+            raise ValueError("no scenes to show")
+        warn_if_exposed(host, "inspector UI")
+        self.entries = entries
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose, label="Neural Assembler inspector")
+        self.server.scene.set_up_direction("+z")
+        self._lock = threading.RLock()
+        self.index = -1
+        self.selected: int | None = None
+        self.cur: Current | None = None
+        self._threshold0 = threshold
+        self._camera_set = False
+        self.last_timing: dict = {}
+        self.server.scene.add_grid("/grid", width=20, height=20, cell_size=1.0, section_size=5.0,
+                                   plane_color=(235, 235, 235), plane_opacity=0.3)
+        self._groups = layers.add_layer_groups(self.server.scene)
+        self._build_gui()
+        if threshold is not None:
+            self.gui_threshold.value = threshold
+        first = next((i for i, e in enumerate(entries) if e.ok), 0)
+        self.show(first)
+
+    # ------------------------------------------------------------------ public
+
+    @property
+    def url(self) -> str:
+        return server_url(self.server)
+
+    def serve_forever(self) -> None:
+        """Block until Ctrl+C (or SIGTERM), then stop the server."""
+        serve_until_interrupted(self.stop, started=f"Inspector running at {self.url}  (Ctrl+C to stop)",
+                                stopping="stopping the inspector")
+
+    def stop(self) -> None:
+        self.server.stop()
+
+    def show(self, index: int) -> None:
+        """Show entry ``index`` (keeps the camera, the layer settings, the threshold)."""
+        with self._lock:
+            t0 = time.perf_counter()
+            self.index = index
+            self.selected = None
+            if self.cur is not None:
+                self.cur.clear()
+            entry = self.entries[index]
+            self.cur = None
+            if entry.ok:
+                if self._threshold0 is None:
+                    self._threshold0 = float(entry.prediction.threshold)
+                    self.gui_threshold.value = round(self._threshold0, 2)
+                self.cur = Current.open(entry)
+                self.cur.repose(float(self.gui_threshold.value))
+                if not self._camera_set:
+                    position, look_at = layers.initial_camera(self.cur.scene)
+                    self.server.initial_camera.position = tuple(position)
+                    self.server.initial_camera.look_at = tuple(look_at)
+                    self._camera_set = True
+                layers.draw_static(self.server.scene, self.cur, show_images=self.gui_layers["images"].value,
+                                   on_frustum_click=self._goto_view)
+                self._draw_dynamic()
+            self._update_panels()
+            self.last_timing = {"show_s": time.perf_counter() - t0}
+
+    def set_threshold(self, threshold: float) -> None:
+        """Re-run triangulation and order at a new view-confidence threshold (``core_model.predict.repose``)."""
+        with self._lock:
+            if self.gui_threshold.value != threshold:
+                self.gui_threshold.value = threshold  # the on_update callback comes back here
+                return
+            if self.cur is None:
+                return
+            self.cur.repose(threshold)
+            self._draw_dynamic()
+            self._update_panels()
+
+    def select(self, brick: int | None) -> None:
+        """Highlight predicted brick ``brick`` everywhere (rays, masks, DAG node, panels); None clears."""
+        with self._lock:
+            if self.cur is None or (brick is not None and not 0 <= brick < self.cur.pred.num_bricks):
+                brick = None
+            self.selected = brick
+            label = self._brick_options()[0 if brick is None else brick + 1]
+            if self.gui_brick.value != label:
+                self.gui_brick.value = label
+            self._draw_selection()
+            self._update_panels()
+
+    def set_layers_visible(self, visible: bool) -> None:
+        """Show or hide all the inspector's own 3D layers but the cameras (the Playback tab hides them
+        while it plays); the layer toggles' own settings apply again at the next toggle."""
+        for name, group in self._groups.items():
+            if name != layers.CAMERAS:
+                group.visible = visible
+
+    def layer_visible(self, layer: str) -> bool:
+        """Whether the group of a :data:`layers.LAYERS` toggle (not "images") is visible now."""
+        return bool(self._groups[layers.LAYER_NODE[layer]].visible)
+
+    # the dataset browser (Dataset tab)
+
+    def entry_score(self, index: int):
+        """The score of entry ``index`` at its stored threshold (cached; see :class:`DatasetBrowser`)."""
+        return self.browser.entry_score(index)
+
+    def listed(self) -> list[int]:
+        """Entry indices in the dataset browser's current order and filter."""
+        return self.browser.listed()
+
+    def step(self, delta: int) -> None:
+        """Next (+1) / previous (-1) scene in the dataset browser's order."""
+        self.browser.step(delta)
+
+    # ------------------------------------------------------------------ drawing
+
+    def _draw_dynamic(self) -> None:
+        layers.draw_dynamic(self.server.scene, self.cur, hide_faint=self.gui_hide_faint.value,
+                            on_brick_click=self.select)
+        self._draw_selection()
+
+    def _draw_selection(self) -> None:
+        if self.cur is not None:
+            layers.draw_selection(self.server.scene, self.cur, self.selected,
+                                  show_images=self.gui_layers["images"].value)
+
+    def _goto_view(self, client, k: int) -> None:
+        """Move one browser's camera onto view k (OpenCV pose, vertical fov)."""
+        look_through(client, self.cur.scene.cameras[k])
+
+    # ------------------------------------------------------------------ GUI
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large")
+        self.gui_status = gui.add_markdown("")
+        self.gui_messages = gui.add_markdown("")
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Scene", viser.Icon.CUBE):
+            self.gui_threshold = gui.add_slider("View threshold", 0.0, 1.0, 0.01, DEFAULT_THRESHOLD,
+                                                hint="views whose confidence exceeds this are used for triangulation")
+            self.gui_threshold.on_update(lambda _: self.set_threshold(float(self.gui_threshold.value)))
+            self.gui_layers = {name: gui.add_checkbox(name.capitalize(), True) for name in layers.LAYERS}
+            for name, cb in self.gui_layers.items():
+                cb.on_update(lambda _, name=name: self._set_layer(name))
+            self.gui_hide_faint = gui.add_checkbox("Hide faint rays", False,
+                                                   hint="hide the rays of views below the threshold")
+            self.gui_hide_faint.on_update(lambda _: self._set_faint())
+            self.gui_metrics = gui.add_markdown("")
+        with tabs.add_tab("Bricks", viser.Icon.LIST):
+            self.gui_brick = gui.add_dropdown("Brick", [panels.NO_SELECTION], initial_value=panels.NO_SELECTION)
+            self.gui_brick.on_update(lambda _: self._on_brick_dropdown())
+            self.gui_brick_detail = gui.add_markdown("")
+            self.gui_brick_table = gui.add_markdown("")
+        with tabs.add_tab("Views", viser.Icon.CAMERA):
+            self.gui_view = gui.add_dropdown("View", ["0"], initial_value="0")
+            self.gui_view.on_update(lambda _: self._update_view_panel())
+            self.gui_view_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg",
+                                                jpeg_quality=layers.JPEG_QUALITY)
+            self.gui_view_plot = gui.add_plotly(confidence_figure(np.zeros(0), threshold=0.5, view=0), aspect=1.8)
+        with tabs.add_tab("DAG", viser.Icon.HIERARCHY):
+            self.gui_edge_threshold = gui.add_slider("Edge threshold", 0.0, 1.0, 0.05, 0.5,
+                                                     hint="show candidate support edges at least this probable")
+            self.gui_edge_threshold.on_update(lambda _: self._update_dag())
+            self.gui_dag = gui.add_plotly(dag_figure(panels.empty_prediction()), aspect=1.3)
+            self.gui_order = gui.add_markdown("")
+        with tabs.add_tab("Dataset", viser.Icon.DATABASE):
+            self.browser = DatasetBrowser(gui, self.entries, show=self.show, current=lambda: self.index)
+        from ..playback_tab import add_playback_tab  # the Playback tab: viewers/playback_tab.py, docs/playback.md
+
+        self.playback = add_playback_tab(self, tabs)
+
+    def _set_layer(self, name: str) -> None:
+        with self._lock:
+            on = self.gui_layers[name].value
+            if name == "images":
+                if self.cur is not None:
+                    layers.set_frustum_images(self.cur, self.cur.images if on else None)
+                    if on:
+                        self._draw_selection()
+                return
+            self._groups[layers.LAYER_NODE[name]].visible = on
+
+    def _set_faint(self) -> None:
+        if self.cur is not None and "/rays/faint" in self.cur.nodes:
+            self.cur.nodes["/rays/faint"].visible = not self.gui_hide_faint.value
+
+    def _brick_options(self) -> list[str]:
+        return panels.brick_options(None if self.cur is None else self.cur.pred)
+
+    def _on_brick_dropdown(self) -> None:
+        opts = self._brick_options()
+        v = self.gui_brick.value
+        i = opts.index(v) - 1 if v in opts else -1
+        i = None if i < 0 else i
+        if i != self.selected:
+            self.select(i)
+
+    # ------------------------------------------------------------------ panels
+
+    def _update_panels(self) -> None:
+        e, c = self.entries[self.index], self.cur
+        pred = None if c is None else c.pred
+        with self.server.atomic():
+            self.gui_status.content = panels.status_line(e, self.index, len(self.entries), pred)
+            self.gui_messages.content = panels.messages(e, pred)
+            opts = self._brick_options()
+            self.gui_brick.options = opts
+            self.gui_brick.value = opts[0 if self.selected is None else self.selected + 1]
+            if c is None:
+                self.gui_metrics.content = self.gui_brick_detail.content = self.gui_brick_table.content = ""
+            else:
+                self.gui_metrics.content = panels.metrics_markdown(c.score)
+                self.gui_brick_table.content = panels.brick_table(c.pred, c.score, self.selected)
+                self.gui_brick_detail.content = panels.brick_card(self.selected, c.pred, c.scene, c.library, c.score)
+                views = [str(k) for k in range(c.scene.num_views)]
+                if list(self.gui_view.options) != views:
+                    self.gui_view.options = views
+                if self.gui_view.value not in views:
+                    self.gui_view.value = views[0]
+            self._update_view_panel()
+            self._update_dag()
+            self.browser.update()
+
+    def _update_view_panel(self) -> None:
+        c = self.cur
+        if c is None:
+            return
+        k = int(self.gui_view.value) if self.gui_view.value.isdigit() else 0
+        k = min(k, c.scene.num_views - 1)
+        img = panels.view_overlay(c.images[k], k, c.pred, c.scene, c.colors, self.selected)
+        self.gui_view_image.image = resize_to_width(img, PANEL_IMAGE_WIDTH)
+        conf = np.array([b.confidence[k] for b in c.pred.bricks])
+        self.gui_view_plot.figure = confidence_figure(conf, threshold=c.pred.threshold, view=k,
+                                                      highlight=self.selected, colors=c.colors)
+
+    def _update_dag(self) -> None:
+        c = self.cur
+        if c is None:
+            self.gui_dag.figure = dag_figure(panels.empty_prediction())
+            self.gui_order.content = ""
+            return
+        s = c.score
+        labels = [panels.brick_label(i, c.pred) for i in range(c.pred.num_bricks)]
+        self.gui_dag.figure = dag_figure(
+            c.pred, correct=s.correct if s else None, true_steps=s.true_steps if s else None,
+            first_wrong=s.first_wrong_step if s else None, edge_threshold=float(self.gui_edge_threshold.value),
+            highlight=self.selected, labels=labels)
+        self.gui_order.content = panels.order_markdown(c.pred, c.scene, c.score)
