@@ -270,3 +270,14 @@ def test_metrics_and_correctness_are_evaluates(inspector):
     listed = {inspector.entries[i].name for i in inspector.listed()}
     assert {"scene_001", "scene_broken"} <= listed and "scene_000" not in listed
     inspector.browser.gui_failures.value = False
+
+
+def test_threshold_argument_sets_the_slider_and_the_repose(dataset):
+    ins = Inspector(open_path(dataset, run_model=False), threshold=0.8, port=free_port(), verbose=False)
+    try:
+        assert ins.gui_threshold.value == pytest.approx(0.8)
+        assert ins.cur.pred.threshold == pytest.approx(0.8)
+        ins.show(1)
+        assert ins.cur.pred.threshold == pytest.approx(0.8), "the threshold survives a scene switch"
+    finally:
+        ins.stop()
