@@ -18,13 +18,19 @@ and saved at once: ``annotation.json`` is replaced atomically and a copy is kept
 state exactly, undo/redo stacks included.
 
 Freedoms (the library's ``kind``): CLEVR bricks translate freely and turn about z; LEGO bricks sit
-on the stud grid (stud cells between integer x, y, as ``sample_scenes.lego`` places them; bottoms on multiples of a plate, 0.4) with yaws in
-multiples of 90 degrees. Poses are projected onto these freedoms by :meth:`Annotation.constrain`.
+on the stud grid of :mod:`core_model.studs` (the grid ``sample_scenes.lego`` places them on; bottoms on
+multiples of a plate, 0.4) with yaws in multiples of 90 degrees. Poses are projected onto these
+freedoms by :meth:`Annotation.constrain`.
 
-Concurrency: one ``annotate`` process per capture holds ``.annotation.lock`` (a second process is
-refused with the holder's pid); inside that process all browser tabs edit the same state object
-under one lock, each change applied on top of the latest state and broadcast to every tab, so no
-tab's change is lost. ``annotation.json`` also carries a revision number that a save checks.
+Concurrency: one ``annotate`` process per capture holds ``.annotation.lock`` (:mod:`annotation.lock`;
+a second process is refused with the holder's pid); inside that process all browser tabs edit the
+same state object under one lock, each change applied on top of the latest state and broadcast to
+every tab, so no tab's change is lost. ``annotation.json`` also carries a revision number that a save
+checks.
+
+Beside this module: :mod:`annotation.bricks` (brick poses, nudges, clicks, support graph and order,
+on ``core_model.graph``), :mod:`annotation.store` (the file and its history), :mod:`annotation.export`
+(the scene written into a dataset), :mod:`annotation.errors` (errors and number checks).
 """
 
 from __future__ import annotations
@@ -32,202 +38,27 @@ from __future__ import annotations
 import contextlib
 import copy
 import datetime as _dt
-import getpass
-import json
-import math
 import os
-import socket
 import threading
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
-from core_model.errors import InputError
-from core_model.geometry import pixel_rays, quat_from_yaw, wrap_angle
-from core_model.io import atomic_write_json
-from core_model.library import LEGO_PLATE_HEIGHT, BrickLibrary, Shape, load_library
-from core_model.scene import Scene, check_order, find_cycle, load_scene
+from core_model.geometry import triangulate
+from core_model.graph import check_order, find_cycle
+from core_model.library import BrickLibrary, Shape, load_library
+from core_model.scene import Scene, load_scene
 
-ANNOTATION_FILE = "annotation.json"
-ANNOTATION_FORMAT = "neural-assembler-annotation"
-HISTORY_DIR = ".annotation_history"
-LOCK_FILE = ".annotation.lock"
-HISTORY_KEEP = 10
-UNDO_KEEP = 100
-CONTACT_TOL = 0.1  # world units: a bottom this close to a top counts as resting on it
+from .bricks import (
+    NUDGE, NUDGE_AXES, AnnotatedBrick, build_order, click_rays, nudge_step, project_pose, support_edges, support_height,
+)
+from .errors import AnnotationError, CaptureLockedError, ConflictError, finite_number, finite_vector
+from .lock import LOCK_FILE, CaptureLock
+from .store import ANNOTATION_FILE, ANNOTATION_FORMAT, HISTORY_DIR, UNDO_KEEP, disk_revision, restore, write_annotation
 
-#: nudge steps (translation in world units, yaw in radians) per library kind: (fine, coarse)
-NUDGE = {
-    "clevr": {"move": (0.02, 0.25), "yaw": (math.radians(1.0), math.radians(15.0))},
-    "lego": {"move": (1.0, 2.0), "yaw": (math.pi / 2, math.pi / 2)},
-}
-NUDGE_AXES = ("x+", "x-", "y+", "y-", "z+", "z-", "yaw+", "yaw-")
-
-
-class AnnotationError(InputError):
-    """A bad operation or bad input (one line naming the field)."""
-
-
-class CaptureLockedError(AnnotationError):
-    """Another process is annotating the same capture."""
-
-
-class ConflictError(AnnotationError):
-    """``annotation.json`` was changed by someone else since it was loaded."""
-
-
-# ----------------------------------------------------------------------------- bricks
-
-
-@dataclass
-class AnnotatedBrick:
-    """One annotated brick: library shape and texture, body-centre position (3,) and yaw (radians)."""
-
-    shape: str
-    texture: str
-    position: np.ndarray
-    yaw: float
-
-    @property
-    def quaternion(self) -> np.ndarray:
-        """(4,) w, x, y, z."""
-        return quat_from_yaw(self.yaw)
-
-    def to_dict(self) -> dict:
-        return {"shape": self.shape, "texture": self.texture,
-                "position": [float(x) for x in self.position], "yaw": float(self.yaw)}
-
-    @staticmethod
-    def from_dict(d: dict) -> "AnnotatedBrick":
-        return AnnotatedBrick(str(d["shape"]), str(d["texture"]), np.asarray(d["position"], float), float(d["yaw"]))
-
-
-def finite_vector(value, n: int, field_: str) -> np.ndarray:
-    """``value`` as (n,) float64, or :class:`AnnotationError` naming ``field_`` when not n finite numbers."""
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise AnnotationError(f"{field_}: expected {n} numbers, got {value!r}") from None
-    if arr.shape != (n,):
-        raise AnnotationError(f"{field_}: expected {n} numbers, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise AnnotationError(f"{field_}: numbers must be finite, got {arr.tolist()}")
-    return arr
-
-
-def finite_number(value, field_: str) -> float:
-    return float(finite_vector([value], 1, field_)[0])
-
-
-def _footprint_samples(shape: Shape, position: np.ndarray, yaw: float, n: int = 9, shrink: float = 0.9) -> np.ndarray:
-    """(M, 2) world xy points covering the shape's footprint (shrunk so touching sides do not overlap)."""
-    sx, sy = shape.footprint
-    g = (np.arange(n) + 0.5) / n - 0.5
-    local = np.stack(np.meshgrid(g * sx * shrink, g * sy * shrink), -1).reshape(-1, 2)
-    if shape.kind == "cylinder":
-        local = local[np.hypot(local[:, 0] / (sx / 2), local[:, 1] / (sy / 2)) <= shrink]
-    c, s = math.cos(yaw), math.sin(yaw)
-    return local @ np.array([[c, s], [-s, c]]) + position[:2]
-
-
-def _inside_footprint(shape: Shape, position: np.ndarray, yaw: float, xy: np.ndarray) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    local = (xy - position[:2]) @ np.array([[c, -s], [s, c]])
-    sx, sy = shape.footprint
-    if shape.kind == "cylinder":
-        return np.hypot(local[:, 0] / (sx / 2), local[:, 1] / (sy / 2)) <= 1.0
-    return (np.abs(local[:, 0]) <= sx / 2) & (np.abs(local[:, 1]) <= sy / 2)
-
-
-def footprints_overlap(a: AnnotatedBrick, sa: Shape, b: AnnotatedBrick, sb: Shape) -> bool:
-    """Whether the ground footprints of two bricks overlap (more than touching)."""
-    return bool(np.any(_inside_footprint(sb, b.position, b.yaw, _footprint_samples(sa, a.position, a.yaw))))
-
-
-def support_graph(bricks: Sequence[AnnotatedBrick], library: BrickLibrary, tol: float = CONTACT_TOL) -> list[tuple[int, int]]:
-    """Edges (i, j): brick j rests on brick i (j's bottom within ``tol`` of i's top, footprints overlap)."""
-    edges = []
-    for i, bi in enumerate(bricks):
-        si = library.shapes[bi.shape]
-        top = bi.position[2] + si.height / 2
-        for j, bj in enumerate(bricks):
-            if i == j:
-                continue
-            sj = library.shapes[bj.shape]
-            if abs(bj.position[2] - sj.height / 2 - top) <= tol and footprints_overlap(bj, sj, bi, si):
-                edges.append((i, j))
-    return edges
-
-
-def assembly_order(bricks: Sequence[AnnotatedBrick], library: BrickLibrary, edges: Sequence[tuple[int, int]]) -> list[int]:
-    """A valid order for ``edges``: topological, lower bottoms first, then index."""
-    import networkx as nx
-
-    g = nx.DiGraph()
-    g.add_nodes_from(range(len(bricks)))
-    g.add_edges_from(edges)
-    bottoms = [b.position[2] - library.shapes[b.shape].height / 2 for b in bricks]
-    return list(nx.lexicographical_topological_sort(g, key=lambda n: (round(bottoms[n], 4), n)))
-
-
-# ----------------------------------------------------------------------------- lock
-
-
-class CaptureLock:
-    """``CAPTURE/.annotation.lock`` holding the pid of the annotating process (stale locks are taken over)."""
-
-    def __init__(self, folder: Path):
-        self.path = folder / LOCK_FILE
-        self.held = False
-
-    def acquire(self) -> None:
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                holder = self._holder()
-                if holder and holder.get("host") == socket.gethostname() and not _pid_alive(holder.get("pid")):
-                    self.path.unlink(missing_ok=True)  # stale: its process is gone
-                    continue
-                who = f"process {holder.get('pid')} on {holder.get('host')}" if holder else "another process"
-                raise CaptureLockedError(
-                    f"{self.path.parent}: already being annotated by {who} (lock file {self.path}); "
-                    "close that one, or delete the lock file if it is stale") from None
-            with os.fdopen(fd, "w") as f:
-                json.dump({"pid": os.getpid(), "host": socket.gethostname(),
-                           "since": _dt.datetime.now().isoformat(timespec="seconds")}, f)
-            self.held = True
-            return
-
-    def _holder(self) -> dict | None:
-        try:
-            return json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            return None
-
-    def release(self) -> None:
-        if self.held:
-            holder = self._holder()
-            if holder and holder.get("pid") == os.getpid():
-                self.path.unlink(missing_ok=True)
-            self.held = False
-
-
-def _pid_alive(pid) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-# ----------------------------------------------------------------------------- the annotation
+__all__ = ["ANNOTATION_FILE", "HISTORY_DIR", "LOCK_FILE", "NUDGE", "NUDGE_AXES", "AnnotatedBrick", "Annotation",
+           "AnnotationError", "CaptureLockedError", "ConflictError", "finite_number", "finite_vector"]
 
 
 class Annotation:
@@ -307,54 +138,23 @@ class Annotation:
                 "library": self.scene.library, "saved": _dt.datetime.now().isoformat(timespec="seconds"),
                 **self.snapshot(), "undo": self.undo_stack[-UNDO_KEEP:], "redo": self.redo_stack[-UNDO_KEEP:]}
 
-    def _read(self, f: Path) -> dict:
-        data = json.loads(f.read_text(encoding="utf-8"))
-        if not isinstance(data, dict) or data.get("format") != ANNOTATION_FORMAT:
-            raise ValueError(f"format is not {ANNOTATION_FORMAT!r}")
-        for b in data["bricks"]:
-            if b["shape"] not in self.library.shapes or b["texture"] not in self.library.textures:
-                raise ValueError(f"unknown shape or texture {b['shape']!r}/{b['texture']!r}")
-        return data
-
     def _restore(self) -> None:
-        candidates = [self.file] + sorted((self.path / HISTORY_DIR).glob("annotation.*.json"), reverse=True)
-        for f in candidates:
-            if not f.exists():
-                continue
-            try:
-                data = self._read(f)
-                self._apply_snapshot(data)
-            except (OSError, ValueError, KeyError, TypeError) as e:
-                self.messages.append(f"{f}: cannot read ({e}); trying an earlier version")
-                continue
+        data, messages = restore(self.path, self.library, self._apply_snapshot)
+        self.messages += messages
+        if data is not None:
             self.revision = int(data.get("revision", 0))
             self.undo_stack = list(data.get("undo", []))
             self.redo_stack = list(data.get("redo", []))
-            if f != self.file:
-                self.messages.append(f"{self.file}: restored revision {self.revision} from {f}")
-            return
-
-    def _disk_revision(self) -> int | None:
-        try:
-            return int(json.loads(self.file.read_text(encoding="utf-8")).get("revision", 0))
-        except (OSError, ValueError, AttributeError):
-            return None
 
     def save(self) -> Path:
         """Write ``annotation.json`` atomically (revision + 1) and keep a copy in the history folder."""
         with self.lock:
-            disk = self._disk_revision()
+            disk = disk_revision(self.path)
             if disk is not None and disk != self.revision:
                 raise ConflictError(f"{self.file}: changed by another process (revision {disk}, this session has "
                                     f"{self.revision}); reopen the capture")
             self.revision += 1
-            data = self.to_dict()
-            hist = self.path / HISTORY_DIR
-            atomic_write_json(hist / f"annotation.{self.revision:06d}.json", data)
-            atomic_write_json(self.file, data)
-            for old in sorted(hist.glob("annotation.*.json"))[:-HISTORY_KEEP]:
-                old.unlink(missing_ok=True)
-            return self.file
+            return write_annotation(self.path, self.to_dict())
 
     def on_change(self, fn: Callable[[str], None]) -> None:
         """Call ``fn(label)`` after every change (the UI redraws every tab from it)."""
@@ -383,12 +183,12 @@ class Annotation:
         """Re-derive what follows from the geometry: edges (unless edited by hand) and the order."""
         n = len(self.bricks)
         if not self.edges_edited:
-            self.edges = support_graph(self.bricks, self.library)
+            self.edges = support_edges(self.bricks, self.library)
         self.edges = [(i, j) for i, j in self.edges if i < n and j < n]
         if find_cycle(n, self.edges) is not None:
             raise AnnotationError("edges: the support graph would have a cycle")
         if check_order(n, self.edges, self.order) is not None:
-            self.order = assembly_order(self.bricks, self.library, self.edges)
+            self.order = build_order(self.bricks, self.library, self.edges)
 
     # ------------------------------------------------------------------ undo / redo
 
@@ -426,35 +226,11 @@ class Annotation:
     def constrain(self, shape: str, position, yaw: float) -> tuple[np.ndarray, float]:
         """Project a pose onto the brick's freedoms: (3,) position, yaw (radians, wrapped to [-pi, pi))."""
         s = self._shape(shape)
-        p = finite_vector(position, 3, "position").copy()
-        yaw = finite_number(yaw, "yaw")
-        if self.kind == "lego":
-            q = int(round(yaw / (math.pi / 2)))
-            yaw = float(wrap_angle(q * math.pi / 2))
-            nx, ny = (s.footprint if q % 2 == 0 else s.footprint[::-1])
-            for axis, n_studs in ((0, nx), (1, ny)):
-                off = (n_studs / 2) % 1.0
-                p[axis] = round(p[axis] - off) + off
-            bottom = max(0.0, round((p[2] - s.height / 2) / LEGO_PLATE_HEIGHT) * LEGO_PLATE_HEIGHT)
-            p[2] = bottom + s.height / 2
-        else:
-            yaw = float(wrap_angle(yaw))
-        return p, yaw
+        return project_pose(self.library, s, finite_vector(position, 3, "position"), finite_number(yaw, "yaw"))
 
     def support_height(self, i: int) -> float:
-        """z of the surface that brick i would rest on: the highest top below its centre whose
-        footprint overlaps it, else the ground (0)."""
-        b = self.bricks[i]
-        s = self.library.shapes[b.shape]
-        best = 0.0
-        for j, o in enumerate(self.bricks):
-            if j == i:
-                continue
-            so = self.library.shapes[o.shape]
-            top = o.position[2] + so.height / 2
-            if top <= b.position[2] + 1e-6 and top > best and footprints_overlap(b, s, o, so):
-                best = top
-        return float(best)
+        """z of the surface that brick i would rest on (:func:`annotation.bricks.support_height`)."""
+        return support_height(self.bricks, self.library, i)
 
     # ------------------------------------------------------------------ operations (UI buttons)
 
@@ -512,19 +288,8 @@ class Annotation:
 
     def nudge(self, i: int, axis: str, *, coarse: bool = False) -> None:
         """Keyboard-style nudge: ``axis`` in ``NUDGE_AXES``, fine or coarse step (see ``NUDGE``)."""
-        if axis not in NUDGE_AXES:
-            raise AnnotationError(f"axis: expected one of {', '.join(NUDGE_AXES)}, got {axis!r}")
-        steps = NUDGE[self.kind]
-        sign = 1.0 if axis.endswith("+") else -1.0
-        if axis.startswith("yaw"):
-            self.move(i, dyaw=sign * steps["yaw"][int(coarse)])
-            return
-        d = np.zeros(3)
-        step = steps["move"][int(coarse)]
-        if axis[0] == "z" and self.kind == "lego":
-            step = LEGO_PLATE_HEIGHT * (3 if coarse else 1)
-        d["xyz".index(axis[0])] = sign * step
-        self.move(i, d)
+        delta, dyaw = nudge_step(self.kind, axis, coarse)
+        self.move(i, delta, dyaw)
 
     def _snap(self, i: int) -> float:
         b = self.bricks[i]
@@ -546,28 +311,9 @@ class Annotation:
         ``core_model.geometry.triangulate`` of the rays, then projected onto the brick's freedoms.
         Returns the triangulation residual (world units), also kept in ``last_residual``.
         """
-        from core_model.geometry import triangulate
-
         i = self._index(i)
-        views = set()
-        origins, dirs = [], []
-        for n, click in enumerate(clicks):
-            if not isinstance(click, (tuple, list)) or len(click) != 3:
-                raise AnnotationError(f"clicks[{n}]: expected (view, u, v), got {click!r}")
-            k = click[0]
-            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.scene.num_views:
-                raise AnnotationError(f"clicks[{n}].view: no view {k!r} (the capture has {self.scene.num_views})")
-            cam = self.scene.cameras[k]
-            uv = finite_vector(click[1:], 2, f"clicks[{n}].uv")
-            if not (0 <= uv[0] <= cam.width and 0 <= uv[1] <= cam.height):
-                raise AnnotationError(f"clicks[{n}].uv: pixel {uv.tolist()} outside the {cam.width}x{cam.height} photo")
-            o, d = pixel_rays(cam.K, cam.world_from_camera, uv[None])
-            origins.append(o[0])
-            dirs.append(d[0])
-            views.add(int(k))
-        if len(views) < 2:
-            raise AnnotationError("clicks: click the brick centre in at least two different photos")
-        point, residual = triangulate(np.array(origins), np.array(dirs))
+        origins, dirs = click_rays(self.scene.cameras, clicks)
+        point, residual = triangulate(origins, dirs)
         self.set_pose(i, np.asarray(point, float), self.bricks[i].yaw)
         self.last_residual = float(residual)
         return self.last_residual
@@ -663,90 +409,14 @@ class Annotation:
         return self.renderer.render(self.scene.cameras, bricks).masks
 
     def to_scene(self, *, grabcut: bool = False, annotator: str | None = None) -> tuple[Scene, list[np.ndarray]]:
-        """The annotated scene (cameras of the capture, bricks with rendered keypoints and visibility) and its masks."""
-        from core_model.scene import Brick
+        """The annotated scene and its masks (:func:`annotation.export.annotated_scene`)."""
+        from .export import annotated_scene
 
-        from core_model.sim.render import observations
-
-        from .render import refine_masks_grabcut
-
-        with self.lock:
-            bricks = copy.deepcopy(self.bricks)
-            edges, order, revision = list(self.edges), list(self.order), self.revision
-        masks = None
-        if grabcut and bricks:
-            rendered = self.renderer.render(self.scene.cameras, bricks).masks
-            masks = [refine_masks_grabcut(self.scene.image(k), m) for k, m in enumerate(rendered)]
-        obs = observations(self.scene.cameras, bricks, self.library, self.renderer, masks=masks)
-        out = [Brick(b.shape, b.texture, b.position.copy(), b.quaternion, b.yaw, obs.keypoints[i],
-                     obs.visible_pixels[i], obs.visible_fraction[i]) for i, b in enumerate(bricks)]
-        cams = copy.deepcopy(self.scene.cameras)
-        for k, c in enumerate(cams):
-            c.mask = f"mask_{k}.png"
-        scene = Scene(self.scene.library, cams, out, edges, order,
-                      source={**self.scene.source, "capture": str(self.path.resolve())}, path=self.scene.path,
-                      name=self.path.name,
-                      annotation={"annotator": annotator or _default_annotator(),
-                                  "time": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-                                  "tool": "neural-assembler annotate", "revision": revision,
-                                  "masks": "grabcut" if grabcut else "rendered"})
-        return scene, obs.masks
+        return annotated_scene(self, grabcut=grabcut, annotator=annotator)
 
     def export(self, dataset: str | os.PathLike, *, annotator: str | None = None, name: str | None = None,
                split: str = "test", grabcut: bool = False) -> Path:
-        """Write the annotated scene into dataset folder ``dataset`` (``dataset.json`` updated).
+        """Write the annotated scene into dataset folder ``dataset`` (:func:`annotation.export.export_annotation`)."""
+        from .export import export_annotation
 
-        The scene is checked by ``core_model.scene.validate_scene``; returns the scene folder.
-        """
-        from core_model.scene import (
-            DATASET_FILE,
-            SceneFormatError,
-            is_dataset_dir,
-            load_dataset,
-            save_dataset_index,
-            validate_scene,
-        )
-
-        name = name or self.path.name
-        if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
-            raise AnnotationError(f"name: {name!r} is not a scene folder name")
-        if not self.bricks:
-            raise AnnotationError(f"{self.path}: nothing to export, the capture has no bricks yet")
-        ds = Path(dataset)
-        scene, masks = self.to_scene(grabcut=grabcut, annotator=annotator)
-        splits: dict[str, list[str]] = {}
-        generator: dict = {}
-        if is_dataset_dir(ds):
-            old = load_dataset(ds)
-            if old.library and old.library != scene.library:
-                raise AnnotationError(f"{ds / DATASET_FILE}: library: dataset is {old.library!r}, capture is {scene.library!r}")
-            splits, generator = old.splits, old.generator
-        import shutil
-
-        from core_model.scene import save_scene
-
-        # Write and validate beside the target first, so a refused export leaves the dataset as it was.
-        staging = ds / f".{name}.export"
-        shutil.rmtree(staging, ignore_errors=True)
-        save_scene(scene, staging, masks=masks)
-        problems = validate_scene(staging)
-        if problems:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise SceneFormatError(problems)
-        folder = save_scene(load_scene(staging), ds / name)
-        shutil.rmtree(staging, ignore_errors=True)
-        splits.setdefault(split, [])
-        if name not in splits[split]:
-            splits[split].append(name)
-        generator = {**generator, "tool": "neural-assembler annotate"}
-        all_names = {n for v in splits.values() for n in v}
-        save_dataset_index(ds, library=scene.library, splits=splits, generator=generator,
-                           counts={"scenes": len(all_names)})
-        return folder
-
-
-def _default_annotator() -> str:
-    try:
-        return getpass.getuser()
-    except Exception:  # noqa: BLE001 - no user database entry
-        return "unknown"
+        return export_annotation(self, dataset, annotator=annotator, name=name, split=split, grabcut=grabcut)
