@@ -19,5 +19,5 @@ for i in range(5):
 (root / "scene_broken").mkdir()
 (root / "scene_broken" / "scene.json").write_text(json.dumps({"format": "neural-assembler-scene"}))
 inspector = Inspector(open_path(root, run_model=False), port=8080)
-inspector.gui_sort.value = "worst first"
+inspector.browser.gui_sort.value = "worst first"
 inspector.serve_forever()
