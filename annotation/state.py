@@ -14,8 +14,8 @@ A capture is a scene folder (``scene.json`` with cameras and no bricks, ``view_{
 
 Every operation is checked (finite numbers, known shapes, indices in range), recorded for undo,
 and saved at once: ``annotation.json`` is replaced atomically and a copy is kept in
-``.annotation_history/`` (the last :data:`HISTORY_KEEP` versions). Reopening restores the last
-state exactly, undo/redo stacks included.
+``.annotation_history/`` (the last :data:`annotation.store.HISTORY_KEEP` versions). Reopening
+restores the last state exactly, undo/redo stacks included.
 
 Freedoms (the library's ``kind``): CLEVR bricks translate freely and turn about z; LEGO bricks sit
 on the stud grid of :mod:`core_model.studs` (the grid ``sample_scenes.lego`` places them on; bottoms on
