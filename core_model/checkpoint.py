@@ -194,7 +194,7 @@ def load_model_for_data(path: str | os.PathLike | None, data: str | os.PathLike,
     """``load_model(path)``; without a path, the bundled checkpoint of the library the data's scenes use."""
     if path is not None:
         return load_model(path, device)
-    from .predict import scene_dirs
+    from .dataset import scene_dirs
     from .scene import read_scene_json
 
     dirs = scene_dirs(data, split)

@@ -31,9 +31,10 @@ import torch
 import torch.nn.functional as F
 
 from .config import ModelConfig
+from .dataset import scene_dirs
 from .geometry import camera_yaw
 from .library import BrickLibrary, load_library
-from .scene import Problem, Scene, SceneFormatError, is_scene_dir, load_dataset, load_scene
+from .scene import Problem, Scene, SceneFormatError, load_scene
 
 
 def select_views(available: int, k: int, rng: np.random.Generator | None = None) -> list[int]:
@@ -130,15 +131,6 @@ def scene_targets(scene: Scene, library: BrickLibrary, cfg: ModelConfig, views: 
             "adjacency": t(adj), "count": torch.tensor(float(m))}
 
 
-def scene_paths(data: str | os.PathLike, split: str = "all") -> list[Path]:
-    """Scene folders of a dataset folder's split, or [data] for a single scene folder."""
-    p = Path(data)
-    if is_scene_dir(p):
-        return [p]
-    ds = load_dataset(p)
-    return [ds.scene_path(n) for n in ds.split(split)]
-
-
 class SceneDataset(torch.utils.data.Dataset):
     """Scenes of a dataset folder (or an explicit list of scene folders) as network inputs + targets.
 
@@ -148,7 +140,7 @@ class SceneDataset(torch.utils.data.Dataset):
     def __init__(self, data: str | os.PathLike | list, cfg: ModelConfig, *, split: str = "all",
                  library: BrickLibrary | None = None, augment: bool = False, jitter: float = 0.2,
                  max_scenes: int | None = None, seed: int = 0):
-        self.paths = [Path(x) for x in data] if isinstance(data, (list, tuple)) else scene_paths(data, split)
+        self.paths = [Path(x) for x in data] if isinstance(data, (list, tuple)) else scene_dirs(data, split)
         if max_scenes is not None:
             self.paths = self.paths[:max_scenes]
         if not self.paths:

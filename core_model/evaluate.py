@@ -15,9 +15,12 @@ import os
 from pathlib import Path
 from typing import Callable, Iterable
 
+from .dataset import is_dataset_dir, load_dataset, scene_dirs
 from .errors import InputError
 from .metrics import evaluate_predictions, per_scene_metrics
-from .predict import DEFAULT_THRESHOLD, PredictError, predict_scene, repose, scene_dirs
+from .predict import PredictError, predict_scene, repose
+from .prediction import DEFAULT_THRESHOLD
+from .scene import is_scene_dir, load_scene
 
 # The paper's Tables 1 and 2 (per-scene and per-step metrics), copied verbatim; None = "-".
 PAPER_PER_SCENE = {
@@ -62,8 +65,6 @@ class EvaluateError(InputError):
 
 
 def _default_split(path: Path, split: str | None) -> str | None:
-    from .scene import is_dataset_dir, is_scene_dir, load_dataset
-
     if split or is_scene_dir(path) or not is_dataset_dir(path):
         return split
     return "test" if "test" in load_dataset(path).splits else None
@@ -90,7 +91,6 @@ def evaluate_dataset(
     """
     from .library import load_library
     from .prediction import load_prediction
-    from .scene import load_scene
 
     path = Path(data)
     split = _default_split(path, split)

@@ -112,15 +112,28 @@ def camera_yaw(world_from_camera: np.ndarray) -> float:
     return float(math.atan2(f[1], f[0]))
 
 
-def project(K: np.ndarray, world_from_camera: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(N, 3) world points -> (N, 2) pixels (u, v). Points behind the camera give NaN."""
+def project_with_depth(K: np.ndarray, world_from_camera: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Pinhole projection: (N, 3) world points -> (N, 3) rows (u, v, z).
+
+    ``K`` (3x3, pixels) and ``world_from_camera`` (4x4, OpenCV: x right, y down, z forward); (u, v) are
+    pixels (origin top-left), z the depth along the optical axis in world units. Points behind the
+    camera (z < 0) keep their (mirrored) pixel coordinates, a point at z = 0 gives inf/NaN: callers that
+    need "in front" test z (``Camera.project`` is this function; :func:`project` masks z <= 0).
+    """
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
     cfw = np.linalg.inv(world_from_camera)
-    cam = pts @ cfw[:3, :3].T + cfw[:3, 3]
-    uvw = cam @ np.asarray(K, dtype=np.float64).T
+    cam = (cfw[:3, :3] @ pts.T + cfw[:3, 3:4]).T
+    uvw = (np.asarray(K, dtype=np.float64) @ cam.T).T
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = uvw[:, :2] / uvw[:, 2:3]
-    uv[cam[:, 2] <= 1e-9] = np.nan
+    return np.concatenate([uv, cam[:, 2:3]], axis=1)
+
+
+def project(K: np.ndarray, world_from_camera: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) pixels (u, v) (:func:`project_with_depth`); points behind the camera give NaN."""
+    uvz = project_with_depth(K, world_from_camera, points)
+    uv = uvz[:, :2].copy()
+    uv[uvz[:, 2] <= 1e-9] = np.nan
     return uv
 
 
@@ -377,3 +390,41 @@ def yaw_sincos(yaw: float, camera_yaw_: float, symmetry: int) -> np.ndarray:
     m = max(int(symmetry), 1)
     phi = yaw - camera_yaw_
     return np.array([math.sin(m * phi), math.cos(m * phi)])
+
+
+def rotation_angle(q1, q2):
+    """Angle (radians, in [0, pi]) of the rotation between two (w, x, y, z) quaternions.
+
+    ``q`` and ``-q`` are the same rotation (the angle is taken on ``|q1 . q2|``); the quaternions are
+    normalised first. Arrays of shape (..., 4) broadcast and give an array of angles; two (4,) give a float.
+    """
+    q1, q2 = np.asarray(q1, dtype=np.float64), np.asarray(q2, dtype=np.float64)
+    norms = np.linalg.norm(q1, axis=-1) * np.linalg.norm(q2, axis=-1)
+    d = np.abs((q1 * q2).sum(-1)) / np.maximum(norms, 1e-12)
+    out = 2.0 * np.arccos(np.minimum(1.0, d))
+    return float(out) if out.ndim == 0 else out
+
+
+def tilt_angle(q):
+    """Angle (radians, in [0, pi]) between the z axis of a brick rotated by the (w, x, y, z) quaternion ``q``
+    and world z: 0 for an upright brick (any yaw), pi upside down. Normalised first; (..., 4) arrays give
+    an array of angles, a (4,) a float."""
+    q = np.asarray(q, dtype=np.float64)
+    x, y = q[..., 1], q[..., 2]
+    zz = 1.0 - 2.0 * (x * x + y * y) / np.maximum((q * q).sum(-1), 1e-24)  # R[2, 2] of quat_to_matrix
+    out = np.arccos(np.clip(zz, -1.0, 1.0))
+    return float(out) if out.ndim == 0 else out
+
+
+def quat_rotate(q, v):
+    """Vectors ``v`` (..., 3) rotated by unit (w, x, y, z) quaternions ``q`` (..., 4), broadcast row by row:
+    ``v + 2 w (u x v) + 2 u x (u x v)`` with u = (x, y, z) (for many rows, cheaper than a matrix per row)."""
+    q, v = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    w, u = q[..., :1], q[..., 1:]
+
+    def cross(a, b):  # np.cross costs ~10x more on a few rows
+        return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)

@@ -86,23 +86,49 @@ def assembly_order(edge_probs: np.ndarray, threshold: float = EDGE_THRESHOLD) ->
     p = np.asarray(edge_probs, dtype=np.float64)
     kept = greedy_acyclic_edges(p, threshold)
     n = p.shape[0]
-    g = _digraph(n, kept)
     incoming = (p.sum(axis=0) - np.diag(p)) if n else np.zeros(0)
-    order = list(nx.lexicographical_topological_sort(g, key=lambda v: (round(float(incoming[v]), 9), v)))
+    order = order_from_edges(n, kept, [round(float(x), 9) for x in incoming])
     edges = [(i, j) for i, j in kept if p[i, j] >= threshold]
     return edges, order
 
 
-def is_valid_order(n: int, edges, order) -> bool:
-    """True when ``order`` is a permutation of range(n) placing every i before j for each edge (i, j)."""
-    if sorted(int(x) for x in order) != list(range(n)):
-        return False
-    pos = {int(b): k for k, b in enumerate(order)}
-    return all(pos[int(i)] < pos[int(j)] for i, j in edges)
+def find_cycle(n: int, edges) -> list[int] | None:
+    """A directed cycle of the graph on ``range(n)`` with ``edges`` (its vertices in path order), or None.
+
+    The scene validator names this cycle in its error line (``0 -> 1 -> 0``).
+    """
+    try:
+        cyc = nx.find_cycle(_digraph(n, edges))
+    except nx.NetworkXNoCycle:
+        return None
+    return [int(u) for u, _ in cyc]
 
 
 def has_cycle(n: int, edges) -> bool:
-    return not nx.is_directed_acyclic_graph(_digraph(n, edges))
+    """True when the directed graph on ``range(n)`` with ``edges`` has a cycle."""
+    return find_cycle(n, edges) is not None
+
+
+def check_order(n: int, edges, order) -> str | None:
+    """Why ``order`` is not a valid assembly order for the support ``edges`` (None when it is).
+
+    Valid: a permutation of ``range(n)`` that places brick i before brick j for every edge (i, j)
+    (j rests on i). The reason is one phrase, as the scene validator reports it for the ``order`` field.
+    """
+    order = [int(x) for x in order]
+    if sorted(order) != list(range(n)):
+        return f"must be a permutation of the {n} brick indices"
+    pos = {b: k for k, b in enumerate(order)}
+    for i, j in edges:
+        i, j = int(i), int(j)
+        if pos[i] > pos[j]:
+            return f"brick {j} is placed before brick {i} that supports it (edge [{i}, {j}])"
+    return None
+
+
+def is_valid_order(n: int, edges, order) -> bool:
+    """True when ``order`` is a permutation of range(n) placing every i before j for each edge (i, j)."""
+    return check_order(n, edges, order) is None
 
 
 def graph_depth(n: int, edges) -> int:
@@ -115,9 +141,15 @@ def graph_depth(n: int, edges) -> int:
     return int(nx.dag_longest_path_length(g)) + 1
 
 
-def order_from_edges(n: int, edges) -> list[int]:
-    """A topological order of a support graph (lowest index first among free bricks)."""
-    return list(nx.lexicographical_topological_sort(_digraph(n, edges)))
+def order_from_edges(n: int, edges, priority=None) -> list[int]:
+    """A topological order of a support graph on ``range(n)``, deterministic.
+
+    Among the bricks free to go next, the one with the smallest ``priority[v]`` goes first (e.g. the
+    bottom height, so lower bricks are placed first), then the lowest index; without ``priority``, the
+    lowest index. Raises ``networkx.NetworkXUnfeasible`` when ``edges`` have a cycle.
+    """
+    key = (lambda v: v) if priority is None else (lambda v: (priority[v], v))
+    return list(nx.lexicographical_topological_sort(_digraph(n, edges), key=key))
 
 
 def edge_probs_from_edges(n: int, edges, high: float = 1.0, low: float = 0.0) -> np.ndarray:
@@ -131,53 +163,81 @@ def edge_probs_from_edges(n: int, edges, high: float = 1.0, low: float = 0.0) ->
 
 # ----------------------------------------------------------------------------- support from geometry
 
+#: |bottom_j - top_i| (world units) within which brick j counts as resting on brick i.
+CONTACT_TOL = 0.05
+#: footprints overlap when they interpenetrate by at least this (world units); touching sides do not.
+MIN_OVERLAP = 0.05
+#: sides of the polygon standing for a round footprint (inscribed: its sides lie within 0.5 % of the ellipse).
+ROUND_SIDES = 32
 
-def _footprint_corners(center_xy: np.ndarray, size_xy: tuple[float, float], yaw: float) -> np.ndarray:
-    """(4, 2) corners of a brick's oriented footprint rectangle."""
+
+def footprint(center_xy, size_xy, yaw: float, *, round_: bool = False) -> np.ndarray:
+    """(M, 2) convex outline, counter-clockwise, of a brick's footprint on the ground (world xy).
+
+    ``size_xy``: the body's extents along its own x and y (world units); ``yaw`` in radians about z.
+    The oriented rectangle (M = 4), or for a round brick (``round_``, a cylinder) the inscribed
+    ellipse as a :data:`ROUND_SIDES`-gon.
+    """
+    hx, hy = float(size_xy[0]) / 2, float(size_xy[1]) / 2
+    if round_:
+        t = 2 * math.pi * np.arange(ROUND_SIDES) / ROUND_SIDES
+        local = np.stack([hx * np.cos(t), hy * np.sin(t)], 1)
+    else:
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
     c, s = math.cos(yaw), math.sin(yaw)
-    hx, hy = size_xy[0] / 2, size_xy[1] / 2
-    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center_xy)[None]
+    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center_xy, dtype=np.float64)[None, :2]
 
 
-def _overlap_area_sat(a: np.ndarray, b: np.ndarray) -> float:
-    """Penetration depth (smallest overlap along the separating-axis candidates) of two convex 2D polygons; <= 0 when apart."""
-    depth = math.inf
+def overlap_depth(a: np.ndarray, b: np.ndarray) -> float:
+    """Penetration depth (world units) of two convex polygons (M, 2): the smallest overlap of their
+    projections over the separating-axis candidates (every edge normal of both); <= 0 when they are
+    apart or only touch."""
+    axes = []
     for poly in (a, b):
-        for k in range(len(poly)):
-            edge = poly[(k + 1) % len(poly)] - poly[k]
-            axis = np.array([-edge[1], edge[0]])
-            axis /= np.linalg.norm(axis)
-            pa, pb = a @ axis, b @ axis
-            depth = min(depth, min(pa.max(), pb.max()) - max(pa.min(), pb.min()))
-    return float(depth)
+        e = np.roll(poly, -1, axis=0) - poly
+        axes.append(np.stack([-e[:, 1], e[:, 0]], 1))
+    ax = np.concatenate(axes)
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    pa, pb = a @ ax.T, b @ ax.T
+    return float(np.min(np.minimum(pa.max(0), pb.max(0)) - np.maximum(pa.min(0), pb.min(0))))
+
+
+def footprints(positions: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, round_=None) -> list[np.ndarray]:
+    """:func:`footprint` of every brick: (N, 3) centres, (N, 3) ``Shape.size``, (N,) yaws, (N,) bools or None."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    size = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
+    yaw = np.asarray(yaws, dtype=np.float64).reshape(-1)
+    rnd = np.zeros(len(pos), bool) if round_ is None else np.asarray(round_, bool).reshape(-1)
+    return [footprint(pos[k, :2], size[k, :2], float(yaw[k]), round_=bool(rnd[k])) for k in range(len(pos))]
 
 
 def support_graph(
-    positions: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, *, z_tol: float = 0.05, min_overlap: float = 0.05,
+    positions: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, *, round_=None, z_tol: float = CONTACT_TOL,
+    min_overlap: float = MIN_OVERLAP,
 ) -> list[tuple[int, int]]:
     """Support edges from geometry: (i, j) when brick j's bottom lies on brick i's top and their footprints overlap.
+
+    The one rule behind both the geometry checks and the annotation tool's derived graph.
 
     Args:
         positions: (N, 3) brick centres (world units).
         sizes: (N, 3) body extents along each brick's own axes (``Shape.size``).
         yaws: (N,) radians.
+        round_: (N,) True for round bricks (cylinders: elliptic footprint), or None (all rectangles).
         z_tol: |bottom_j - top_i| tolerance (world units).
-        min_overlap: footprints must interpenetrate by at least this (world units) along every axis.
+        min_overlap: footprints must interpenetrate by at least this (world units, :func:`overlap_depth`).
 
-    Footprints are the oriented bounding rectangles (a cylinder counts as its square). Bricks on the
-    ground have no incoming edge.
+    Bricks on the ground have no incoming edge. Edges come in (i, j) index order.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     size = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
-    yaw = np.asarray(yaws, dtype=np.float64).reshape(-1)
     n = len(pos)
     top = pos[:, 2] + size[:, 2] / 2
     bottom = pos[:, 2] - size[:, 2] / 2
-    corners = [_footprint_corners(pos[k, :2], size[k, :2], yaw[k]) for k in range(n)]
+    polys = footprints(pos, size, yaws, round_)
     edges = []
     for i in range(n):
         for j in range(n):
-            if i != j and abs(bottom[j] - top[i]) <= z_tol and _overlap_area_sat(corners[i], corners[j]) >= min_overlap:
+            if i != j and abs(bottom[j] - top[i]) <= z_tol and overlap_depth(polys[i], polys[j]) >= min_overlap:
                 edges.append((i, j))
     return edges

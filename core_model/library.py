@@ -105,6 +105,26 @@ def _read_texture(path: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class BrickLibrary:
+    """A brick library: the shapes and textures a scene's bricks name, and the network's class indices.
+
+    Conventions every scene of the library follows (docs/format.md):
+
+    * units: world z up, ground plane z = 0; CLEVR (``kind == "clevr"``): 1 = the edge of the smallest
+      cube, bricks held by friction with a free yaw; LEGO (``kind == "lego"``): 1 = one stud pitch (8 mm) on
+      all three axes, a plate ``LEGO_PLATE_HEIGHT`` = 0.4 high, bricks on the stud grid with 90-degree yaws;
+    * a shape's mesh and points are centred on the brick centre, in the brick's own frame (z up); a
+      brick's pose is its centre plus a (w, x, y, z) quaternion (yaw about z, radians);
+    * cameras are OpenCV (x right, y down, z forward); support edges (i, j) mean brick j rests on brick i,
+      and a scene's order lists its bricks in assembly order.
+
+    Attributes:
+        name: library name (``"clevr"``, ``"lego"``, or the folder name).
+        path: the library folder (``library.json`` and the files it names).
+        kind: ``"clevr"`` or ``"lego"``.
+        shapes, textures: name -> :class:`Shape` / :class:`Texture`, in class index order.
+        unit: the length unit in words, as ``library.json`` states it.
+    """
+
     name: str
     path: Path
     kind: str  # "clevr" (free yaw, friction) or "lego" (stud grid, 90-degree yaws)

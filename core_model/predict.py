@@ -30,19 +30,18 @@ import dataclasses
 import math
 import os
 import time
-from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 
-from . import geometry
+from . import geometry, studs
 from .errors import InputError
 from .graph import assembly_order
-from .library import LEGO_PLATE_HEIGHT, BrickLibrary
-from .prediction import PredictedBrick, Prediction, RawOutputs, save_prediction
-from .scene import Scene
+from .library import BrickLibrary
+from .dataset import scene_dirs
+from .prediction import DEFAULT_THRESHOLD, PredictedBrick, Prediction, RawOutputs, save_prediction
+from .scene import Scene, load_scene
 
-DEFAULT_THRESHOLD = 0.66
 MASK_THRESHOLD = 0.5
 #: Triangulation weights are the view confidences, clipped to at least this.
 MIN_RAY_WEIGHT = 0.05
@@ -147,24 +146,15 @@ def predict_scene(
 
 
 def _snap_lego(position: np.ndarray, view_yaw: np.ndarray, weights: np.ndarray, shape) -> tuple[np.ndarray, float]:
-    """LEGO: yaw by a weighted vote over 90-degree steps, x/y to the stud grid, z to plate layers."""
+    """LEGO: yaw by a weighted vote over 90-degree steps, then the centre onto the stud grid (:mod:`.studs`)."""
     m = shape.symmetry if shape.symmetry in (1, 2, 4) else 1
     n_bins = 4 // m
     votes = np.zeros(n_bins)
     for y, w in zip(view_yaw, weights):
-        votes[int(round(y / (math.pi / 2))) % n_bins] += w
+        votes[studs.quarter_turns(y) % n_bins] += w
     k = int(np.argmax(votes))  # ties -> the smallest step
     yaw = float(geometry.wrap_angle(m * k * math.pi / 2) / m)
-    nx, ny, h = shape.size
-    if k % 2 == 1:
-        nx, ny = ny, nx
-    out = np.array(position, dtype=np.float64)
-    for axis, extent in ((0, nx), (1, ny)):
-        off = 0.5 if int(round(extent)) % 2 == 1 else 0.0  # studs at half-integers: odd footprint -> on a stud
-        out[axis] = round(out[axis] - off) + off
-    layer = max(0, round((out[2] - h / 2) / LEGO_PLATE_HEIGHT))
-    out[2] = layer * LEGO_PLATE_HEIGHT + h / 2
-    return out, yaw
+    return studs.snap_position(shape, position, yaw), yaw
 
 
 def repose(
@@ -267,27 +257,6 @@ def brick_rays(pred_brick: PredictedBrick, scene: Scene) -> tuple[np.ndarray, np
 # ----------------------------------------------------------------------------- files
 
 
-def scene_dirs(path: str | os.PathLike, split: str | None = None) -> list[Path]:
-    """The scene folders of a scene folder (itself) or of a dataset folder (all, or one split)."""
-    from .scene import SceneFormatError, is_scene_dir, load_dataset
-
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: not found")
-    if is_scene_dir(p):
-        if split not in (None, "", "all"):
-            raise PredictError(f"{p}: is a single scene, it has no split {split!r}")
-        return [p]
-    ds = load_dataset(p)  # raises SceneFormatError with a clear line
-    names = ds.split(split) if split else ds.scene_names
-    missing = [n for n in names if not is_scene_dir(p / n)]
-    if missing:
-        from .scene import Problem
-
-        raise SceneFormatError(Problem(str(p / "dataset.json"), "splits", f"scene folder {missing[0]!r} not found"))
-    return [p / n for n in names]
-
-
 def predict_path(
     path: str | os.PathLike,
     model,
@@ -304,8 +273,6 @@ def predict_path(
         progress: optional wrapper for the scene iterator (e.g. ``tqdm``).
     Returns the predictions (their ``.path`` is the scene folder).
     """
-    from .scene import load_scene
-
     dirs = scene_dirs(path, split)
     library = model.library
     out = []

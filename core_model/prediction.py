@@ -28,6 +28,10 @@ from .io import atomic_write_json, read_image, write_png
 PREDICTION_FORMAT = "neural-assembler-prediction"
 PREDICTION_VERSION = 1
 PREDICTION_FILE = "prediction.json"
+#: The view-confidence threshold (the paper's 0.66): a view is used for a brick's pose when its
+#: confidence (predicted mask IoU) exceeds it. Inference, evaluation, training's validation metrics and
+#: the inspector's slider start from it; a ``prediction.json`` without a ``threshold`` field reads as it.
+DEFAULT_THRESHOLD = 0.66
 
 
 @dataclass
@@ -207,6 +211,6 @@ def load_prediction(scene_dir: str | os.PathLike) -> Prediction:
         scene=str(d.get("scene", folder.name)), library=str(d.get("library", "")), bricks=bricks,
         edge_probs=ep.reshape(n, n), edges=[tuple(e) for e in d.get("edges", [])],
         order=[int(x) for x in d.get("order", [])], count=float(d.get("count", n)),
-        threshold=float(d.get("threshold", 0.66)), masks=masks, checkpoint=d.get("checkpoint", {}),
+        threshold=float(d.get("threshold", DEFAULT_THRESHOLD)), masks=masks, checkpoint=d.get("checkpoint", {}),
         timing=d.get("timing", {}), path=folder,
     )

@@ -29,9 +29,11 @@ import torch.distributed as dist
 from .checkpoint import LoadedModel, git_commit, read_checkpoint, save_checkpoint
 from .config import ModelConfig, preset
 from .data import SceneDataset, collate, library_tensors
+from .dataset import load_dataset
 from .errors import InputError
 from .io import atomic_write_json
-from .scene import is_scene_dir, load_dataset, load_scene
+from .prediction import DEFAULT_THRESHOLD
+from .scene import is_scene_dir, load_scene
 
 
 @dataclass
@@ -84,7 +86,7 @@ class TrainConfig:
     """Ablation: gcn | lstm."""
     num_queries: int | None = None
     grad_clip: float = 1.0
-    threshold: float = 0.66
+    threshold: float = DEFAULT_THRESHOLD
     """Confidence threshold for the validation metrics."""
     keep_every_epoch: bool = False
     half: bool = False

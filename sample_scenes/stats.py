@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core_model.scene import Dataset, Scene, load_dataset
+from core_model.dataset import Dataset, load_dataset
+from core_model.scene import Scene
 
 PAPER = {  # Section "Dataset preparation"
     "clevr": {"bricks_per_scene": 7.51, "visibility_per_view": 0.765, "graph_depth": 4.01},

@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import Callable
 
 from core_model.errors import InputError
-from core_model.prediction import PREDICTION_FILE, Prediction, PredictionFormatError, load_prediction, save_prediction
-from core_model.scene import Scene, SceneFormatError, is_dataset_dir, is_scene_dir, load_dataset, load_scene
-
-#: Default view-confidence threshold when neither the prediction nor the caller gives one.
-DEFAULT_THRESHOLD = 0.66
+from core_model.dataset import SceneFolderError, scene_dirs
+from core_model.prediction import (
+    DEFAULT_THRESHOLD, PREDICTION_FILE, Prediction, PredictionFormatError, load_prediction, save_prediction,
+)
+from core_model.scene import Scene, SceneFormatError, load_scene
 
 Predictor = Callable[[Scene], Prediction]
 
@@ -58,22 +58,13 @@ class InspectorInputError(InputError):
 
 
 def find_scene_dirs(path: str | os.PathLike) -> list[Path]:
-    """Scene folders under PATH: PATH itself, the scenes of its ``dataset.json``, or its sub-folders that
-    hold ``scene.json`` or ``prediction.json`` (sorted by name)."""
-    p = Path(path)
-    if not p.exists():
-        raise InspectorInputError(f"{p}: not found")
-    if p.is_file():
-        p = p.parent
-    if is_scene_dir(p) or (p / PREDICTION_FILE).exists():
-        return [p]
-    if is_dataset_dir(p):
-        ds = load_dataset(p)
-        return [ds.scene_path(n) for n in ds.scene_names]
-    subs = sorted(d for d in p.iterdir() if d.is_dir() and (is_scene_dir(d) or (d / PREDICTION_FILE).exists()))
-    if not subs:
-        raise InspectorInputError(f"{p}: no scene.json, dataset.json or scene folders found")
-    return subs
+    """Scene folders under PATH (``core_model.dataset.scene_dirs``): PATH itself, every scene its
+    ``dataset.json`` lists (missing ones included: each shows its error), or its sub-folders that hold
+    ``scene.json`` or ``prediction.json`` (sorted by name). Nothing to show: :class:`InspectorInputError`."""
+    try:
+        return scene_dirs(path, predictions=True, missing_ok=True)
+    except SceneFolderError as e:
+        raise InspectorInputError(str(e)) from None
 
 
 def model_predictor(checkpoint: str | os.PathLike | None = None, threshold: float = DEFAULT_THRESHOLD) -> Predictor:

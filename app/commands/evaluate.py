@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from core_model.prediction import DEFAULT_THRESHOLD
 
 HELP = "Score a model (or stored prediction.json files) on a dataset; prints the paper's two tables, --json writes them."
 
@@ -18,8 +23,9 @@ class Config:
     """Split to score; default: test when the dataset has one, else every scene."""
     json: Path | None = None
     """Also write the metrics (keys as in docs/metrics.md, percentages) to this JSON file."""
-    threshold: float | None = None
-    """View-confidence threshold (default 0.66; with --predictions: as stored, or re-posed at this value)."""
+    threshold: Annotated[float | None, tyro.conf.arg(help=(
+        f"View-confidence threshold (default {DEFAULT_THRESHOLD}; with --predictions: as stored, or re-posed "
+        "at this value)."))] = None
     predictions: bool = False
     """Score each scene's existing prediction.json instead of running a model."""
     progress: bool = True

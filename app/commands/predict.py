@@ -7,6 +7,8 @@ from pathlib import Path
 
 import tyro
 
+from core_model.prediction import DEFAULT_THRESHOLD
+
 HELP = "Predict bricks, poses and assembly order for a scene or dataset; writes prediction.json beside each scene."
 
 
@@ -16,7 +18,7 @@ class Config:
     """A scene folder (with scene.json) or a dataset folder (with dataset.json, or holding scene folders)."""
     checkpoint: Path | None = None
     """Model checkpoint (.pt); default: the bundled one of the scenes' library."""
-    threshold: float = 0.66
+    threshold: float = DEFAULT_THRESHOLD
     """A view is used for a brick's pose when its confidence (predicted mask IoU) exceeds this (paper: 0.66)."""
     split: str | None = None
     """Only this split of a dataset (default: every scene)."""

@@ -15,7 +15,7 @@ class Config:
 
 
 def run(cfg: Config) -> int:
-    from core_model.scene import validate_path
+    from core_model.validate import validate_path
 
     problems = validate_path(cfg.path)
     for p in problems:

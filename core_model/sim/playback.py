@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core_model.dataset import scene_dirs as dataset_scene_dirs
 from core_model.errors import InputError
 from core_model.library import BrickLibrary, load_library
 from core_model.prediction import PREDICTION_FILE, Prediction, PredictionFormatError, load_prediction
@@ -91,12 +92,10 @@ def summarize(reports: list[dict]) -> dict:
 
 
 def scene_dirs(path: str | Path) -> list[Path]:
-    """Scene folders under ``path`` (a scene, a dataset, or a folder of scenes)."""
-    from core_model.predict import scene_dirs as dataset_scene_dirs
-
+    """Scene folders under ``path`` (``core_model.dataset.scene_dirs``); its errors as :class:`PlaybackInputError`."""
     try:
-        return [d for d in dataset_scene_dirs(path) if (d / "scene.json").exists()]
-    except (InputError, FileNotFoundError) as e:
+        return dataset_scene_dirs(path)
+    except InputError as e:
         raise PlaybackInputError(str(e)) from None
 
 

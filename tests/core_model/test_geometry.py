@@ -142,3 +142,24 @@ def test_fuse_yaws_respects_symmetry_and_weights():
     assert math.degrees(g.fuse_yaws(y, 1, np.array([1.0, 0.0]))) == pytest.approx(10.0)
     assert g.fuse_yaws(y, 0) == 0.0  # continuous symmetry
     assert np.all(g.view_yaws(np.ones((3, 2)), np.zeros(3), 0) == 0)
+
+
+def test_project_is_one_implementation_for_cameras_and_arrays():
+    """``Camera.project`` is ``geometry.project_with_depth``; ``geometry.project`` masks points behind."""
+    from core_model.scene import Camera
+
+    K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, 3] = [0.5, -0.2, -4.0]  # camera 4 units behind the origin, looking along +z (OpenCV)
+    cam = Camera(K=K, world_from_camera=T, width=64, height=48)
+    pts = np.array([[0.5, -0.2, 0.0], [1.5, 0.8, 1.0], [0.5, -0.2, -6.0]])
+    uvz = cam.project(pts)
+    np.testing.assert_array_equal(uvz, g.project_with_depth(K, T, pts))
+    # the optical axis hits the principal point; depth along +z in world units
+    np.testing.assert_allclose(uvz[0], [32, 24, 4.0])
+    np.testing.assert_allclose(uvz[1], [32 + 100 * 1 / 5, 24 + 100 * 1 / 5, 5.0])
+    assert uvz[2, 2] == pytest.approx(-2.0) and np.all(np.isfinite(uvz[2]))  # behind: finite, negative depth
+    uv = g.project(K, T, pts)
+    np.testing.assert_array_equal(uv[:2], uvz[:2, :2])
+    assert np.all(np.isnan(uv[2]))
+    assert cam.project(pts[1]).shape == (1, 3) and g.project(K, T, pts[1]).shape == (1, 2)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from core_model.graph import (
-    assembly_order, edge_probs_from_edges, graph_depth, greedy_acyclic_edges, has_cycle, is_valid_order,
-    order_from_edges, support_graph,
+    assembly_order, check_order, edge_probs_from_edges, find_cycle, graph_depth, greedy_acyclic_edges, has_cycle,
+    is_valid_order, order_from_edges, support_graph,
 )
 
 
@@ -89,6 +89,44 @@ def test_depth_validity_and_topological_helpers():
     assert has_cycle(2, [(0, 1), (1, 0)])
     with pytest.raises(ValueError, match="cycle"):
         graph_depth(2, [(0, 1), (1, 0)])
+
+
+def test_cycle_and_order_checks_name_what_is_wrong():
+    """The one home of the graph rules: the scene validator and the annotation tool call these."""
+    assert find_cycle(3, [(0, 1), (1, 2)]) is None and not has_cycle(3, [(0, 1), (1, 2)])
+    cyc = find_cycle(4, [(0, 1), (1, 2), (2, 0), (0, 3)])
+    assert sorted(cyc) == [0, 1, 2] and has_cycle(4, [(0, 1), (1, 2), (2, 0)])
+    assert all(isinstance(v, int) for v in cyc)
+    assert find_cycle(2, [(1, 1)]) == [1]  # a self loop is a cycle
+    edges = [(0, 1), (1, 2)]
+    assert check_order(3, edges, [0, 1, 2]) is None
+    assert check_order(3, edges, np.array([0, 1, 2])) is None  # numpy orders, as predictions hold
+    assert check_order(3, edges, [0, 2, 1]) == "brick 2 is placed before brick 1 that supports it (edge [1, 2])"
+    assert check_order(3, edges, [0, 1]) == "must be a permutation of the 3 brick indices"
+    assert check_order(3, edges, [0, 1, 1]) == "must be a permutation of the 3 brick indices"
+    assert check_order(0, [], []) is None
+    for order in ([0, 1, 2], [0, 2, 1], [0, 1]):
+        assert is_valid_order(3, edges, order) == (check_order(3, edges, order) is None)
+
+
+def test_the_validator_reports_graph_rules_through_graph(tmp_path):
+    import json
+
+    from core_model.scene import save_scene
+    from core_model.validate import validate_scene
+    from tests.fixtures.scenes import two_brick_scene
+
+    s, imgs, masks = two_brick_scene()
+    folder = save_scene(s, tmp_path / "s", images=imgs, masks=masks)
+    data = json.loads((folder / "scene.json").read_text())
+    data["order"] = [1, 0]
+    (folder / "scene.json").write_text(json.dumps(data))
+    assert [str(p).split(": ", 1)[1] for p in validate_scene(folder)] == [
+        "order: " + check_order(2, [(0, 1)], [1, 0])]
+    data["edges"] = [[0, 1], [1, 0]]
+    (folder / "scene.json").write_text(json.dumps(data))
+    assert [str(p).split(": ", 1)[1] for p in validate_scene(folder)] == [
+        "edges: support graph has a cycle: 0 -> 1 -> 0"]
 
 
 def test_support_graph_from_geometry():

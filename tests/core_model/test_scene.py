@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from core_model.scene import (
-    SceneFormatError, load_dataset, load_scene, save_dataset_index, save_scene, validate_path, validate_scene,
-)
-from tests.conftest import make_scene
+from core_model.dataset import load_dataset, save_dataset_index
+from core_model.scene import SceneFormatError, load_scene, save_scene
+from core_model.validate import validate_path, validate_scene
+from tests.fixtures.scenes import two_brick_scene as make_scene
 
 
 def _edit(scene_dir: Path, fn) -> None:

@@ -1,0 +1,337 @@
+"""The scene validator: every check of a ``scene.json`` and of the files it names (see docs/format.md).
+
+    from core_model.validate import validate_scene, validate_path
+    for problem in validate_path("data/clevr"):      # a scene folder, or a dataset and all its scenes
+        print(problem)                               # "<file>: <field>: <why>", one line each
+
+``core_model.scene.load_scene`` uses :func:`parse_scene` and :func:`check_scene_files` and raises on
+the first problem; graph rules (cycles, assembly order) are ``core_model.graph``'s.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .dataset import DATASET_FILE, load_dataset
+from .graph import check_order, find_cycle
+from .io import image_size, read_image
+from .scene import (
+    FORMAT_VERSION, SCENE_FILE, SCENE_FORMAT, Brick, Camera, Problem, Scene, SceneFormatError, is_scene_dir,
+    read_scene_json,
+)
+
+
+class _Checker:
+    """Collects the :class:`Problem` lines of one file; ``matrix``/``vector`` parse a field or add its problem."""
+
+    def __init__(self, file: str):
+        self.file = file
+        self.problems: list[Problem] = []
+
+    def add(self, field_: str, message: str) -> None:
+        self.problems.append(Problem(self.file, field_, message))
+
+    def matrix(self, value: Any, field_: str, shape: tuple[int, int]) -> np.ndarray | None:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            self.add(field_, f"expected a {shape[0]}x{shape[1]} matrix of numbers")
+            return None
+        if arr.shape != shape:
+            self.add(field_, f"expected shape {shape[0]}x{shape[1]}, got {'x'.join(map(str, arr.shape)) or 'a scalar'}")
+            return None
+        if not np.all(np.isfinite(arr)):
+            self.add(field_, "contains NaN or infinite values")
+            return None
+        return arr
+
+    def vector(self, value: Any, field_: str, n: int | None = None) -> np.ndarray | None:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            self.add(field_, "expected a list of numbers")
+            return None
+        if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
+            self.add(field_, f"expected {n if n is not None else 'a list of'} numbers, got shape {list(arr.shape)}")
+            return None
+        if not np.all(np.isfinite(arr)):
+            self.add(field_, "contains NaN or infinite values")
+            return None
+        return arr
+
+
+def _check_K(chk: _Checker, K: np.ndarray, field_: str) -> bool:
+    if abs(np.linalg.det(K)) < 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0:
+        chk.add(field_, "singular intrinsics (fx and fy must be positive)")
+        return False
+    if not np.allclose(K[2], [0, 0, 1], atol=1e-6):
+        chk.add(field_, "last row must be [0, 0, 1]")
+        return False
+    return True
+
+
+def _check_rigid(chk: _Checker, T: np.ndarray, field_: str) -> bool:
+    R = T[:3, :3]
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+        chk.add(field_, "last row must be [0, 0, 0, 1]")
+        return False
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+        chk.add(field_, "not a rigid transform (rotation part is not orthonormal with determinant +1)")
+        return False
+    return True
+
+
+def parse_scene(data: Any, folder: Path) -> tuple[Scene | None, list[Problem]]:
+    """The :class:`Scene` of a parsed ``scene.json`` (None when it is not an object) and all its problems.
+
+    Checks the format and version, the library and the brick names against it, every camera (K,
+    rigid ``world_from_camera``, size, file names inside the folder), every brick's fields (one keypoint
+    and visibility per camera, unit quaternion), the edges (valid indices, no self loop, no cycle:
+    ``core_model.graph.find_cycle``) and the order (``core_model.graph.check_order``).
+    Only well-formed cameras and bricks enter the scene.
+    """
+    chk = _Checker(str(folder / SCENE_FILE))
+    scene = _parse(data, folder, chk)
+    return scene, chk.problems
+
+
+def _objects(chk: _Checker, raw: Any, field_: str, *, nonempty: bool = False) -> tuple[list[tuple[int, str, dict]], int]:
+    """The ``(index, field name, object)`` of a JSON list of objects and the list's length.
+
+    A value that is not a list (or an empty list, with ``nonempty``) and each item that is not an
+    object is one problem; the length counts every item, so indices stay those of the file.
+    """
+    if not isinstance(raw, list) or (nonempty and not raw):
+        chk.add(field_, "expected a non-empty list" if nonempty else "expected a list")
+        return [], 0
+    items = []
+    for k, item in enumerate(raw):
+        if not isinstance(item, dict):
+            chk.add(f"{field_}[{k}]", "expected an object")
+            continue
+        items.append((k, f"{field_}[{k}]", item))
+    return items, len(raw)
+
+
+def _parse(data: Any, folder: Path, chk: _Checker) -> Scene | None:
+    if not isinstance(data, dict):
+        chk.add("", "top level must be a JSON object")
+        return None
+    if data.get("format") != SCENE_FORMAT:
+        chk.add("format", f"expected '{SCENE_FORMAT}', got {data.get('format')!r}")
+    version = data.get("version")
+    if not isinstance(version, int) or version < 1 or version > FORMAT_VERSION:
+        chk.add("version", f"expected an integer from 1 to {FORMAT_VERSION}, got {version!r}")
+    lib_name = data.get("library")
+    library = None
+    if not isinstance(lib_name, str) or not lib_name:
+        chk.add("library", "missing library name")
+    else:
+        from .library import LibraryError, load_library
+
+        try:
+            library = load_library(lib_name if not lib_name.startswith(".") else folder / lib_name)
+        except LibraryError as e:
+            chk.add("library", str(e))
+
+    cameras, n_views = _parse_cameras(data.get("cameras"), chk)
+    bricks, n = _parse_bricks(data.get("bricks", []), library, n_views, chk)
+    edges, order = _parse_graph(data, n, chk)
+    return Scene(
+        library=str(lib_name), cameras=cameras, bricks=bricks, edges=edges, order=order,
+        source=data.get("source", {}) if isinstance(data.get("source", {}), dict) else {},
+        path=folder, name=folder.name, annotation=data.get("annotation"),
+    )
+
+
+def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int]:
+    """The well-formed cameras of ``cameras`` and the number of views the file declares."""
+    cameras: list[Camera] = []
+    items, n_views = _objects(chk, raw, "cameras", nonempty=True)
+    for k, f, c in items:
+        K = chk.matrix(c.get("K"), f"{f}.K", (3, 3))
+        T = chk.matrix(c.get("world_from_camera"), f"{f}.world_from_camera", (4, 4))
+        ok = K is not None and T is not None
+        ok = (_check_K(chk, K, f"{f}.K") if K is not None else False) and ok
+        ok = (_check_rigid(chk, T, f"{f}.world_from_camera") if T is not None else False) and ok
+        w, h = c.get("width"), c.get("height")
+        if not isinstance(w, int) or not isinstance(h, int) or w <= 0 or h <= 0:
+            chk.add(f"{f}.width", f"width and height must be positive integers, got {w!r} x {h!r}")
+            ok = False
+        image = c.get("image")
+        if not isinstance(image, str) or not image:
+            chk.add(f"{f}.image", "missing image file name")
+            ok = False
+        for key in ("image", "mask", "depth"):
+            name = c.get(key)
+            if isinstance(name, str) and (Path(name).is_absolute() or ".." in Path(name).parts):
+                chk.add(f"{f}.{key}", f"file name {name!r} must stay inside the scene folder")
+                ok = False
+        if ok:
+            cameras.append(
+                Camera(
+                    K=K, world_from_camera=T, width=w, height=h, image=image,
+                    mask=c.get("mask"), depth=c.get("depth"),
+                    depth_scale=c.get("depth_scale"), name=str(c.get("name", f"view_{k}")),
+                )
+            )
+    return cameras, n_views
+
+
+def _parse_bricks(raw: Any, library, n_views: int, chk: _Checker) -> tuple[list[Brick], int]:
+    """The well-formed bricks of ``bricks`` (names checked against ``library`` when it loaded) and their count."""
+    bricks: list[Brick] = []
+    items, n = _objects(chk, raw, "bricks")
+    for _, f, b in items:
+        shape, texture = b.get("shape"), b.get("texture")
+        if library is not None:
+            if shape not in library.shapes:
+                chk.add(f"{f}.shape", f"unknown shape {shape!r} in library '{library.name}'")
+            if texture not in library.textures:
+                chk.add(f"{f}.texture", f"unknown texture {texture!r} in library '{library.name}'")
+        pos = chk.vector(b.get("3d_coords"), f"{f}.3d_coords", 3)
+        quat = chk.vector(b.get("quaternion"), f"{f}.quaternion", 4)
+        if quat is not None and abs(np.linalg.norm(quat) - 1.0) > 1e-3:
+            chk.add(f"{f}.quaternion", f"must have unit norm, has {np.linalg.norm(quat):.4f}")
+        yaw = b.get("yaw")
+        if not isinstance(yaw, (int, float)) or not math.isfinite(yaw):
+            chk.add(f"{f}.yaw", f"expected a finite number (radians), got {yaw!r}")
+        kps_raw = b.get("pixel_coords")
+        kps = None
+        if not isinstance(kps_raw, list) or len(kps_raw) != n_views:
+            got = len(kps_raw) if isinstance(kps_raw, list) else "none"
+            chk.add(f"{f}.pixel_coords", f"expected one keypoint per camera ({n_views}), got {got}")
+        else:
+            arr = chk.matrix(kps_raw, f"{f}.pixel_coords", (n_views, 3))
+            kps = arr[:, :2] if arr is not None else None
+        vis_px = chk.vector(b.get("visible_pixels"), f"{f}.visible_pixels", n_views)
+        vis_fr = chk.vector(b.get("visible_fraction"), f"{f}.visible_fraction", n_views)
+        if vis_fr is not None and (np.any(vis_fr < 0) or np.any(vis_fr > 1 + 1e-6)):
+            chk.add(f"{f}.visible_fraction", "values must lie in [0, 1]")
+        if all(x is not None for x in (pos, quat, kps, vis_px, vis_fr)) and isinstance(yaw, (int, float)):
+            known = {"shape", "texture", "3d_coords", "quaternion", "yaw", "rotation", "pixel_coords",
+                     "visible_pixels", "visible_fraction", "index"}
+            bricks.append(
+                Brick(
+                    shape=str(shape), texture=str(texture), position=pos, quaternion=quat / np.linalg.norm(quat),
+                    yaw=float(yaw), keypoints=kps, visible_pixels=vis_px.astype(np.int64),
+                    visible_fraction=vis_fr, extra={k: v for k, v in b.items() if k not in known},
+                )
+            )
+    return bricks, n
+
+
+def _parse_graph(data: dict, n: int, chk: _Checker) -> tuple[list[tuple[int, int]], list[int]]:
+    """The valid support edges and the order of a scene of ``n`` bricks (graph rules: ``core_model.graph``)."""
+    edges: list[tuple[int, int]] = []
+    edges_raw = data.get("edges", [])
+    if not isinstance(edges_raw, list):
+        chk.add("edges", "expected a list of [i, j] pairs")
+        edges_raw = []
+    for e, pair in enumerate(edges_raw):
+        if (not isinstance(pair, list) or len(pair) != 2 or not all(isinstance(x, int) for x in pair)):
+            chk.add(f"edges[{e}]", f"expected [i, j] with integer brick indices, got {pair!r}")
+            continue
+        i, j = pair
+        if not (0 <= i < n and 0 <= j < n):
+            chk.add(f"edges[{e}]", f"edge [{i}, {j}] names a missing brick (scene has {n})")
+            continue
+        if i == j:
+            chk.add(f"edges[{e}]", f"self loop on brick {i}")
+            continue
+        edges.append((i, j))
+    cycle = find_cycle(n, edges)
+    if cycle is not None:
+        chk.add("edges", f"support graph has a cycle: {' -> '.join(map(str, cycle + cycle[:1]))}")
+
+    order_raw = data.get("order", list(range(n)) if n == 0 else None)
+    order: list[int] = []
+    if not isinstance(order_raw, list) or not all(isinstance(x, int) for x in order_raw):
+        chk.add("order", "expected a list of brick indices")
+    else:
+        order = list(order_raw)
+        if cycle is None:
+            why = check_order(n, edges, order)
+            if why:
+                chk.add("order", why)
+    return edges, order
+
+
+def check_scene_files(scene: Scene, *, decode: bool = True) -> list[Problem]:
+    """Problems of the files a scene's cameras name: missing, unreadable, or not of the camera's size.
+
+    ``decode`` reads every image whole (else only its header, for the size).
+    """
+    problems: list[Problem] = []
+    folder = scene.path
+    assert folder is not None
+    for k, cam in enumerate(scene.cameras):
+        for key in ("image", "mask", "depth"):
+            name = getattr(cam, key)
+            if not name:
+                continue
+            p = folder / name
+            fld = f"cameras[{k}].{key}"
+            if not p.exists():
+                problems.append(Problem(str(p), fld, "file not found"))
+                continue
+            if p.suffix == ".npy":
+                try:
+                    arr = np.load(p, mmap_mode="r")
+                    hw = arr.shape[:2]
+                except Exception as e:  # noqa: BLE001 - any unreadable file is one problem line
+                    problems.append(Problem(str(p), fld, f"cannot read: {e}"))
+                    continue
+                size = (hw[1], hw[0]) if len(hw) == 2 else None
+            else:
+                try:
+                    size = image_size(p)
+                    if decode:
+                        read_image(p)
+                except Exception as e:  # noqa: BLE001
+                    problems.append(Problem(str(p), fld, f"cannot decode image: {type(e).__name__}: {e}"))
+                    continue
+            if size != (cam.width, cam.height):
+                problems.append(
+                    Problem(str(p), fld, f"image is {size[0] if size else '?'}x{size[1] if size else '?'}, "
+                            f"camera says {cam.width}x{cam.height}")
+                )
+    return problems
+
+
+def validate_scene(path: str | os.PathLike, *, decode_images: bool = True) -> list[Problem]:
+    """All problems of a scene folder (empty list when it is valid)."""
+    folder = Path(path)
+    data, problems = read_scene_json(folder)
+    if problems:
+        return problems
+    scene, problems = parse_scene(data, folder)
+    if scene is not None:
+        problems += check_scene_files(scene, decode=decode_images)
+    return problems
+
+
+def validate_path(path: str | os.PathLike) -> list[Problem]:
+    """Problems of a scene folder, or of a dataset folder (or folder of scenes) and all its scenes."""
+    p = Path(path)
+    if not p.exists():
+        return [Problem(str(p), "", "not found")]
+    if is_scene_dir(p):
+        return validate_scene(p)
+    try:
+        ds = load_dataset(p)
+    except SceneFormatError as e:
+        return e.problems
+    problems: list[Problem] = []
+    missing = set(ds.missing())
+    for n in ds.scene_names:
+        if n in missing:
+            problems.append(Problem(str(p / DATASET_FILE), "splits", f"scene folder {n!r} not found"))
+            continue
+        problems.extend(validate_scene(p / n))
+    return problems
