@@ -13,7 +13,8 @@ import numpy as np
 
 from core_model.geometry import intrinsics, look_at, project, quat_from_yaw
 from core_model.library import load_library
-from core_model.scene import Brick, Camera, Scene, load_scene, save_dataset_index, save_scene
+from core_model.dataset import save_dataset_index
+from core_model.scene import Brick, Camera, Scene, load_scene, save_scene
 
 
 def make_synthetic_scene(rng: np.random.Generator, *, n_bricks: int = 2, n_views: int = 4, width: int = 80,

@@ -4,7 +4,8 @@ import shutil
 import pytest
 
 from app.cli import main as cli
-from core_model.scene import load_dataset, validate_path
+from core_model.dataset import load_dataset
+from core_model.validate import validate_path
 from sample_scenes.generate import generate_dataset, scene_name, splits_for
 
 SMALL = dict(image_size=64, min_bricks=3, max_bricks=5)

@@ -2,7 +2,7 @@ import math
 
 
 from core_model.library import LEGO_PLATE_HEIGHT, load_library
-from core_model.scene import load_dataset
+from core_model.dataset import load_dataset
 
 
 def _cells(lib, b):

@@ -10,7 +10,7 @@ check it is at least the paper's and below 1.
 
 import pytest
 
-from core_model.scene import load_dataset
+from core_model.dataset import load_dataset
 from sample_scenes.generate import generate_dataset
 from sample_scenes.stats import PAPER, dataset_stats, graph_depth
 
