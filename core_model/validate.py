@@ -36,33 +36,38 @@ class _Checker:
     def add(self, field_: str, message: str) -> None:
         self.problems.append(Problem(self.file, field_, message))
 
-    def matrix(self, value: Any, field_: str, shape: tuple[int, int]) -> np.ndarray | None:
+    def _numbers(self, value: Any, field_: str, what: str) -> np.ndarray | None:
         try:
-            arr = np.asarray(value, dtype=np.float64)
+            return np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
-            self.add(field_, f"expected a {shape[0]}x{shape[1]} matrix of numbers")
+            self.add(field_, f"expected {what}")
             return None
-        if arr.shape != shape:
-            self.add(field_, f"expected shape {shape[0]}x{shape[1]}, got {'x'.join(map(str, arr.shape)) or 'a scalar'}")
-            return None
+
+    def _finite(self, arr: np.ndarray, field_: str) -> np.ndarray | None:
         if not np.all(np.isfinite(arr)):
             self.add(field_, "contains NaN or infinite values")
             return None
         return arr
 
+    def matrix(self, value: Any, field_: str, shape: tuple[int, int]) -> np.ndarray | None:
+        """``value`` as a finite float64 array of ``shape``, or None (and its problem)."""
+        arr = self._numbers(value, field_, f"a {shape[0]}x{shape[1]} matrix of numbers")
+        if arr is None:
+            return None
+        if arr.shape != shape:
+            self.add(field_, f"expected shape {shape[0]}x{shape[1]}, got {'x'.join(map(str, arr.shape)) or 'a scalar'}")
+            return None
+        return self._finite(arr, field_)
+
     def vector(self, value: Any, field_: str, n: int | None = None) -> np.ndarray | None:
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            self.add(field_, "expected a list of numbers")
+        """``value`` as a finite float64 vector (of ``n`` numbers when given), or None (and its problem)."""
+        arr = self._numbers(value, field_, "a list of numbers")
+        if arr is None:
             return None
         if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
             self.add(field_, f"expected {n if n is not None else 'a list of'} numbers, got shape {list(arr.shape)}")
             return None
-        if not np.all(np.isfinite(arr)):
-            self.add(field_, "contains NaN or infinite values")
-            return None
-        return arr
+        return self._finite(arr, field_)
 
 
 def _check_K(chk: _Checker, K: np.ndarray, field_: str) -> bool:
