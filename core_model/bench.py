@@ -1,21 +1,22 @@
 """Timing of prediction (``neural-assembler bench predict``): T1 forward pass, T2 triangulation + order.
 
 The paper (appendix, RTX 3090) reports T1 = 0.24 s and T2 = 1.79 s per scene. Targets on a CPU here:
-T1 < 150 ms (small config), T2 < 5 ms. T2 is timed on synthetic scenes whose network outputs are
-made from the ground truth plus keypoint noise (:func:`raw_from_truth`), so it needs no checkpoint;
-the paper's gradient-descent solver runs on the same rays in the same run, and the report gives the
-speed ratio and both solvers' position errors.
+T1 < 150 ms (small config), T2 < 5 ms. Both are timed on real scenes: ``--data`` (a scene or dataset
+folder), by default the bundled samples of ``--library`` (sample_scenes/data/<library>). T1 runs the
+model on the scenes' images. T2 needs network outputs without a checkpoint: :func:`raw_from_truth`
+makes them from the scenes' ground truth plus keypoint noise; the paper's gradient-descent solver runs
+on the same rays in the same run, and the report gives the speed ratio and both solvers' position errors.
 
-    from core_model.bench import Config, run
+    from core_model.bench import Config, measure, run
     figures = measure(Config(scenes=20))   # dict: medians (ms) and position errors
     run(Config(scenes=20))                 # the same, printed (the bench CLI)
 
-:func:`synthetic_scene` and :func:`raw_from_truth` are also what the tests use to build known cases.
+:func:`raw_from_truth` (with :func:`box_masks`) is also what the tests use to feed known cases to
+``predict_scene``.
 """
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from dataclasses import dataclass
@@ -25,77 +26,11 @@ import numpy as np
 
 from . import geometry
 from .graph import assembly_order
-from .library import LEGO_PLATE_HEIGHT, BrickLibrary, load_library
+from .library import BrickLibrary, load_library
 from .prediction import RawOutputs
-from .scene import Brick, Camera, Scene
+from .scene import Scene
 
-# ----------------------------------------------------------------------------- synthetic scenes
-
-
-def synthetic_cameras(n_views: int = 4, *, width: int = 224, height: int = 224, distance: float = 12.0,
-                      elevation_deg: float = 35.0, fov_deg: float = 40.0, seed: int = 0) -> list[Camera]:
-    """``n_views`` cameras around the origin (azimuths 45 + 360 k / n degrees, jittered), looking at (0, 0, 1)."""
-    rng = np.random.default_rng(seed)
-    K = geometry.intrinsics(width, height, fov_deg)
-    cams = []
-    for k in range(n_views):
-        az = math.radians(45 + 360 * k / n_views + rng.uniform(-10, 10))
-        el = math.radians(elevation_deg + rng.uniform(-5, 5))
-        eye = distance * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-        cams.append(Camera(K=K.copy(), world_from_camera=geometry.look_at(eye, (0.0, 0.0, 1.0)), width=width,
-                           height=height, image=f"view_{k}.png", mask=None, name=f"view_{k}"))
-    return cams
-
-
-def synthetic_scene(library: BrickLibrary | str = "clevr", n_bricks: int = 8, n_views: int = 4, *,
-                    seed: int = 0, width: int = 224, height: int = 224, stack_prob: float = 0.5) -> Scene:
-    """A scene in memory (no files): bricks on the ground or stacked on an earlier brick, true edges and order.
-
-    CLEVR: ground bricks at least 1.8 apart inside [-3, 3]^2, any yaw. LEGO: on the stud grid (stud
-    centres at half-integer x, y, as sample_scenes/lego.py), plate layers, yaws in 90-degree steps.
-    Every brick is marked fully visible.
-    Not a physically checked generator (that is ``sample_scenes``): it gives known answers for tests
-    and benchmarks.
-    """
-    lib = load_library(library) if isinstance(library, str) else library
-    rng = np.random.default_rng(seed)
-    cams = synthetic_cameras(n_views, width=width, height=height, seed=seed)
-    flat = [s for s in lib.shapes.values() if s.kind != "prism"]
-    bricks: list[Brick] = []
-    edges: list[tuple[int, int]] = []
-    lego = lib.kind == "lego"
-    for i in range(n_bricks):
-        shape = list(lib.shapes.values())[rng.integers(len(lib.shapes))]
-        texture = list(lib.textures)[rng.integers(len(lib.textures))]
-        yaw = float(rng.integers(4) * math.pi / 2) if lego else float(rng.uniform(-math.pi, math.pi))
-        parents = [p for p, b in enumerate(bricks) if lib.shapes[b.shape] in flat]
-        if parents and rng.random() < stack_prob:
-            p = int(rng.choice(parents))
-            pb = bricks[p]
-            xy = pb.position[:2] + rng.uniform(-0.3, 0.3, 2)
-            z = pb.position[2] + lib.shapes[pb.shape].height / 2 + shape.height / 2
-            edges.append((p, i))
-        else:
-            for _ in range(200):
-                xy = rng.uniform(-3, 3, 2)
-                ground = [b.position[:2] for b in bricks if abs(b.position[2] - lib.shapes[b.shape].height / 2) < 1e-6]
-                if all(np.linalg.norm(xy - g) > 1.8 for g in ground):
-                    break
-            z = shape.height / 2
-        if lego:
-            nx, ny = shape.size[:2]
-            if round(yaw / (math.pi / 2)) % 2 == 1:
-                nx, ny = ny, nx
-            off = [0.5 if int(e) % 2 else 0.0 for e in (nx, ny)]  # stud centres at half-integers
-            xy = np.array([round(xy[0] - off[0]) + off[0], round(xy[1] - off[1]) + off[1]])
-            z = round((z - shape.height / 2) / LEGO_PLATE_HEIGHT) * LEGO_PLATE_HEIGHT + shape.height / 2
-        pos = np.array([xy[0], xy[1], z], dtype=np.float64)
-        kps = np.array([c.project(pos)[0, :2] for c in cams])
-        bricks.append(Brick(shape=shape.name, texture=texture, position=pos, quaternion=geometry.quat_from_yaw(yaw),
-                            yaw=yaw, keypoints=kps, visible_pixels=np.full(n_views, 100, dtype=np.int64),
-                            visible_fraction=np.ones(n_views)))
-    return Scene(library=lib.name, cameras=cams, bricks=bricks, edges=edges, order=list(range(n_bricks)),
-                 name=f"synthetic_{seed:04d}")
+# ----------------------------------------------------------------------------- network outputs from the truth
 
 
 def box_masks(scene: Scene, half: int = 3) -> list[np.ndarray]:
@@ -169,44 +104,71 @@ def raw_from_truth(
 # ----------------------------------------------------------------------------- benchmark
 
 
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_scenes" / "data"
+"""The bundled sample datasets, one folder per library (a path: core_model does not import sample_scenes)."""
+
+
 @dataclass
 class Config:
     """``neural-assembler bench predict``: T1 (forward) and T2 (triangulation + order) medians per scene."""
 
-    scenes: int = 20
-    """Number of synthetic scenes timed (T2) and, with a model, forwarded (T1)."""
-    bricks: int = 8
-    """Bricks per synthetic scene (the paper's datasets average 7.5)."""
-    views: int = 4
-    """Views per scene."""
+    data: Path | None = None
+    """Scene or dataset folder to time on (scenes with ground truth); default: the bundled samples of --library."""
     library: str = "clevr"
-    """Brick library of the synthetic scenes (clevr or lego)."""
+    """Library whose bundled samples (sample_scenes/data/LIBRARY) are timed when --data is not given."""
+    scenes: int = 20
+    """Timed runs (T2 and, with a model, T1), going round the data's scenes as often as needed."""
     noise_px: float = 1.0
-    """Keypoint noise (pixels, standard deviation) added to the true keypoints."""
+    """Keypoint noise (pixels, standard deviation) added to the true keypoints (T2)."""
     checkpoint: Path | None = None
-    """Checkpoint for T1; default: the bundled one when core_model.checkpoint provides it, else T1 is skipped."""
+    """Checkpoint for T1; default: the bundled one of the data's library, else an untrained small model."""
     t1: bool = True
-    """Time the forward pass (T1) when a model can be loaded."""
+    """Time the forward pass (T1)."""
     seed: int = 0
+    """Seed of the keypoint noise and of the query slots (run s uses seed + s)."""
     json: Path | None = None
     """Also write the figures to this JSON file."""
+
+
+def data_path(cfg: Config) -> Path:
+    """``cfg.data``, else the bundled samples of ``cfg.library``."""
+    return Path(cfg.data) if cfg.data is not None else SAMPLES / cfg.library
+
+
+def load_scenes(cfg: Config) -> list[Scene]:
+    """The scenes of :func:`data_path` that have ground truth (bricks), loaded; InputError when there are none."""
+    from .errors import InputError
+    from .dataset import scene_dirs
+    from .scene import load_scene
+
+    path = data_path(cfg)
+    scenes = [s for s in (load_scene(d) for d in scene_dirs(path)) if s.bricks]
+    if not scenes:
+        raise InputError(f"{path}: no scene with ground-truth bricks to time")
+    return scenes
 
 
 def _median_ms(xs: list[float]) -> float:
     return 1000.0 * statistics.median(xs) if xs else float("nan")
 
 
-def time_t2(cfg: Config) -> dict:
-    """T2 per scene: ``repose`` (rays, Weiszfeld triangulation, yaw, order); and both solvers on the same rays."""
+def time_t2(cfg: Config, scenes: list[Scene] | None = None) -> dict:
+    """T2 per scene: ``repose`` (rays, Weiszfeld triangulation, yaw, order); and both solvers on the same rays.
+
+    ``scenes``: default :func:`load_scenes`. Run s times scene s modulo their number, with network outputs
+    from its truth (:func:`raw_from_truth`, ``cfg.noise_px`` pixels of keypoint noise, seed ``cfg.seed + s``).
+    """
     from .predict import brick_rays, predict_scene, repose
 
-    lib = load_library(cfg.library)
+    scenes = load_scenes(cfg) if scenes is None else scenes
+    libs = {name: load_library(name) for name in {sc.library for sc in scenes}}
     t_repose, t_ours, t_grad = [], [], []
     err_ours, err_grad, obj_ours, obj_grad = [], [], [], []
     for s in range(cfg.scenes):
-        scene = synthetic_scene(lib, cfg.bricks, cfg.views, seed=cfg.seed + s, width=224, height=224)
+        scene = scenes[s % len(scenes)]
+        lib = libs[scene.library]
         raw, slots = raw_from_truth(scene, lib, noise_px=cfg.noise_px, seed=cfg.seed + s, return_slots=True,
-                                    masks=[np.zeros((8, 8), np.int32)] * cfg.views)
+                                    masks=[np.zeros((8, 8), np.int32)] * scene.num_views)
         pred = predict_scene(raw, scene, lib)
         t0 = time.perf_counter()
         repose(pred, scene, lib)
@@ -231,6 +193,7 @@ def time_t2(cfg: Config) -> dict:
             err_grad.append(float(np.linalg.norm(q - t)))
             obj_ours.append(geometry.ray_distance_objective(p, o, d, w))
             obj_grad.append(geometry.ray_distance_objective(q, o, d, w))
+    timed = [scenes[s % len(scenes)] for s in range(cfg.scenes)]
     return {
         "t2_ms": _median_ms(t_repose),
         "t2_solver_ms": _median_ms(t_ours),
@@ -240,18 +203,22 @@ def time_t2(cfg: Config) -> dict:
         "pos_error_gradient": float(np.mean(err_grad)),
         "objective_ours": float(np.mean(obj_ours)),
         "objective_gradient": float(np.mean(obj_grad)),
-        "scenes": cfg.scenes, "bricks": cfg.bricks, "views": cfg.views, "library": cfg.library,
+        "scenes": cfg.scenes, "distinct_scenes": min(len(scenes), cfg.scenes),
+        "bricks": float(np.mean([len(sc.bricks) for sc in timed])),
+        "views": float(np.mean([sc.num_views for sc in timed])),
+        "library": ",".join(sorted(libs)), "data": str(data_path(cfg)),
     }
 
 
 def _t1_model(cfg: Config):
-    """(loaded model, description) for T1: --checkpoint, else the bundled one, else an untrained small model."""
-    from .checkpoint import CheckpointError, LoadedModel, load_model
+    """(loaded model, description) for T1: --checkpoint, else the bundled one of the data's library, else an
+    untrained small model."""
+    from .checkpoint import CheckpointError, LoadedModel, load_model, load_model_for_data
 
     if cfg.checkpoint is not None:
         return load_model(cfg.checkpoint), f"checkpoint {cfg.checkpoint}"
     try:
-        return load_model(None), "bundled checkpoint"
+        return load_model_for_data(None, data_path(cfg)), "bundled checkpoint"
     except CheckpointError:
         from .config import preset
         from .network import NeuralAssembler
@@ -262,38 +229,32 @@ def _t1_model(cfg: Config):
                 "untrained 'small' config (no checkpoint; random weights time the same)")
 
 
-def time_t1(cfg: Config) -> dict:
-    """T1: median forward pass per scene (``LoadedModel.run``: image loading, resize, network, to RawOutputs)."""
-    import tempfile
-
+def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
+    """T1: median forward pass per scene (``LoadedModel.run``: image loading, resize, network, to RawOutputs)
+    on the data's scenes and their images; one extra first run warms up and is not counted."""
     import torch
-
-    from .scene import load_scene, save_scene
 
     try:
         model, what = _t1_model(cfg)
+        scenes = load_scenes(cfg) if scenes is None else scenes
     except Exception as e:  # noqa: BLE001 - reported; the bench goes on with T2
         return {"t1_ms": None, "t1_note": f"no model: {e}"}
-    lib = model.library
     times = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for s in range(cfg.scenes + 1):
-            scene = synthetic_scene(lib, cfg.bricks, cfg.views, seed=cfg.seed + s)
-            rng = np.random.default_rng(s)
-            imgs = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in scene.cameras]
-            scene = load_scene(save_scene(scene, Path(tmp) / f"s{s}", images=imgs))
-            t0 = time.perf_counter()
-            model.run(scene)
-            if s > 0:  # the first call warms up
-                times.append(time.perf_counter() - t0)
+    for s in range(cfg.scenes + 1):
+        scene = scenes[s % len(scenes)]
+        t0 = time.perf_counter()
+        model.run(scene)
+        if s > 0:  # the first call warms up
+            times.append(time.perf_counter() - t0)
     return {"t1_ms": _median_ms(times), "t1_note": f"{what}; {torch.get_num_threads()} torch threads"}
 
 
 def measure(cfg: Config) -> dict:
     """T1 (when a model is available) and T2 figures (milliseconds, medians per scene)."""
-    out = time_t2(cfg)
+    scenes = load_scenes(cfg)
+    out = time_t2(cfg, scenes)
     if cfg.t1:
-        out.update(time_t1(cfg))
+        out.update(time_t1(cfg, scenes))
     return out
 
 
@@ -310,7 +271,8 @@ def run(cfg: Config) -> int:
     print(f"   solver + order, ours / gradient:     {out['t2_solver_ms']:.2f} ms / {out['t2_gradient_ms']:.1f} ms"
           f"   (gradient is {out['gradient_over_ours']:.0f}x slower)")
     print(f"   mean position error vs truth:        {out['pos_error_ours']:.4f} / {out['pos_error_gradient']:.4f} units"
-          f"   ({cfg.scenes} scenes x {cfg.bricks} bricks, {cfg.views} views, {cfg.noise_px} px noise)")
+          f"   ({cfg.scenes} runs on {out['distinct_scenes']} scenes of {out['data']}, {out['bricks']:.1f} bricks,"
+          f" {out['views']:.0f} views, {cfg.noise_px} px noise)")
     print(f"   mean objective h(Z) = sum w d:       {out['objective_ours']:.4f} / {out['objective_gradient']:.4f}")
     if cfg.json is not None:
         from .io import atomic_write_json

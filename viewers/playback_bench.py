@@ -3,15 +3,15 @@ a headless playback of a dataset (docs/playback.md has the figures).
 
 * headless: ``scenes`` freshly generated CLEVR-Assembly scenes (in memory), their true sequences played
   to the end with :func:`core_model.sim.playback.play_scene`; physics steps/s = simulated steps / playback time.
-* streaming: one 8-brick scene (``viewers.testing.make_scene``) in a viser server with the Playback tab,
-  played to the end at speed 1 (paced to real time: the frame rate a user sees) and at the top speed (how
-  many frames per second the server can push).
+* streaming: one bundled sample scene (default sample_scenes/data/clevr/scene_000001, 7 bricks) in a viser
+  server with the Playback tab, its prediction made from the truth (``core_model.bench.raw_from_truth``,
+  1 px keypoint noise, no checkpoint needed), played to the end at speed 1 (paced to real time: the frame
+  rate a user sees) and at the top speed (how many frames per second the server can push).
 """
 
 from __future__ import annotations
 
 import json
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,26 +56,31 @@ def headless(scenes: int, seed: int = 0) -> dict:
             "unstable_or_not_matching": [r["scene"] for r in reports if not (r["stable"] and r["matching"])]}
 
 
-def streaming(n_bricks: int = 8) -> dict:
-    """Frames per second streamed by the Playback tab for an ``n_bricks`` scene, at speed 1 and top speed."""
+STREAM_SCENE = Path(__file__).resolve().parents[1] / "sample_scenes" / "data" / "clevr" / "scene_000001"
+"""The scene :func:`streaming` plays by default (a bundled sample: 7 bricks, 4 views)."""
+
+
+def streaming(scene_dir: str | Path = STREAM_SCENE) -> dict:
+    """Frames per second streamed by the Playback tab for the scene in ``scene_dir``, at speed 1 and top speed."""
     import socket
 
     import viser
 
+    from core_model.bench import raw_from_truth
     from core_model.library import load_library
-    from viewers.testing import make_scene, noisy_prediction
+    from core_model.predict import predict_scene
+    from core_model.scene import load_scene
 
     from .playback_tab import PlaybackTab
 
-    with tempfile.TemporaryDirectory() as tmp:
-        scene = make_scene(Path(tmp) / "scene_0", n_bricks=n_bricks, seed=0)
-    pred = noisy_prediction(scene, seed=0)
+    scene = load_scene(scene_dir)
     lib = load_library(scene.library)
-    with socket.socket() as s:
+    pred = predict_scene(raw_from_truth(scene, lib, noise_px=1.0), scene, lib)
+    with socket.socket() as s:  # a free loopback port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
-    out = {"bricks": n_bricks}
+    out = {"scene": str(scene_dir), "bricks": len(scene.bricks)}
     try:
         tab = PlaybackTab(server, lambda: (scene, pred, lib))
         for label, speed in (("speed_1", 1.0), ("top_speed", 1e6)):

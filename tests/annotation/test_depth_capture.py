@@ -19,9 +19,10 @@ from annotation.state import Annotation
 from core_model.geometry import yaw_error
 from core_model.io import write_png
 from core_model.library import load_library
-from core_model.scene import load_scene, validate_scene
+from core_model.scene import load_scene
+from core_model.validate import validate_scene
 
-from .conftest import capture_from_scene
+from tests.fixtures.scenes import capture_from_scene
 
 
 def _depth_capture(clevr_scene, tmp_path):

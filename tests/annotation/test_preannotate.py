@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from annotation.state import Annotation
-from .conftest import capture_from_scene
+from tests.fixtures.scenes import capture_from_scene
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_scenes" / "data" / "clevr" / "scene_000000"
 

@@ -14,9 +14,12 @@ import pytest
 
 from annotation.state import ANNOTATION_FILE, HISTORY_DIR, Annotation, AnnotationError
 from core_model.geometry import yaw_error
-from core_model.scene import check_order, load_dataset, load_scene, validate_scene
+from core_model.dataset import load_dataset
+from core_model.graph import check_order
+from core_model.scene import load_scene
+from core_model.validate import validate_scene
 
-from .conftest import capture_from_scene, generated_scene
+from tests.fixtures.scenes import capture_from_scene, generated_scene
 
 
 def annotate_like(ann: Annotation, truth) -> None:

@@ -4,7 +4,6 @@ the server's message buffer (what a browser connecting now would receive), witho
 from __future__ import annotations
 
 import io
-import socket
 
 import numpy as np
 import pytest
@@ -12,13 +11,10 @@ from viser import _messages
 
 from annotation.state import AnnotationError
 from annotation.ui import AnnotatorUI, decode_upload, pixel_from_frustum_click, safe_child
-from core_model.scene import load_scene, validate_scene
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from core_model.scene import load_scene
+from core_model.validate import validate_scene
+from tests.fixtures.viser import buffered
+from tests.fixtures.viser import free_port as _port
 
 
 @pytest.fixture
@@ -26,14 +22,6 @@ def ui(capture, tmp_path):
     u = AnnotatorUI(capture, dataset=tmp_path / "ds", annotator="tester", port=_port(), verbose=False)
     yield u
     u.stop()
-
-
-def buffered(ui, cls) -> dict:
-    out = {}
-    for m in ui.server._websock_server._broadcast_buffer.message_from_id.values():
-        if isinstance(m, cls):
-            out[getattr(m, "name", None)] = m
-    return out
 
 
 def test_frustums_and_photo_panel(ui):

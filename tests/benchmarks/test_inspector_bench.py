@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.viewers.conftest import free_port, make_dataset
+from tests.fixtures.rendered import make_dataset
+from tests.fixtures.viser import free_port
 
 
 @pytest.fixture(scope="module")

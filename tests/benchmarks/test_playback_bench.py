@@ -1,5 +1,5 @@
 """Playback: physics steps per second (headless, true sequences of generated CLEVR scenes) and frames
-streamed per second through viser (8-brick scene). Run with ``make bench`` or ``neural-assembler bench
+streamed per second through viser (a bundled 7-brick sample scene). Run with ``make bench`` or ``neural-assembler bench
 playback`` (which also times a 100-scene dataset). Figures: docs/playback.md.
 """
 
@@ -15,7 +15,7 @@ def test_physics_steps_per_second(benchmark):
 
 
 def test_frames_streamed_per_second(benchmark):
-    out = benchmark.pedantic(lambda: streaming(8), rounds=1, iterations=1)
+    out = benchmark.pedantic(lambda: streaming(), rounds=1, iterations=1)
     benchmark.extra_info.update({"fps_speed_1": out["speed_1"]["frames_per_s"],
                                  "fps_top_speed": out["top_speed"]["frames_per_s"]})
-    assert out["speed_1"]["frames"] > 8
+    assert out["bricks"] == 7 and out["speed_1"]["frames"] > 7 and out["top_speed"]["frames"] > 7

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from core_model import geometry
-from core_model.bench import Config, raw_from_truth, synthetic_scene, time_t2
+from core_model.bench import SAMPLES, Config, load_scenes, raw_from_truth, run, time_t2
 from core_model.graph import assembly_order
 from core_model.library import load_library
 from core_model.predict import brick_rays, predict_scene, repose
+from tests.fixtures.scenes import synthetic_scene
 
 LIB = load_library("clevr")
 
@@ -57,16 +58,33 @@ def test_t2_equal_accuracy_and_ratio(benchmark):
 
 
 def test_t1_forward(benchmark, tmp_path):
-    """T1: LoadedModel.run on one 4-view 224x224 scene (bundled checkpoint, else an untrained small model)."""
+    """T1: LoadedModel.run on one bundled 4-view sample scene (bundled checkpoint, else an untrained small model)."""
     pytest.importorskip("core_model.checkpoint")
     from core_model.bench import _t1_model
-    from core_model.scene import load_scene, save_scene
 
     model, what = _t1_model(Config())
-    scene = synthetic_scene(model.library, 8, 4, seed=1)
-    imgs = [np.zeros((c.height, c.width, 3), np.uint8) for c in scene.cameras]
-    scene = load_scene(save_scene(scene, tmp_path / "s", images=imgs))
+    scene = load_scenes(Config())[1]
     model.run(scene)  # warm up
     raw = benchmark.pedantic(model.run, args=(scene,), rounds=5, iterations=1)
     benchmark.extra_info["model"] = what
     assert raw.keypoints.shape[1:] == (4, 2)
+
+
+def test_bench_times_the_bundled_samples_or_a_given_scene(tmp_path, capsys):
+    """Without --data the bench times the bundled samples of --library; --data takes a scene folder; the
+    JSON carries what was timed. A folder without ground truth is a clear error, not a crash."""
+    from core_model.errors import InputError
+    from core_model.scene import load_scene, save_scene
+
+    out = time_t2(Config(scenes=3, library="lego"))
+    assert out["data"] == str(SAMPLES / "lego") and out["library"] == "lego" and out["distinct_scenes"] == 3
+    one = SAMPLES / "clevr" / "scene_000002"
+    assert run(Config(data=one, scenes=2, t1=False, json=tmp_path / "t.json")) == 0
+    figures = __import__("json").loads((tmp_path / "t.json").read_text())
+    assert figures["distinct_scenes"] == 1 and figures["bricks"] == len(load_scene(one).bricks)
+    assert figures["pos_error_ours"] < 0.1 and "2 runs on 1 scenes" in capsys.readouterr().out
+    bare = load_scene(one)
+    bare.bricks, bare.edges, bare.order = [], [], []
+    save_scene(bare, tmp_path / "capture", images=[load_scene(one).image(k) for k in range(bare.num_views)])
+    with pytest.raises(InputError, match="no scene with ground-truth bricks"):
+        time_t2(Config(data=tmp_path / "capture", scenes=1))

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from core_model.scene import load_scene, validate_scene
-from tests.annotation.conftest import capture_from_scene, generated_scene
-from tests.browser.conftest import save_screenshot, wait_connected
+from core_model.scene import load_scene
+from core_model.validate import validate_scene
+from tests.fixtures.browser import save_screenshot, wait_connected
+from tests.fixtures.scenes import capture_from_scene, generated_scene
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from tests.browser.conftest import ARTIFACTS, canvas_variance, save_screenshot, wait_connected, wait_drawn
-from tests.viewers.conftest import make_dataset
+from tests.fixtures.browser import ARTIFACTS, canvas_variance, save_screenshot, wait_connected, wait_drawn
+from tests.fixtures.rendered import make_dataset
 
 pytestmark = pytest.mark.browser
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.browser.conftest import canvas_variance, save_screenshot, wait_connected, wait_drawn
-from tests.viewers.conftest import make_dataset
+from tests.fixtures.browser import canvas_variance, save_screenshot, wait_connected, wait_drawn
+from tests.fixtures.rendered import make_dataset
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

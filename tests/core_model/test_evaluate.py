@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from core_model.bench import box_masks, raw_from_truth, synthetic_scene
+from core_model.bench import box_masks, raw_from_truth
 from core_model.evaluate import PAPER_PER_SCENE, PAPER_PER_STEP, evaluate_dataset, format_tables
 from core_model.library import load_library
 from core_model.predict import predict_scene
 from core_model.prediction import save_prediction
-from core_model.scene import load_scene, save_dataset_index, save_scene
+from core_model.dataset import save_dataset_index
+from core_model.scene import load_scene, save_scene
+from tests.fixtures.scenes import synthetic_scene
 
 CLEVR = load_library("clevr")
 KEYS = {"complete_rate", "per_scene_acc", "count_acc", "order_cr", "per_step_acc", "pos_acc", "rot_acc",

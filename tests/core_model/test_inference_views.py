@@ -9,7 +9,7 @@ from core_model.config import preset
 from core_model.network import NeuralAssembler
 from core_model.predict import predict_scene
 from core_model.scene import load_scene, save_scene
-from tests.conftest import make_scene
+from tests.fixtures.scenes import two_brick_scene as make_scene
 
 
 @pytest.mark.parametrize("views", [1, 6])

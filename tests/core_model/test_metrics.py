@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from core_model.bench import synthetic_cameras
 from core_model.geometry import quat_from_yaw
 from core_model.library import load_library
 from core_model.metrics import (
@@ -13,6 +12,7 @@ from core_model.metrics import (
 )
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Brick, Scene, save_scene
+from tests.fixtures.scenes import synthetic_cameras
 
 CLEVR = load_library("clevr")
 LEGO = load_library("lego")

@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from core_model import geometry
-from core_model.bench import box_masks, raw_from_truth, synthetic_cameras, synthetic_scene
+from core_model.bench import box_masks, raw_from_truth
 from core_model.graph import is_valid_order
 from core_model.library import load_library
 from core_model.predict import PredictError, check_raw, label_masks, predict_path, predict_scene, repose
 from core_model.prediction import load_prediction
-from core_model.scene import Brick, Scene, load_scene, save_dataset_index, save_scene
+from core_model.dataset import save_dataset_index
+from core_model.scene import Brick, Scene, load_scene, save_scene
+from tests.fixtures.scenes import synthetic_cameras, synthetic_scene
 
 CLEVR = load_library("clevr")
 LEGO = load_library("lego")

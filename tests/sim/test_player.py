@@ -86,7 +86,7 @@ def test_true_sequences_of_the_bundled_scenes(clevr):
 def _two_brick_scene(tmp_path):
     """Cube on the ground, slab on top of it (edge 0 -> 1)."""
     from core_model.scene import load_scene, save_scene
-    from tests.conftest import make_scene
+    from tests.fixtures.scenes import two_brick_scene as make_scene
 
     scene, images, masks = make_scene()
     return load_scene(save_scene(scene, tmp_path / "two", images=images, masks=masks))
@@ -108,7 +108,7 @@ def test_a_brick_placed_before_its_support_is_reported_at_that_step(tmp_path, cl
 
 
 def _prediction_of(scene, tmp_path):
-    from viewers.testing import noisy_prediction
+    from tests.fixtures.rendered import noisy_prediction
 
     pred = noisy_prediction(scene, seed=0, position_noise=0.0, keypoint_noise=0.0)
     save_prediction(pred, scene.path)
@@ -116,7 +116,7 @@ def _prediction_of(scene, tmp_path):
 
 
 def test_robustness_bad_poses_missing_shape_empty(tmp_path, clevr):
-    from viewers.testing import make_scene
+    from tests.fixtures.rendered import make_scene
 
     scene = make_scene(tmp_path / "s", n_bricks=6, seed=1)
     pred = _prediction_of(scene, tmp_path)
@@ -163,7 +163,7 @@ def test_lego_overhang_holds_by_its_studs():
 
 def test_headless_report_and_command(tmp_path):
     from app.cli import main
-    from tests.viewers.conftest import make_dataset
+    from tests.fixtures.rendered import make_dataset
 
     ds = make_dataset(tmp_path / "ds", n=2)
     out = tmp_path / "report.json"

@@ -6,7 +6,7 @@ import pytest
 
 from core_model.prediction import PREDICTION_FILE, load_prediction
 from viewers.loading import InspectorInputError, find_scene_dirs, open_path
-from viewers.testing import make_scene, noisy_prediction
+from tests.fixtures.rendered import make_scene, noisy_prediction
 
 
 def test_scene_dataset_and_folder_of_scenes(dataset):
