@@ -1,11 +1,12 @@
 """CLEVR-Assembly (paper appendix): drop random bricks, keep only those that stay put.
 
 Each step picks a random shape and texture, a random (x, y) in [-area, area]^2 and a random yaw, drops the
-brick from ``drop_gap`` above whatever lies below its footprint, and simulates until everything settles.
-The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *unstable*:
+brick from ``playback.drop_gap`` above whatever lies below its footprint, and simulates until everything
+settles. The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *unstable*:
 
 * the world did not settle within ``max_steps``;
-* an earlier brick moved by more than ``pos_tol`` or turned by more than ``rot_tol_deg``;
+* an earlier brick moved by more than ``playback.disturb_pos`` or turned by more than
+  ``playback.disturb_rot_deg`` (the player's "disturbed");
 * the new brick ends tilted by more than ``tilt_tol_deg`` (poses are yaw-only), or slid more than
   ``slide_tol`` horizontally from where it was dropped (it fell off an edge);
 * the new brick ends up *below* another brick (the placement order must be an assembly order);
@@ -15,12 +16,12 @@ The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *unstable*
 * anything creeps during a hold of ``hold_steps`` after settling (slow creep of tall towers that
   only fall seconds later).
 
-Finally the true sequence is *replayed* in a fresh world exactly as playback does it (each brick
-spawned ``drop_gap`` above its yaw-only pose, settled, then the structure held ``final_hold_steps``).
-When a brick ends more than ``pos_tol`` / ``rot_tol_deg`` from its pose, or anything moves during the
-hold, the whole scene is generated again from the same random stream (deterministic); the stored
-poses are those of the replayed world. So every generated scene's true sequence plays back to a
-standing structure that matches it.
+The scene stores the built world's poses (positions as simulated, yaw-only quaternions) and renders that
+world. Its true sequence is then played by the step player (:class:`core_model.sim.player.Player`, in the
+same PyBullet world, reset: it plays exactly as ``neural-assembler playback`` does in a fresh one). Unless
+the player finds the structure standing (``stable``) and matching its poses, the whole scene is generated
+again from the same random stream (deterministic), at most ``scene_attempts`` times. So a generated
+scene's true sequence plays back to a standing structure that matches it: the stand check *is* playback.
 
 The support graph comes from the contacts of the settled world: edge [i, j] (brick j rests on brick i)
 when the two touch with a contact normal within ~45 degrees of vertical. Bricks on the ground have no
@@ -31,15 +32,17 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from core_model.geometry import quat_from_yaw, quat_to_matrix, wrap_angle, yaw_from_quat
+from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, tilt_angle, wrap_angle, yaw_from_quat
 from core_model.library import BrickLibrary, load_library
 
-from .common import Rendered, finish_scene, params_dict
+from core_model.sim.player import PlaybackParams, Player, truth_sequence
 from core_model.sim.world import BrickWorld
+
+from .common import Rendered, finish_scene, params_dict
 
 
 @dataclass
@@ -61,36 +64,23 @@ class ClevrParams:
     views: int = 4
     image_size: int = 224
     fov_deg: float = 40.0
-    drop_gap: float = 0.02
-    pos_tol: float = 0.05
-    rot_tol_deg: float = 3.0
     tilt_tol_deg: float = 3.0
+    """A dropped brick tilted more than this (degrees) is rolled back (the stored poses are yaw-only)."""
     slide_tol: float = 0.3
-    time_step: float = 1 / 120
+    """A dropped brick that ends more than this (units) from its drop point horizontally slid off: rolled back."""
     max_steps: int = 240
-    lin_tol: float = 0.02
-    ang_tol: float = 0.05
+    """Physics steps a drop may take to settle (2 s) before it is rolled back."""
     support_margin: float = 0.1
     """The new brick's centre must lie this far inside the xy convex hull of its support contacts."""
-    hold_steps: int = 120
-    """After a drop settles, simulate this much longer (1 s) and reject the drop if anything moves."""
-    replay_max_steps: int = 360
-    """Settling budget per brick in the replay check (playback's)."""
-    final_hold_steps: int = 240
-    """The replayed structure must stand still for this long (2 s, as playback holds), else it is redone."""
+    hold_steps: int = 0
+    """After a drop settles, simulate this much longer and reject the drop if anything moves (0 = off: the
+    stand check's hold of ``playback.hold_steps`` catches creep, and a 120-step hold here rejected no drop
+    in 30 scenes while costing 60 % of the physics)."""
     scene_attempts: int = 6
-    """How many times a scene is redone when its replay fails (the last attempt is kept)."""
-
-
-def _rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
-    """Angle (radians) of the rotation between two wxyz quaternions."""
-    d = abs(float(np.dot(q1, q2)))
-    return 2.0 * math.acos(min(1.0, d))
-
-
-def _tilt(q: np.ndarray) -> float:
-    """Angle (radians) between the brick's z axis and world z."""
-    return math.acos(max(-1.0, min(1.0, quat_to_matrix(q)[2, 2])))
+    """How many times a scene is redone when the player finds it not standing (the last attempt is kept)."""
+    playback: PlaybackParams = field(default_factory=PlaybackParams)
+    """What the generator shares with the step player: drop gap, time step, settling tolerances, the
+    disturbance tolerances a drop is rolled back by, and the stand check itself."""
 
 
 def _drop_height(world: BrickWorld, shape, xy: np.ndarray, yaw: float, gap: float) -> float:
@@ -124,79 +114,34 @@ def support_depth(points_xy: np.ndarray, centre_xy: np.ndarray) -> float:
     return float(-(hull.equations[:, :2] @ centre_xy + hull.equations[:, 2]).max())
 
 
-def _creeps(world: BrickWorld, steps: int, p: ClevrParams) -> bool:
-    """Simulate ``steps`` more and say whether any brick moved past the rollback tolerances."""
-    pos0, q0 = world.poses()
-
-    def moved() -> bool:
-        pos, q = world.poses()
-        return bool(np.linalg.norm(pos - pos0, axis=1).max() > p.pos_tol
-                    or max(_rotation_angle(a, b) for a, b in zip(q, q0)) > math.radians(p.rot_tol_deg))
-
-    for _ in range(0, steps, 8):
-        world.step(8)
-        if moved():
-            return True
-    return False
-
-
-def _replay_stands(world: BrickWorld, yaws: list[float], p: ClevrParams) -> bool:
-    """Rebuild ``world`` by replaying its bricks in order from their yaw-only poses; True when each brick
-    settles within the tolerances of its pose and the result stands still for ``final_hold_steps``.
-
-    The replay is done once from ``3 * drop_gap`` (a harsher drop than playback's, as a margin against
-    towers balanced so finely that a tiny difference topples them) and then from ``drop_gap``, which
-    leaves ``world`` in the state that is rendered and stored.
-    """
-    target, _ = world.poses()
-    items = [(world.shape_of(i), world.texture_of(i)) for i in range(len(world))]
-    for gap in (3 * p.drop_gap, p.drop_gap):
-        world.reset()
-        states = []
-        for (shape, texture), pos, yaw in zip(items, target, yaws):
-            world.add_brick(shape, texture, (pos[0], pos[1], pos[2] + gap), quat_from_yaw(yaw))
-            world.detect_collisions()  # as playback does before simulating (it checks spawn contacts)
-            world.step_until_settled(p.replay_max_steps, p.lin_tol, p.ang_tol)
-            states.append(world.save_state())  # as playback does after each step (saving changes nothing
-        for st in states:                       # physical, but keeps the two worlds' solver caches alike)
-            world.discard_state(st)
-        pos, q = world.poses()
-        if len(pos) and (np.linalg.norm(pos - target, axis=1).max() > p.pos_tol
-                         or max(_rotation_angle(a, quat_from_yaw(y)) for a, y in zip(q, yaws)) > math.radians(p.rot_tol_deg)):
-            return False
-        if p.final_hold_steps and _creeps(world, p.final_hold_steps, p):
-            return False
-    return True
-
-
 def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParams) -> tuple[bool, str, list]:
     """Drop one brick and keep it only if the world stays stable; returns (kept, reason, new edges)."""
+    pp = p.playback
+    max_turn, max_tilt = math.radians(pp.disturb_rot_deg), math.radians(p.tilt_tol_deg)
     state = world.save_state()
     before_pos, before_q = world.poses()
-    z = _drop_height(world, shape, np.asarray(xy), yaw, p.drop_gap)
+    z = _drop_height(world, shape, np.asarray(xy), yaw, pp.drop_gap)
     h = world.add_brick(shape, texture, (xy[0], xy[1], z), quat_from_yaw(yaw))
     new = world.index(h)
 
     def moved() -> bool:  # stop simulating as soon as the drop is clearly unstable
         pos, q = world.poses()
-        return bool((new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol)
-                    or _tilt(q[new]) > 2 * math.radians(p.tilt_tol_deg))
+        return bool((new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > pp.disturb_pos)
+                    or tilt_angle(q[new]) > 2 * max_tilt)
 
-    settled = world.step_until_settled(p.max_steps, p.lin_tol, p.ang_tol, abort=moved).settled
+    settled = world.step_until_settled(p.max_steps, pp.lin_tol, pp.ang_tol, abort=moved).settled
     pos, q = world.poses()
     reason = ""
-    if len(before_pos) and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > p.pos_tol:
+    if new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > pp.disturb_pos:
         reason = "an earlier brick moved"
-    elif len(before_pos) and max(_rotation_angle(a, b) for a, b in zip(q[:new], before_q)) > math.radians(p.rot_tol_deg):
+    elif new and rotation_angle(q[:new], before_q).max() > max_turn:
         reason = "an earlier brick turned"
-    elif _tilt(q[new]) > math.radians(p.tilt_tol_deg):
+    elif tilt_angle(q[new]) > max_tilt:
         reason = "the new brick tilted"
     elif np.linalg.norm(pos[new, :2] - np.asarray(xy)) > p.slide_tol:
         reason = "the new brick slid off"
     elif not settled:
         reason = "did not settle"
-    elif p.hold_steps and _creeps(world, p.hold_steps, p):
-        reason = "the structure crept after settling"
     edges: list[tuple[int, int]] = []
     if not reason:
         support: list[np.ndarray] = []
@@ -214,6 +159,10 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
                 edges.append((lower, new))
         if not reason and support_depth(np.array(support), pos[new, :2]) < p.support_margin:
             reason = "balanced on an edge (centre too close to the edge of its support)"
+    if not reason and p.hold_steps:  # last: the costliest check
+        moved_by, turned_by = world.hold(p.hold_steps, pp.disturb_pos, max_turn, check_every=24)
+        if moved_by > pp.disturb_pos or turned_by > max_turn:
+            reason = "the structure crept after settling"
     if reason:
         world.restore_state(state)
     world.discard_state(state)
@@ -222,32 +171,45 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
 
 def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = None, *, world: BrickWorld | None = None,
                          library: BrickLibrary | None = None, source: dict | None = None) -> Rendered:
-    """One CLEVR-Assembly scene from ``rng``. A given ``world`` is reset first and reused (saves a connect)."""
+    """One CLEVR-Assembly scene from ``rng``. A given ``world`` is reset first and reused (saves a connect).
+
+    ``timings``: seconds of ``physics`` (building and the stand check), ``render`` and ``visibility``.
+    """
     p = params or ClevrParams()
     lib = library or load_library("clevr")
     own = world is None
     if world is None:
-        world = BrickWorld(lib, time_step=p.time_step)
-    world.time_step = p.time_step
-    world.reset()
+        world = BrickWorld(lib, time_step=p.playback.time_step)
+    world.time_step = p.playback.time_step
     try:
         shapes, textures = list(lib.shapes.values()), list(lib.textures.values())
-        t0 = time.perf_counter()
+        t_physics = 0.0
         for attempt in range(p.scene_attempts):
+            t0 = time.perf_counter()
             world.reset()
             yaws, edges, rejected = _build_structure(world, rng, shapes, textures, p)
-            if _replay_stands(world, yaws, p):
+            t_physics += time.perf_counter() - t0
+            src = {"generator": "clevr-assembly", **(source or {}), "parameters": params_dict(p),
+                   "rejected_drops": rejected, "scene_attempts": attempt + 1}
+            out = finish_scene(world, rng, yaws=yaws, edges=edges, order=list(range(len(yaws))), library="clevr",
+                               views=p.views, image_size=p.image_size, fov_deg=p.fov_deg, source=src)
+            t0 = time.perf_counter()
+            stands = _plays_back_standing(out.scene, lib, world, p.playback)
+            t_physics += time.perf_counter() - t0
+            if stands:
                 break
-        t_physics = time.perf_counter() - t0
-        src = {"generator": "clevr-assembly", **(source or {}), "parameters": params_dict(p),
-               "rejected_drops": rejected, "scene_attempts": attempt + 1}
-        out = finish_scene(world, rng, yaws=yaws, edges=edges, order=list(range(len(yaws))), library="clevr",
-                           views=p.views, image_size=p.image_size, fov_deg=p.fov_deg, source=src)
         out.timings["physics"] = t_physics
         return out
     finally:
         if own:
             world.close()
+
+
+def _plays_back_standing(scene, library: BrickLibrary, world: BrickWorld, params: PlaybackParams) -> bool:
+    """The stand check: the step player plays the scene's true sequence in ``world`` (reset; it plays as a
+    fresh world would) and finds it standing and matching, as ``neural-assembler playback`` will."""
+    end = Player(library, truth_sequence(scene), params, scene=scene, world=world).finish()
+    return bool(end["stable"] and end["matching"])
 
 
 def _build_structure(world: BrickWorld, rng: np.random.Generator, shapes, textures, p: ClevrParams):

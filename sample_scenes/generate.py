@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.scene import DATASET_FILE, SCENE_FILE, save_dataset_index, save_scene
+from core_model.dataset import DATASET_FILE, save_dataset_index
+from core_model.scene import SCENE_FILE, save_scene
 
 from .clevr import ClevrParams, generate_clevr_scene
 from .common import Rendered, params_dict, scene_rng
@@ -79,7 +80,7 @@ def _init_worker(kind: str, seed: int, params, out: str) -> None:
     from core_model.sim.world import BrickWorld
 
     _WORKER.update(kind=kind, seed=seed, params=params, out=Path(out))
-    _WORKER["world"] = BrickWorld(load_library(kind), **({"time_step": params.time_step} if kind == "clevr" else {}))
+    _WORKER["world"] = BrickWorld(load_library(kind), **({"time_step": params.playback.time_step} if kind == "clevr" else {}))
 
 
 def _work(index: int) -> tuple[int, dict]:

@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from core_model.geometry import quat_to_matrix, wrap_angle, yaw_from_quat
+from core_model.geometry import rotation_angle, tilt_angle, wrap_angle, yaw_from_quat
 from core_model.library import BrickLibrary
 from core_model.metrics import Thresholds, per_scene_metrics
 from core_model.prediction import PredictedBrick, Prediction
@@ -208,15 +208,6 @@ def predicted_sequence(pred: Prediction) -> tuple[list[Item], list[str]]:
 # ----------------------------------------------------------------------------- the player
 
 
-def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
-    d = abs(float(np.dot(q1, q2)) / max(np.linalg.norm(q1) * np.linalg.norm(q2), 1e-12))
-    return math.degrees(2.0 * math.acos(min(1.0, d)))
-
-
-def _tilt_deg(q: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(q)[2, 2]))))
-
-
 FrameCallback = Callable[["Player", int], None]
 
 
@@ -225,17 +216,26 @@ class Player:
 
     ``snapshots[s]`` is the world after ``s`` steps (``snapshots[0]`` empty); ``verdicts[s]`` judges step s.
     ``current`` is the step count shown. ``scene`` (optional) is the target for :meth:`finish`'s Complete Rate.
+    ``world`` (optional) is a :class:`BrickWorld` of ``library`` made with the defaults but the time step (the
+    CLEVR generator's): it is reset and reused (a reset world plays exactly as a fresh one) and stays open
+    on :meth:`close`; without it the player opens its own.
     """
 
     def __init__(self, library: BrickLibrary, items: list[Item], params: PlaybackParams | None = None, *,
-                 scene: Scene | None = None):
+                 scene: Scene | None = None, world: BrickWorld | None = None):
         self.library = library
         self.items = list(items)
         self.params = params or PlaybackParams()
         self.scene = scene
         self.connections = self.params.connections if self.params.connections is not None else library.kind == "lego"
         self.thresholds = Thresholds.for_library(library)
-        self.world = BrickWorld(library, time_step=self.params.time_step)
+        self._own_world = world is None
+        if world is None:
+            world = BrickWorld(library, time_step=self.params.time_step)
+        else:
+            world.time_step = self.params.time_step
+            world.reset()
+        self.world = world
         self.snapshots: list[Snapshot] = [Snapshot.empty()]
         self.verdicts: list[Verdict] = []
         self._states = [self.world.save_state()]  # PyBullet states after s steps
@@ -245,7 +245,8 @@ class Player:
         self.live_steps: list[int] = []  # during forward(): the step of each brick in the world, in world order
 
     def close(self) -> None:
-        self.world.close()
+        if self._own_world:
+            self.world.close()
 
     def __len__(self) -> int:
         return len(self.items)
@@ -355,19 +356,19 @@ class Player:
         pos, quat = w.poses()
         v.position_error = float(np.linalg.norm(pos[new] - item.position))
         sym = self.library.shapes[item.shape].symmetry
-        v.tilt_deg = _tilt_deg(quat[new])
-        intended_tilt = _tilt_deg(q)
+        v.tilt_deg = math.degrees(tilt_angle(quat[new]))
+        intended_tilt = math.degrees(tilt_angle(q))
         if intended_tilt < 1.0:  # an upright pose: the yaw modulo the shape's symmetry, and the tilt
             v.rotation_error_deg = max(_yaw_error_deg(quat[new], q, sym), v.tilt_deg)
         else:
-            v.rotation_error_deg = _angle_deg(quat[new], q)
+            v.rotation_error_deg = math.degrees(rotation_angle(quat[new], q))
         v.drop = float(item.position[2] - pos[new, 2])
         v.fell = bool(v.drop > self.thresholds.position or (v.tilt_deg > 45.0 and intended_tilt < 45.0))
         v.in_place = bool(v.position_error <= self.thresholds.position
                           and v.rotation_error_deg <= self.thresholds.rotation_deg)
         for i in range(len(prev.steps)):
             moved = float(np.linalg.norm(pos[i] - prev.positions[i]))
-            turned = _angle_deg(quat[i], prev.quaternions[i])
+            turned = math.degrees(rotation_angle(quat[i], prev.quaternions[i]))
             if moved > p.disturb_pos or turned > p.disturb_rot_deg:
                 v.disturbed.append(Disturbance(prev.steps[i], moved, turned))
         return self._snapshot(steps, connections)
@@ -398,16 +399,13 @@ class Player:
         self.goto(len(self.items))
         last = self.snapshots[-1]
         held = self.world.save_state()
-        self.world.step(self.params.hold_steps)
+        moved, turned = self.world.hold(self.params.hold_steps)  # from the poses after the last step
         self.physics_steps += self.params.hold_steps
         pos, quat = self.world.poses()
         self.world.restore_state(held)
         self.world.discard_state(held)
-        moved = np.linalg.norm(pos - last.positions, axis=1) if len(pos) else np.zeros(0)
-        turned = np.array([_angle_deg(a, b) for a, b in zip(quat, last.quaternions)])
-        stable = bool(len(pos) == 0 or (moved.max() <= self.params.disturb_pos
-                                        and turned.max() <= self.params.disturb_rot_deg))
-        out = {"stable": stable, "moved_in_hold": float(moved.max()) if len(moved) else 0.0,
+        stable = bool(moved <= self.params.disturb_pos and math.degrees(turned) <= self.params.disturb_rot_deg)
+        out = {"stable": stable, "moved_in_hold": moved,
                "complete_rate": None, "matching": None, "final_positions": pos, "final_quaternions": quat}
         if self.scene is not None and self.scene.bricks:
             settled = settled_prediction(self.scene, [self.items[s] for s in last.steps], pos, quat,
@@ -434,7 +432,7 @@ def settled_prediction(scene: Scene, items: list[Item], positions: np.ndarray, q
     bricks = []
     k = scene.num_views
     for it, p, q in zip(items, positions, quaternions):
-        shape = it.shape if _tilt_deg(q) <= thresholds.rotation_deg else f"{it.shape} (tilted)"
+        shape = it.shape if math.degrees(tilt_angle(q)) <= thresholds.rotation_deg else f"{it.shape} (tilted)"
         yaw = float(wrap_angle(yaw_from_quat(q)))
         kps = np.stack([c.project(p)[0, :2] for c in scene.cameras]) if k else np.zeros((0, 2))
         bricks.append(PredictedBrick(

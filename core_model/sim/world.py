@@ -21,13 +21,14 @@ world point through ``K`` lands on the pixel whose centre the renderer samples t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 import pybullet as pb
 
-from core_model.geometry import quat_to_matrix, quat_wxyz, quat_xyzw
+from core_model.geometry import quat_rotate, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle
 from core_model.library import BrickLibrary, Shape, Texture
 from core_model.scene import Camera
 
@@ -148,6 +149,7 @@ class BrickWorld:
         self._visual: dict[str, int] = {}
         self._collision: dict[str, int] = {}
         self._textures: dict[str, int] = {}
+        self._untextured: dict[int, Texture] = {}  # bodies whose texture image is loaded at the next render
         self._ground = ground
         self._gravity = gravity
         self.reset()
@@ -166,6 +168,7 @@ class BrickWorld:
         self._visual.clear()
         self._collision.clear()
         self._textures.clear()
+        self._untextured.clear()
         self.ground = -1
         if self._ground:
             e = 40.0  # a box under z = 0 (a GEOM_PLANE would be drawn as a checkerboard), a flat quad on top
@@ -245,9 +248,8 @@ class BrickWorld:
             baseInertialFramePosition=[float(x) for x in com], physicsClientId=c)
         pb.changeDynamics(body, -1, lateralFriction=self.friction, restitution=0.0, rollingFriction=0.001,
                           spinningFriction=0.001, physicsClientId=c)
-        if texture.kind == "image" and not _is_plain(texture):
-            pb.changeVisualShape(body, -1, textureUniqueId=self._texture_id(texture), rgbaColor=[1, 1, 1, 1],
-                                 physicsClientId=c)
+        if texture.kind == "image" and not _is_plain(texture):  # loading the image costs ~2 ms: at the first render
+            self._untextured[body] = texture
         else:
             pb.changeVisualShape(body, -1, rgbaColor=[*texture.color, 1.0], physicsClientId=c)
         self._bricks[body] = _Brick(body, shape, texture, np.asarray(mesh.vertices, dtype=np.float64),
@@ -259,6 +261,7 @@ class BrickWorld:
         """Remove a brick (by handle); later bricks' indices shift down by one."""
         pb.removeBody(handle, physicsClientId=self.client)
         del self._bricks[handle]
+        self._untextured.pop(handle, None)
         self.handles.remove(handle)
 
     def index(self, handle: int) -> int:
@@ -291,12 +294,9 @@ class BrickWorld:
 
     def velocities(self) -> tuple[np.ndarray, np.ndarray]:
         """((N, 3) linear m/s, (N, 3) angular rad/s) of all bricks."""
-        lin, ang = [], []
-        for h in self.handles:
-            v, w = pb.getBaseVelocity(h, physicsClientId=self.client)
-            lin.append(v)
-            ang.append(w)
-        return np.array(lin, dtype=np.float64).reshape(-1, 3), np.array(ang, dtype=np.float64).reshape(-1, 3)
+        v = np.array([pb.getBaseVelocity(h, physicsClientId=self.client) for h in self.handles],
+                     dtype=np.float64).reshape(-1, 2, 3)
+        return v[:, 0], v[:, 1]
 
     def step_until_settled(self, max_steps: int = 480, lin_tol: float = 0.02, ang_tol: float = 0.05, *,
                            check_every: int = 4, calm_checks: int = 3, abort=None, on_check=None) -> Settling:
@@ -346,13 +346,37 @@ class BrickWorld:
 
         PyBullet reports the centre of mass; the brick centre is the mesh's bounding-box centre.
         """
-        pos, quat = [], []
-        for h in self.handles:
-            p, q = pb.getBasePositionAndOrientation(h, physicsClientId=self.client)
-            qw = quat_wxyz(q)
-            pos.append(np.asarray(p) - quat_to_matrix(qw) @ self._bricks[h].com)
-            quat.append(qw if qw[0] >= 0 else -qw)
-        return np.array(pos, dtype=np.float64).reshape(-1, 3), np.array(quat, dtype=np.float64).reshape(-1, 4)
+        raw = [p + q for p, q in (pb.getBasePositionAndOrientation(h, physicsClientId=self.client)
+                                  for h in self.handles)]  # x y z qx qy qz qw
+        if not raw:
+            return np.zeros((0, 3)), np.zeros((0, 4))
+        a = np.array(raw, dtype=np.float64)
+        q = a[:, [6, 3, 4, 5]]
+        q[q[:, 0] < 0] *= -1.0
+        offsets = np.array([self._bricks[h].com for h in self.handles])  # brick-frame centre of mass
+        if not offsets.any():
+            return a[:, :3], q
+        return a[:, :3] - quat_rotate(q / np.linalg.norm(q, axis=1, keepdims=True), offsets), q
+
+    def hold(self, steps: int, pos_tol: float = math.inf, rot_tol: float = math.inf, *,
+             check_every: int = 0) -> tuple[float, float]:
+        """Simulate ``steps`` more physics steps; (largest displacement of a brick centre, units; largest
+        rotation of a brick, radians) from the poses at the start. Poses are compared at the end, and every
+        ``check_every`` steps when > 0: the hold then stops as soon as a brick moved more than ``pos_tol``
+        or turned more than ``rot_tol`` (it is already known not to stand still)."""
+        pos0, q0 = self.poses()
+        moved = turned = 0.0
+        done = 0
+        while done < steps and len(pos0):
+            n = min(check_every if check_every > 0 else steps, steps - done)
+            self.step(n)
+            done += n
+            pos, q = self.poses()
+            moved = float(np.linalg.norm(pos - pos0, axis=1).max())
+            turned = float(rotation_angle(q, q0).max())
+            if moved > pos_tol or turned > rot_tol:
+                break
+        return moved, turned
 
     def contacts(self) -> list[Contact]:
         """Contact points of the last step between bricks, and between bricks and the ground (``b = -1``)."""
@@ -387,6 +411,10 @@ class BrickWorld:
 
     def render_view(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """Render one camera: ((H, W, 3) uint8 RGB, (H, W) int32 instance mask, brick index + 1, 0 = none)."""
+        for body, texture in self._untextured.items():
+            pb.changeVisualShape(body, -1, textureUniqueId=self._texture_id(texture), rgbaColor=[1, 1, 1, 1],
+                                 physicsClientId=self.client)
+        self._untextured.clear()
         w, h = int(camera.width), int(camera.height)
         view, proj = gl_matrices(camera.K, camera.world_from_camera, w, h)
         _, _, rgba, _, seg = pb.getCameraImage(
@@ -418,7 +446,12 @@ class BrickWorld:
         return b.vertices @ T[:3, :3].T + T[:3, 3]
 
 
+_PLAIN: dict[str, bool] = {}  # texture image path -> one colour (read once per process)
+
+
 def _is_plain(texture: Texture) -> bool:
     """True for a flat colour texture (its image is one colour): drawn with rgbaColor, no texture lookup."""
-    img = texture.image()
-    return bool(np.ptp(img.reshape(-1, 3), axis=0).max() <= 2)
+    key = str(texture.image_path)
+    if key not in _PLAIN:
+        _PLAIN[key] = bool(np.ptp(texture.image().reshape(-1, 3), axis=0).max() <= 2)
+    return _PLAIN[key]

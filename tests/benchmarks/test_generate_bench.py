@@ -11,7 +11,7 @@ from core_model.sim.world import BrickWorld
 def test_generate_one_scene(benchmark, kind):
     """One 224x224, 4-view scene in a reused world (no PNG writing)."""
     params = make_params(kind)
-    world = BrickWorld(load_library(kind), **({"time_step": params.time_step} if kind == "clevr" else {}))
+    world = BrickWorld(load_library(kind), **({"time_step": params.playback.time_step} if kind == "clevr" else {}))
     counter = iter(range(10**6))
     out = benchmark(lambda: generate_scene(kind, 0, next(counter), params, world=world))
     assert len(out.scene.bricks) >= params.min_bricks - 2 and len(out.images) == 4
@@ -21,7 +21,7 @@ def test_generate_one_scene(benchmark, kind):
 def test_render_four_views(benchmark):
     lib = load_library("clevr")
     params = make_params("clevr")
-    world = BrickWorld(lib, time_step=params.time_step)
+    world = BrickWorld(lib, time_step=params.playback.time_step)
     r = generate_scene("clevr", 0, 0, params, world=world)
     world.reset()
     for b in r.scene.bricks:

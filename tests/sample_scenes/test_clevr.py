@@ -4,7 +4,8 @@ import numpy as np
 
 from core_model.geometry import quat_from_yaw
 from core_model.library import load_library
-from core_model.scene import load_dataset, validate_path
+from core_model.dataset import load_dataset
+from core_model.validate import validate_path
 from sample_scenes.clevr import ClevrParams, place_brick
 from core_model.sim.world import BrickWorld
 
@@ -12,7 +13,7 @@ from core_model.sim.world import BrickWorld
 def test_overhanging_brick_is_rolled_back():
     lib = load_library("clevr")
     p = ClevrParams()
-    with BrickWorld(lib, time_step=p.time_step) as w:
+    with BrickWorld(lib, time_step=p.playback.time_step) as w:
         w.add_brick(lib.shapes["cube"], lib.textures["red"], (0, 0, 0.5))
         w.step_until_settled()
         before, _ = w.poses()
