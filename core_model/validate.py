@@ -322,10 +322,15 @@ def validate_scene(path: str | os.PathLike, *, decode_images: bool = True) -> li
 
 
 def validate_path(path: str | os.PathLike) -> list[Problem]:
-    """Problems of a scene folder, or of a dataset folder (or folder of scenes) and all its scenes."""
+    """Problems of a scene folder, or of a dataset folder (or folder of scenes) and all its scenes.
+
+    A file names the folder holding it (``scene/scene.json`` is the scene), as in ``core_model.dataset.scene_dirs``.
+    """
     p = Path(path)
     if not p.exists():
         return [Problem(str(p), "", "not found")]
+    if p.is_file():
+        p = p.parent
     if is_scene_dir(p):
         return validate_scene(p)
     try:

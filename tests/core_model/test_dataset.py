@@ -37,6 +37,7 @@ def test_a_scene_folder_is_itself(ds: Path) -> None:
     assert scene_dirs(ds / "a", "all") == scene_dirs(ds / "a", "") == [ds / "a"]
     # a file names the folder holding it
     assert scene_dirs(ds / "a" / "scene.json") == [ds / "a"]
+    assert validate_path(ds / "a" / "scene.json") == validate_path(ds / "a") == []
 
 
 def test_a_single_scene_has_no_split(ds: Path) -> None:
