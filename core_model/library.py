@@ -237,8 +237,7 @@ def _resolve(name_or_path: str | Path) -> Path:
         return p
     if p.name == "library.json" and p.exists():
         return p.parent
-    known = sorted(d.name for d in LIBRARIES_DIR.iterdir() if (d / "library.json").exists())
-    raise LibraryError(f"{name_or_path}: not a bundled library ({', '.join(known)}) nor a library folder")
+    raise LibraryError(f"{name_or_path}: not a bundled library ({', '.join(bundled_libraries())}) nor a library folder")
 
 
 @functools.lru_cache(maxsize=16)
@@ -306,4 +305,5 @@ def load_library(name_or_path: str | Path) -> BrickLibrary:
 
 
 def bundled_libraries() -> list[str]:
+    """Names of the libraries shipped under ``core_model/libraries/`` (each a folder with library.json)."""
     return sorted(d.name for d in LIBRARIES_DIR.iterdir() if (d / "library.json").exists())

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core_model.dataset import Dataset, load_dataset
+from core_model.graph import graph_depth
 from core_model.scene import Scene
 
 PAPER = {  # Section "Dataset preparation"
@@ -22,18 +23,6 @@ PAPER = {  # Section "Dataset preparation"
     "lego": {"bricks_per_scene": 7.39, "visibility_per_view": 0.826, "graph_depth": 4.49},
 }
 MIN_FRACTION = 0.1
-
-
-def graph_depth(n: int, edges) -> int:
-    """Bricks on the longest path of the support graph (0 for an empty scene)."""
-    import networkx as nx
-
-    if n == 0:
-        return 0
-    g = nx.DiGraph()
-    g.add_nodes_from(range(n))
-    g.add_edges_from(edges)
-    return int(nx.dag_longest_path_length(g)) + 1
 
 
 @dataclass

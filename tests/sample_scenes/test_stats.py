@@ -12,7 +12,8 @@ import pytest
 
 from core_model.dataset import load_dataset
 from sample_scenes.generate import generate_dataset
-from sample_scenes.stats import PAPER, dataset_stats, graph_depth
+from core_model.graph import graph_depth
+from sample_scenes.stats import PAPER, dataset_stats
 
 
 def test_graph_depth_counts_bricks_on_the_longest_chain():

@@ -13,8 +13,10 @@ import time
 import numpy as np
 import viser
 
+from core_model.prediction import DEFAULT_THRESHOLD
+
 from ..dag import confidence_figure, dag_figure
-from ..loading import DEFAULT_THRESHOLD, SceneEntry
+from ..loading import SceneEntry
 from ..viser_helpers import look_through, resize_to_width, serve_until_interrupted, server_url, warn_if_exposed
 from . import layers, panels
 from .browser import DatasetBrowser
