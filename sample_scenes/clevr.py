@@ -2,9 +2,10 @@
 
 Each step picks a random shape and texture, a random (x, y) in [-area, area]^2 and a random yaw, drops the
 brick from ``playback.drop_gap`` above whatever lies below its footprint, and simulates until everything
-settles. The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *unstable*:
+settles. The step is rolled back (the brick removed, the earlier ones put back at rest where they were: a
+PyBullet ``saveState`` would cost as much as ~6 physics steps per drop) when it is *unstable*:
 
-* the world did not settle within ``max_steps``;
+* the world did not settle within ``drop_max_steps``;
 * an earlier brick moved by more than ``playback.disturb_pos`` or turned by more than
   ``playback.disturb_rot_deg`` (the player's "disturbed");
 * the new brick ends tilted by more than ``tilt_tol_deg`` (poses are yaw-only), or slid more than
@@ -13,8 +14,8 @@ settles. The step is rolled back (:meth:`BrickWorld.restore_state`) when it is *
 * the new brick's centre lies less than ``support_margin`` inside the convex hull of its contact
   points with what carries it (a slab balanced on a prism's ridge, a corner on an edge: stable in one
   simulation, toppled by the smallest difference in the next);
-* anything creeps during a hold of ``hold_steps`` after settling (slow creep of tall towers that
-  only fall seconds later).
+* with ``drop_hold_steps`` > 0: anything creeps during a hold of that many steps after settling (off by
+  default: the stand check's hold of ``playback.hold_steps`` catches the slow creep of tall towers).
 
 The scene stores the built world's poses (positions as simulated, yaw-only quaternions) and renders that
 world. Its true sequence is then played by the step player (:class:`core_model.sim.player.Player`, in the
@@ -68,11 +69,11 @@ class ClevrParams:
     """A dropped brick tilted more than this (degrees) is rolled back (the stored poses are yaw-only)."""
     slide_tol: float = 0.3
     """A dropped brick that ends more than this (units) from its drop point horizontally slid off: rolled back."""
-    max_steps: int = 240
+    drop_max_steps: int = 240
     """Physics steps a drop may take to settle (2 s) before it is rolled back."""
     support_margin: float = 0.1
     """The new brick's centre must lie this far inside the xy convex hull of its support contacts."""
-    hold_steps: int = 0
+    drop_hold_steps: int = 0
     """After a drop settles, simulate this much longer and reject the drop if anything moves (0 = off: the
     stand check's hold of ``playback.hold_steps`` catches creep, and a 120-step hold here rejected no drop
     in 30 scenes while costing 60 % of the physics)."""
@@ -118,7 +119,6 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
     """Drop one brick and keep it only if the world stays stable; returns (kept, reason, new edges)."""
     pp = p.playback
     max_turn, max_tilt = math.radians(pp.disturb_rot_deg), math.radians(p.tilt_tol_deg)
-    state = world.save_state()
     before_pos, before_q = world.poses()
     z = _drop_height(world, shape, np.asarray(xy), yaw, pp.drop_gap)
     h = world.add_brick(shape, texture, (xy[0], xy[1], z), quat_from_yaw(yaw))
@@ -129,7 +129,7 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
         return bool((new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > pp.disturb_pos)
                     or tilt_angle(q[new]) > 2 * max_tilt)
 
-    settled = world.step_until_settled(p.max_steps, pp.lin_tol, pp.ang_tol, abort=moved).settled
+    settled = world.step_until_settled(p.drop_max_steps, pp.lin_tol, pp.ang_tol, abort=moved).settled
     pos, q = world.poses()
     reason = ""
     if new and np.linalg.norm(pos[:new] - before_pos, axis=1).max() > pp.disturb_pos:
@@ -159,13 +159,14 @@ def place_brick(world: BrickWorld, shape, texture, xy, yaw: float, p: ClevrParam
                 edges.append((lower, new))
         if not reason and support_depth(np.array(support), pos[new, :2]) < p.support_margin:
             reason = "balanced on an edge (centre too close to the edge of its support)"
-    if not reason and p.hold_steps:  # last: the costliest check
-        moved_by, turned_by = world.hold(p.hold_steps, pp.disturb_pos, max_turn, check_every=24)
+    if not reason and p.drop_hold_steps:  # last: the costliest check
+        moved_by, turned_by = world.hold(p.drop_hold_steps, pp.disturb_pos, max_turn, check_every=24)
         if moved_by > pp.disturb_pos or turned_by > max_turn:
             reason = "the structure crept after settling"
     if reason:
-        world.restore_state(state)
-    world.discard_state(state)
+        world.remove(h)
+        for handle, pos_i, q_i in zip(world.handles, before_pos, before_q):
+            world.set_pose(handle, pos_i, q_i)
     return not reason, reason, sorted(edges)
 
 

@@ -76,3 +76,53 @@ def test_contacts_report_support_normal(world):
         assert upper == 1 and abs(c.normal[2]) > 0.9
     pos, _ = world.poses()
     assert abs(pos[1, 2] - 1.0) < 0.02  # 0.5 plate + half a unit cube
+
+
+def test_hold_measures_motion_and_stops_early(world):
+    lib = world.library
+    world.add_brick(lib.shapes["cube"], lib.textures["red"], (0, 0, 0.5))
+    world.step_until_settled()
+    moved, turned = world.hold(60)
+    assert moved < 1e-3 and turned < 1e-3  # a cube at rest on the ground stands still
+    world.add_brick(lib.shapes["cube"], lib.textures["blue"], (3.0, 0, 4.0))  # in the air: it falls
+    full, _ = world.hold(40)  # 1/6 s of free fall at the default 1/240 s step: g t^2 / 2 = 0.14 units
+    assert full > 0.1
+    world.reset()
+    world.add_brick(lib.shapes["cube"], lib.textures["blue"], (3.0, 0, 4.0))
+    early, _ = world.hold(40, pos_tol=0.01, check_every=4)  # stops at the first check past 0.01
+    assert 0.01 < early < full / 4
+    assert world.hold(0) == (0.0, 0.0)
+
+
+def test_image_textures_load_at_the_first_render_only(world):
+    lib = world.library
+    world.add_brick(lib.shapes["cube"], lib.textures["checker_red"], (0, 0, 0.5))
+    world.add_brick(lib.shapes["cube"], lib.textures["red"], (1.5, 0, 0.5))
+    world.step(10)
+    assert world._textures == {}  # simulating needs no texture image
+    rgb, mask = world.render_view(_camera())
+    assert set(world._textures) == {"checker_red"}
+    checker = rgb[mask == 1].astype(int)
+    plain = rgb[mask == 2].astype(int)
+    assert np.ptp(checker, axis=0).max() > 60  # the checker pattern is drawn
+    assert np.ptp(plain.mean(1)) < np.ptp(checker.mean(1))
+
+
+def test_poses_report_brick_centres_not_centres_of_mass(world):
+    """The prism's centre of mass lies below its centre: poses() subtracts it, rotated with the brick."""
+    from core_model.geometry import quat_to_matrix
+
+    lib = world.library
+    prism = lib.shapes["prism"]
+    q = np.array([0.9, 0.3, -0.2, 0.25])
+    q /= np.linalg.norm(q)
+    world.add_brick(prism, lib.textures["red"], (0.4, -0.3, 2.0), q)
+    world.add_brick(lib.shapes["cube"], lib.textures["red"], (2.0, 0, 0.5))
+    pos, quat = world.poses()
+    np.testing.assert_allclose(pos[0], (0.4, -0.3, 2.0), atol=1e-9)
+    np.testing.assert_allclose(quat_to_matrix(quat[0]), quat_to_matrix(q), atol=1e-9)
+    assert (quat[:, 0] >= 0).all()
+    lin, ang = world.velocities()
+    assert lin.shape == ang.shape == (2, 3)
+    world.reset()
+    assert world.poses()[0].shape == (0, 3) and world.velocities()[0].shape == (0, 3)
