@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from core_model.geometry import quat_from_yaw
 from core_model.library import load_library
@@ -65,8 +66,19 @@ def test_support_graph_matches_contact_geometry(clevr_ds):
     assert n_edges > 0
 
 
-def test_keypoints_are_projections_and_fall_in_masks(clevr_ds, lego_ds):
-    for root in (clevr_ds, lego_ds):
+@pytest.fixture(scope="module")
+def clevr_ds12(tmp_path_factory):
+    """12 CLEVR scenes of seed 11 (the first 4 are clevr_ds's): a share over 4 scenes is too noisy to test
+    (81 % before the stand check became the player, 77 % after; 40 scenes: 82.8 % before, 85.2 % after)."""
+    from sample_scenes.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("clevr12")
+    generate_dataset("clevr", 12, out, seed=11, workers=1, progress=False)
+    return out
+
+
+def test_keypoints_are_projections_and_fall_in_masks(clevr_ds12, lego_ds):
+    for root in (clevr_ds12, lego_ds):
         hits = total = 0
         for scene in load_dataset(root):
             masks = [scene.mask(k) for k in range(scene.num_views)]
