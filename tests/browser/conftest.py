@@ -1,8 +1,8 @@
 """Real-browser fixtures: Debian's Chromium driven by Playwright (warmed up once), and live viser servers.
 
     @pytest.mark.browser
-    def test_x(browser_page, live_server):          # live_server: a callable(start) -> url
-        url = live_server(lambda port: MyViserApp(port=port))
+    def test_x(browser_page, live_server):          # live_server: a callable(factory) -> (url, app)
+        url, app = live_server(lambda port: MyViserApp(port=port))
         browser_page.goto(url); wait_connected(browser_page)
 
 Helpers (waits, canvas, screenshots) are in :mod:`tests.fixtures.browser`.
@@ -46,13 +46,14 @@ def browser_page(chromium):
 
 @pytest.fixture
 def live_server():
-    """Start servers on free ports: ``url = live_server(lambda port: obj_with_stop())``; stopped after the test."""
+    """Start servers on free ports: ``url, app = live_server(lambda port: obj_with_stop())``; each ``app`` is
+    stopped after the test."""
     started = []
 
-    def start(factory) -> str:
+    def start(factory):
         port = free_port()
         started.append(factory(port))
-        return f"http://127.0.0.1:{port}"
+        return f"http://127.0.0.1:{port}", started[-1]
 
     yield start
     for s in started:

@@ -16,14 +16,8 @@ def test_annotate_in_chromium(browser_page, live_server, tmp_path):
     from annotation.ui import AnnotatorUI
 
     cap = capture_from_scene(generated_scene(tmp_path / "gen"), tmp_path / "capture")
-    holder = {}
-
-    def factory(port):
-        holder["ui"] = AnnotatorUI(cap, dataset=tmp_path / "ds", annotator="browser", port=port, verbose=False)
-        return holder["ui"]
-
-    url = live_server(factory)
-    ui = holder["ui"]
+    url, ui = live_server(lambda port: AnnotatorUI(cap, dataset=tmp_path / "ds", annotator="browser", port=port,
+                                                   verbose=False))
     page = browser_page
     page.goto(url)
     wait_connected(page)

@@ -23,14 +23,7 @@ def test_inspector_in_chromium(browser_page, live_server, browser_dataset):
     from viewers.loading import open_path
 
     entries = open_path(browser_dataset, run_model=False)
-    holder = {}
-
-    def factory(port):
-        holder["ins"] = Inspector(entries, port=port, verbose=False)
-        return holder["ins"]
-
-    url = live_server(factory)
-    ins = holder["ins"]
+    url, ins = live_server(lambda port: Inspector(entries, port=port, verbose=False))
     page = browser_page
     t0 = time.perf_counter()
     page.goto(url)

@@ -35,14 +35,7 @@ def test_playback_plays_a_scene_to_the_end_in_chromium(browser_page, live_server
     from viewers.loading import open_path
 
     entry = open_path(make_dataset(tmp_path / "ds", n=1), run_model=False)[0]
-    holder = {}
-
-    def factory(port):
-        holder["app"] = _App(port, entry)
-        return holder["app"]
-
-    url = live_server(factory)
-    app = holder["app"]
+    url, app = live_server(lambda port: _App(port, entry))
     page = browser_page
     page.goto(url)
     wait_connected(page)
