@@ -1,7 +1,8 @@
 """Inspect a scene in the browser (viser): cameras, keypoint rays, triangulated bricks, the assembly DAG.
 
-Runs the bundled model on the scene (no prediction.json needed) and serves the inspector on
-http://127.0.0.1:PORT. Move "View threshold" and watch the bricks move; Ctrl+C (or SIGTERM) stops it.
+Runs the bundled model on the scene (kept in memory: nothing is written beside it) and serves the
+inspector on http://127.0.0.1:PORT. Move "View threshold" and watch the bricks move; Ctrl+C (or SIGTERM)
+stops it.
 
     .venv/bin/python examples/02_inspect.py
     .venv/bin/python examples/02_inspect.py --path sample_scenes/data/lego/scene_000001 --port 8081
@@ -27,7 +28,7 @@ def main(path: Path = SAMPLES / "clevr" / "scene_000000", port: int = 8080, chec
     from viewers.inspector import Inspector
     from viewers.loading import open_path
 
-    entries = open_path(path, checkpoint=checkpoint)
+    entries = open_path(path, checkpoint=checkpoint, cache=False)  # predictions in memory: data untouched
     Inspector(entries, host="127.0.0.1", port=port).serve_forever()
 
 

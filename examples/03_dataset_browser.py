@@ -28,7 +28,7 @@ def main(dataset: Path = SAMPLES / "lego", port: int = 8080, checkpoint: Path | 
     from viewers.inspector import Inspector
     from viewers.loading import open_path
 
-    entries = open_path(dataset, checkpoint=checkpoint, progress=True)
+    entries = open_path(dataset, checkpoint=checkpoint, progress=True, cache=False)  # data untouched
     inspector = Inspector(entries, host="127.0.0.1", port=port)
     inspector.browser.gui_sort.value = "worst first"
     print("scenes, worst first:", ", ".join(entries[i].name for i in inspector.listed()))

@@ -1,6 +1,7 @@
 """Export scenes and their predictions to a Rerun recording (.rrd): photos, masks, cameras, bricks, DAG.
 
-The bundled model predicts each scene; open the recording with ``.venv/bin/rerun OUT``.
+The bundled model predicts each scene (in memory; the data is not written to); open the recording with
+``.venv/bin/rerun OUT``.
 
     .venv/bin/python examples/04_rerun_export.py && .venv/bin/rerun scene.rrd
     .venv/bin/python examples/04_rerun_export.py --path sample_scenes/data/lego --out lego.rrd
@@ -27,7 +28,7 @@ def main(path: Path = SAMPLES / "clevr" / "scene_000000", out: Path = Path("scen
     from viewers.loading import open_path
     from viewers.rerun_export import export_rerun
 
-    written, entries = export_rerun(open_path(path, checkpoint=checkpoint), out)
+    written, entries = export_rerun(open_path(path, checkpoint=checkpoint, cache=False), out)  # data untouched
     print(f"wrote {written} ({len(entries)} scene(s)); open it with: rerun {written}")
 
 

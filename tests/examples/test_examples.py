@@ -24,6 +24,15 @@ SERVERS = {  # example -> extra arguments (tmp_path is the working directory)
 }
 
 
+@pytest.fixture(autouse=True)
+def bundled_data_untouched():
+    """No example writes into the bundled samples (a cached prediction.json there would change what the
+    other tests and the demo read)."""
+    before = sorted(p.relative_to(SAMPLES) for p in SAMPLES.rglob("*"))
+    yield
+    assert sorted(p.relative_to(SAMPLES) for p in SAMPLES.rglob("*")) == before
+
+
 def load(name: str):
     """The example module ``examples/NAME.py`` (its main() not run)."""
     spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
