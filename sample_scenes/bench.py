@@ -1,8 +1,9 @@
 """``neural-assembler bench generate``: scenes per second, one worker and all cores, and where time goes.
 
 Prints scenes/s with 1 worker and with ``os.cpu_count()`` workers (a fresh temporary dataset each time,
-PNG writing included), and the share of generation time spent in physics (CLEVR drops and settling; LEGO
-grid search) vs rendering (TinyRenderer) vs the rest (visibility, scene assembly, writing).
+PNG writing included), and the share of generation time spent in physics (CLEVR drops and settling, and the
+stand check, the step player's replay of the true sequence, also shown on its own; LEGO grid search) vs
+rendering (TinyRenderer) vs the rest (visibility, scene assembly, writing).
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ class Config:
 
 
 def measure(kind: str, scenes: int, workers: int, image_size: int = 224, views: int = 4, seed: int = 0) -> dict:
-    """One timed ``generate_dataset`` run: {scenes_per_s, physics, render, other (shares of worker time)}."""
+    """One timed ``generate_dataset`` run: {scenes_per_s, physics, check (the stand check, part of physics),
+    render, other (shares of worker time)}."""
     from .generate import generate_dataset
 
     with tempfile.TemporaryDirectory(prefix="nasm-bench-") as d:
@@ -39,9 +41,9 @@ def measure(kind: str, scenes: int, workers: int, image_size: int = 224, views: 
                                image_size=image_size, views=views)
         wall = time.perf_counter() - t0
     busy = wall * workers
-    phys, rend = res.timings.get("physics", 0.0), res.timings.get("render", 0.0)
+    phys, rend, check = (res.timings.get(k, 0.0) for k in ("physics", "render", "stand_check"))
     return {"kind": kind, "workers": workers, "scenes": scenes, "seconds": wall, "scenes_per_s": scenes / wall,
-            "physics": phys / busy, "render": rend / busy, "other": max(0.0, 1 - (phys + rend) / busy)}
+            "physics": phys / busy, "check": check / busy, "render": rend / busy, "other": max(0.0, 1 - (phys + rend) / busy)}
 
 
 def run(cfg: Config) -> int:
@@ -49,10 +51,11 @@ def run(cfg: Config) -> int:
     kinds = ["clevr", "lego"] if cfg.kind == "both" else [cfg.kind]
     print(f"generate benchmark: {cfg.scenes} scenes, {cfg.image_size}x{cfg.image_size}, {cfg.views} views, "
           f"{os.cpu_count()} cores")
-    print(f"{'kind':6} {'workers':>7} {'scenes/s':>9} {'per core':>9} {'physics':>8} {'render':>7} {'other':>6}")
+    print(f"{'kind':6} {'workers':>7} {'scenes/s':>9} {'per core':>9} {'physics':>8} {'(check)':>8} {'render':>7} "
+          f"{'other':>6}")
     for kind in kinds:
         for w in sorted({1, cores}):
             m = measure(kind, cfg.scenes, w, cfg.image_size, cfg.views, cfg.seed)
             print(f"{kind:6} {w:7d} {m['scenes_per_s']:9.2f} {m['scenes_per_s'] / w:9.2f} {m['physics']:8.0%} "
-                  f"{m['render']:7.0%} {m['other']:6.0%}")
+                  f"{m['check']:8.0%} {m['render']:7.0%} {m['other']:6.0%}")
     return 0

@@ -174,7 +174,8 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
                          library: BrickLibrary | None = None, source: dict | None = None) -> Rendered:
     """One CLEVR-Assembly scene from ``rng``. A given ``world`` is reset first and reused (saves a connect).
 
-    ``timings``: seconds of ``physics`` (building and the stand check), ``render`` and ``visibility``.
+    ``timings``: seconds of ``physics`` (building and the stand check, all attempts), ``stand_check`` (the
+    player's part of it), ``render`` and ``visibility`` (of the kept attempt).
     """
     p = params or ClevrParams()
     lib = library or load_library("clevr")
@@ -184,7 +185,7 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
     world.time_step = p.playback.time_step
     try:
         shapes, textures = list(lib.shapes.values()), list(lib.textures.values())
-        t_physics = 0.0
+        t_physics = t_check = 0.0
         for attempt in range(p.scene_attempts):
             t0 = time.perf_counter()
             world.reset()
@@ -196,10 +197,10 @@ def generate_clevr_scene(rng: np.random.Generator, params: ClevrParams | None = 
                                views=p.views, image_size=p.image_size, fov_deg=p.fov_deg, source=src)
             t0 = time.perf_counter()
             stands = _plays_back_standing(out.scene, lib, world, p.playback)
-            t_physics += time.perf_counter() - t0
+            t_check += time.perf_counter() - t0
             if stands:
                 break
-        out.timings["physics"] = t_physics
+        out.timings.update(physics=t_physics + t_check, stand_check=t_check)
         return out
     finally:
         if own:
