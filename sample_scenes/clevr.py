@@ -39,7 +39,6 @@ import numpy as np
 
 from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, tilt_angle, wrap_angle, yaw_from_quat
 from core_model.library import BrickLibrary, load_library
-
 from core_model.sim.player import PlaybackParams, Player, truth_sequence
 from core_model.sim.world import BrickWorld
 
@@ -48,6 +47,9 @@ from .common import Rendered, finish_scene, params_dict
 
 @dataclass
 class ClevrParams:
+    """Settings of the CLEVR-Assembly generator: world units (the smallest cube's edge), degrees, physics steps
+    of ``playback.time_step``. What it shares with the step player lives in ``playback``, nowhere else."""
+
     min_bricks: int = 5
     """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks]; rejected drops
     can leave a scene short of it after attempts_per_brick * target tries)."""
@@ -63,8 +65,11 @@ class ClevrParams:
     attempts_per_brick: int = 4
     """A scene gives up after attempts_per_brick * target count drops."""
     views: int = 4
+    """Cameras per scene."""
     image_size: int = 224
+    """Image width and height, pixels."""
     fov_deg: float = 40.0
+    """Vertical field of view of the cameras, degrees."""
     tilt_tol_deg: float = 3.0
     """A dropped brick tilted more than this (degrees) is rolled back (the stored poses are yaw-only)."""
     slide_tol: float = 0.3
