@@ -18,7 +18,7 @@ from core_model.data import SceneDataset, collate, library_tensors
 from core_model.network import NeuralAssembler
 from core_model.network.criterion import build_criterion
 
-from .test_network_synth import make_dataset
+from tests.fixtures.painted import make_dataset
 
 
 def _batch(root: Path, rank: int):

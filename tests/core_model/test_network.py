@@ -22,7 +22,7 @@ from core_model.network.relation import LSTMOrderHead, RelationGCN
 from core_model.network.templates import PointNet, TemplateEncoder, TextureCNN
 from core_model.scene import load_scene
 
-from .test_network_synth import make_dataset
+from tests.fixtures.painted import make_dataset
 
 D = 32
 

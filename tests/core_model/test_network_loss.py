@@ -11,7 +11,7 @@ from core_model.data import SceneDataset, collate
 from core_model.network.criterion import SetCriterion, build_criterion, graph_loss, heatmap_focal_loss
 from core_model.network.matcher import HungarianMatcher
 
-from .test_network_synth import make_dataset
+from tests.fixtures.painted import make_dataset
 
 BIG = 30.0
 

@@ -13,7 +13,7 @@ from core_model.network import NeuralAssembler
 from core_model.network.heads import PixelCues
 from core_model.train import TrainConfig, TrainError, init_from_weights, train
 
-from .test_network_synth import make_dataset
+from tests.fixtures.painted import make_dataset
 
 H = 64
 

@@ -18,7 +18,7 @@ from core_model.network.criterion import build_criterion
 from core_model.scene import load_scene
 from core_model.train import TrainConfig, train
 
-from .test_network_synth import make_dataset
+from tests.fixtures.painted import make_dataset
 
 
 @pytest.fixture(scope="module")
