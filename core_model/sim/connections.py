@@ -12,8 +12,13 @@ overhangs without tipping. Friction-only boxes cannot do that, so the playback m
   (:func:`connect`), and collisions between the two are switched off (their touching faces would otherwise
   fight the constraint). From then on the two move as one rigid body (until the constraint is removed).
 
-The ground has no studs: a base brick rests on it by friction. Geometry from the library: ``shape.size``
-(body without studs), ``shape.studs`` (S, 2) stud centres in the brick frame, units of one stud pitch.
+The ground is a baseplate: the LEGO stud grid of the scene format (docs/format.md: cell (i, j) spans
+[i, i + 1) x [j, j + 1), studs at half-integer x, y, yaw a multiple of 90 degrees) continues on the ground,
+so a base brick whose bottom is within ``z_tol`` of z = 0 and whose studs lie within ``xy_tol`` of that
+grid is snapped onto it and locked to the ground (parent index :data:`GROUND`). Without it an overhanging
+model, which LEGO-Assembly generates on one base brick, would tip over its base; with it the true
+sequences of generated LEGO scenes play back standing. Geometry from the library: ``shape.size`` (body
+without studs), ``shape.studs`` (S, 2) stud centres in the brick frame, units of one stud pitch.
 """
 
 from __future__ import annotations
@@ -24,14 +29,20 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from core_model.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
+from core_model.geometry import quat_from_yaw, quat_to_matrix, wrap_angle, yaw_from_quat
+from core_model.studs import snap_position, snap_yaw
 
 from .world import BrickWorld
 
 
+GROUND = -1
+"""The parent index of a brick plugged onto the ground's stud grid."""
+
+
 @dataclass(frozen=True)
 class Connection:
-    """Brick ``child`` is plugged onto brick ``parent`` (brick indices); ``constraint`` is the PyBullet id."""
+    """Brick ``child`` is plugged onto brick ``parent`` (brick indices, :data:`GROUND` for the ground's
+    stud grid); ``constraint`` is the PyBullet id."""
 
     parent: int
     child: int
@@ -89,6 +100,9 @@ def find_seat(world: BrickWorld, i: int, *, z_tol: float = 0.08, xy_tol: float =
         cand = (p, quat_from_yaw(yaw_j + rel_yaw), j, float(np.abs(shift).max()))
         if best is None or cand[3] < best[3]:
             best = cand
+    ground = _ground_seat(shape, pos[i], yaw_i, bottom, z_tol, xy_tol, yaw_tol_deg)
+    if ground is not None and (best is None or ground[3] < best[3]):
+        best = ground
     if best is None:
         return None
     p, q, _, _ = best
@@ -96,14 +110,31 @@ def find_seat(world: BrickWorld, i: int, *, z_tol: float = 0.08, xy_tol: float =
     return p, q, parents
 
 
+def _ground_seat(shape, pos: np.ndarray, yaw: float, bottom: float, z_tol: float, xy_tol: float,
+                 yaw_tol_deg: float) -> tuple[np.ndarray, np.ndarray, int, float] | None:
+    """(snapped position, snapped quaternion, GROUND, lattice shift) when a brick at ``pos``/``yaw`` seats on
+    the ground's stud grid (:mod:`core_model.studs`, the grid of the scene format), else None."""
+    if abs(bottom) > z_tol:
+        return None
+    yaw_snapped = snap_yaw(yaw)
+    if abs(math.degrees(wrap_angle(yaw - yaw_snapped))) > yaw_tol_deg:
+        return None
+    xy = snap_position(shape, pos, yaw_snapped)[:2]
+    shift = float(np.abs(pos[:2] - xy).max())
+    if shift > xy_tol:
+        return None
+    return np.array([xy[0], xy[1], shape.size[2] / 2]), quat_from_yaw(yaw_snapped), GROUND, shift
+
+
 def _parents_at(world: BrickWorld, i: int, p: np.ndarray, q: np.ndarray) -> list[int]:
-    """Bricks whose top face is at brick ``i``'s bottom (posed at p, q) and share a stud with it."""
+    """Bricks whose top face is at brick ``i``'s bottom (posed at p, q) and share a stud with it, and
+    :data:`GROUND` first when that bottom is on the ground."""
     pos, quat = world.poses()
     shape = world.shape_of(i)
     bottom = p[2] - shape.size[2] / 2
     R = quat_to_matrix(q)[:2, :2]
     studs_w = p[:2] + shape.studs @ R.T
-    out = []
+    out = [GROUND] if abs(bottom) < 0.02 else []
     for j in range(len(world)):
         sj = world.shape_of(j)
         if j == i or sj.kind != "lego" or not len(sj.studs):
@@ -124,7 +155,7 @@ def connect(world: BrickWorld, child: int, parents: list[int]) -> list[Connectio
     pc, qc = pb.getBasePositionAndOrientation(hc, physicsClientId=c)
     out = []
     for j in parents:
-        hp = world.handles[j]
+        hp = world.ground if j == GROUND else world.handles[j]
         pp, qp = pb.getBasePositionAndOrientation(hp, physicsClientId=c)
         inv_p, inv_q = pb.invertTransform(pp, qp)
         rel_p, rel_q = pb.multiplyTransforms(inv_p, inv_q, pc, qc)

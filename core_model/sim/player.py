@@ -38,8 +38,8 @@ from core_model.metrics import Thresholds, per_scene_metrics
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from .connections import seat_and_connect
-from .world import BrickWorld
+from .connections import GROUND, seat_and_connect
+from .world import DEFAULT_SOLVER_ITERATIONS, BrickWorld
 
 
 @dataclass
@@ -56,6 +56,10 @@ class Item:
     @property
     def label(self) -> str:
         return f"{self.shape} {self.texture}"
+
+
+LEGO_SOLVER_ITERATIONS = 150
+"""Solver iterations of a world with stud connections (see :attr:`PlaybackParams.solver_iterations`)."""
 
 
 @dataclass
@@ -83,6 +87,10 @@ class PlaybackParams:
     hold_steps: int = 240
     """After the last step the structure is simulated this long (2 s): it stands when nothing moves
     more than ``disturb_pos`` / ``disturb_rot_deg`` (a creeping tower has moved well past that by then)."""
+    solver_iterations: int | None = None
+    """Constraint solver iterations per physics step; None = :data:`~core_model.sim.world.DEFAULT_SOLVER_ITERATIONS` (20), or 150 when stud
+    connections are on: a chain of fixed stud constraints sags under a cantilever with fewer (at 20, 2 of
+    the 4 bundled LEGO scenes' true sequences ended off target; at 150 none, in the same time)."""
     connections: bool | None = None
     """Lock LEGO bricks seated on studs with fixed constraints; None = on for LEGO libraries."""
 
@@ -167,7 +175,7 @@ class Verdict:
             parts.append("disturbed " + ", ".join(f"step {d.step} (moved {d.moved:.2f}, turned {d.turned_deg:.0f}°)"
                                                   for d in self.disturbed))
         if self.connected_to:
-            parts.append("plugged onto " + ", ".join(f"step {s}" for s in self.connected_to))
+            parts.append("plugged onto " + ", ".join("the ground" if s < 0 else f"step {s}" for s in self.connected_to))
         return f"{head}: " + "; ".join(parts)
 
     def to_dict(self) -> dict:
@@ -232,9 +240,10 @@ class Player:
         self._own_world = world is None
         if world is None:
             world = BrickWorld(library, time_step=self.params.time_step)
-        else:
-            world.time_step = self.params.time_step
-            world.reset()
+        world.time_step = self.params.time_step
+        world.solver_iterations = self.params.solver_iterations or (
+            LEGO_SOLVER_ITERATIONS if self.connections else DEFAULT_SOLVER_ITERATIONS)
+        world.reset()
         self.world = world
         self.snapshots: list[Snapshot] = [Snapshot.empty()]
         self.verdicts: list[Verdict] = []
@@ -345,7 +354,7 @@ class Player:
                     seated[0] = True
                     connections.extend((c.parent, c.child) for c in links)
                     created.extend(c.constraint for c in links)
-                    v.connected_to = [steps[c.parent] for c in links]
+                    v.connected_to = [-1 if c.parent == GROUND else steps[c.parent] for c in links]
             if on_frame is not None:
                 on_frame(self, taken)
 

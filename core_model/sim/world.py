@@ -32,6 +32,8 @@ from core_model.geometry import quat_rotate, quat_to_matrix, quat_wxyz, quat_xyz
 from core_model.library import BrickLibrary, Shape, Texture
 from core_model.scene import Camera
 
+DEFAULT_SOLVER_ITERATIONS = 20
+"""Constraint solver iterations per step of a brick world (PyBullet's own default is 50)."""
 GROUND_COLOR = (0.78, 0.78, 0.76, 1.0)
 # TinyRenderer samples pixel columns at integer u and rows at integer v + 1 (measured); OpenCV pixel
 # (u, v) has its centre at (u + 0.5, v + 0.5). These offsets on the principal point make them agree.
@@ -135,7 +137,7 @@ class BrickWorld:
 
     def __init__(self, library: BrickLibrary, *, gravity: float = 9.81, time_step: float = 1 / 240,
                  friction: float = 0.8, density: float = 1.0, light_direction=(-0.4, -0.6, 1.0),
-                 shadow: bool = False, ground: bool = True, solver_iterations: int = 20):
+                 shadow: bool = False, ground: bool = True, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS):
         self.library = library
         self.time_step = time_step
         self.solver_iterations = solver_iterations

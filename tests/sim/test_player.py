@@ -83,6 +83,16 @@ def test_true_sequences_of_the_bundled_scenes(clevr):
     assert all(r["complete_rate"] == pytest.approx(100.0) for r in report["scenes"])
 
 
+def test_true_sequences_of_the_bundled_lego_scenes():
+    """LEGO models stand on the ground's stud grid: before it (friction only, 20 solver iterations) 3 of
+    the 4 bundled LEGO scenes' true sequences toppled or ended off target."""
+    report = play_path(BUNDLED.parent / "lego", "truth")
+    assert len(report["scenes"]) == 4
+    bad = [(r["scene"], [s["message"] for s in r["steps"] if not s["ok"]])
+           for r in report["scenes"] if not (r["stable"] and r["matching"])]
+    assert not bad, bad
+
+
 def _two_brick_scene(tmp_path):
     """Cube on the ground, slab on top of it (edge 0 -> 1)."""
     from core_model.scene import load_scene, save_scene
@@ -151,7 +161,8 @@ def test_lego_overhang_holds_by_its_studs():
              Item(2, "brick_1x4", "green", np.array([2.0, 1.5, 3.0]), quat_from_yaw(math.pi / 2))]
     held = Player(lib, items)
     held.goto(3)
-    assert [v.connected_to for v in held.verdicts] == [[], [0], [1]]
+    assert [v.connected_to for v in held.verdicts] == [[-1], [0], [1]]  # the base on the ground's studs
+    assert "plugged onto the ground" in held.verdicts[0].message()
     assert all(v.ok for v in held.verdicts), [v.message() for v in held.verdicts]
     end = held.finish()
     assert end["stable"]
@@ -159,6 +170,26 @@ def test_lego_overhang_holds_by_its_studs():
     friction_only = Player(lib, items, PlaybackParams(connections=False))
     friction_only.goto(3)
     assert friction_only.verdicts[2].fell  # without the stud model the overhang tips over
+
+
+def test_lego_model_overhanging_its_base_stands_on_the_ground_studs():
+    """A 1x2 base carrying a 2x4 that reaches 3 studs past it: on a smooth table the model tips over its
+    base; on the ground's stud grid (the scene format's LEGO grid continues on the ground) it stands."""
+    lib = load_library("lego")
+    items = [Item(0, "brick_1x2", "red", np.array([0.5, 1.0, 0.6]), quat_from_yaw(0.0)),
+             Item(1, "brick_2x4", "blue", np.array([1.0, 3.0, 1.8]), quat_from_yaw(0.0))]
+    on_studs = Player(lib, items)
+    end = on_studs.finish()
+    assert [v.connected_to for v in on_studs.verdicts] == [[-1], [0]]
+    assert all(v.ok for v in on_studs.verdicts), [v.message() for v in on_studs.verdicts]
+    assert end["stable"]
+    # the same base half a stud off the grid is not plugged in: it rests by friction and the model tips
+    off_grid = [Item(0, "brick_1x2", "red", np.array([0.9, 1.0, 0.6]), quat_from_yaw(0.0)),
+                Item(1, "brick_2x4", "blue", np.array([1.4, 3.0, 1.8]), quat_from_yaw(0.0))]
+    loose = Player(lib, off_grid)
+    loose.finish()
+    assert loose.verdicts[0].connected_to == []
+    assert not all(v.ok for v in loose.verdicts)
 
 
 def test_headless_report_and_command(tmp_path):
