@@ -82,22 +82,47 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     p = Path(path)
     if not p.is_file():
         raise CheckpointError(f"{p}: checkpoint file not found")
+    if p.stat().st_size == 0:
+        raise CheckpointError(f"{p}: not a readable checkpoint (the file is empty)")
     try:
         obj = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable file is one line
-        raise CheckpointError(f"{p}: not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:120]})") from None
+        first = (str(e).strip().splitlines() or [""])[0][:120]
+        raise CheckpointError(f"{p}: not a readable checkpoint ({type(e).__name__}{': ' + first if first else ''})") from None
     if not isinstance(obj, dict) or obj.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{p}: format: not a Neural Assembler checkpoint")
     if obj.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{p}: version: {obj.get('version')!r} is not supported (expected {CHECKPOINT_VERSION})")
+        raise CheckpointError(f"{p}: version: {obj.get('version')!r:.40} is not supported (expected {CHECKPOINT_VERSION})")
     for key in ("model_config", "state_dict", "epoch", "meta"):
         if key not in obj:
             raise CheckpointError(f"{p}: {key}: missing")
+    _check_types(obj, p)
     try:
         obj["config"] = ModelConfig.from_dict(obj["model_config"])
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"{p}: model_config: {e}") from None
     return obj
+
+
+def _check_types(obj: dict, p: Path) -> None:
+    """CheckpointError unless every top-level field has its type (see the module docstring)."""
+    state = obj["state_dict"]
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{p}: state_dict: expected a dict of tensors, got {type(state).__name__}")
+    for k, v in state.items():
+        if not isinstance(k, str) or not isinstance(v, torch.Tensor):
+            raise CheckpointError(f"{p}: state_dict: {k!r:.60}: expected a named tensor, got {type(v).__name__}")
+    epoch = obj["epoch"]
+    if not isinstance(epoch, int) or isinstance(epoch, bool) or epoch < 0:
+        raise CheckpointError(f"{p}: epoch: expected an integer >= 0, got {epoch!r:.40}")
+    meta = obj["meta"]
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{p}: meta: expected a dict, got {type(meta).__name__}")
+    if not isinstance(meta.get("library", "clevr"), str):
+        raise CheckpointError(f"{p}: meta.library: expected a library name, got {meta['library']!r:.40}")
+    for key in ("optimizer", "scheduler"):
+        if key in obj and not isinstance(obj[key], dict):
+            raise CheckpointError(f"{p}: {key}: expected a state dict, got {type(obj[key]).__name__}")
 
 
 def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device = "cpu") -> torch.nn.Module:
@@ -115,7 +140,10 @@ def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device =
                 f"{bad[0]} has shape {list(state[bad[0]].shape)}, expected {list(own[bad[0]].shape)}")
         n = len(missing) + len(extra) + len(bad)
         raise CheckpointError(f"{path}: state_dict: weights do not fit the model config ({what}; {n} tensor(s) differ)")
-    model.load_state_dict(state)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as e:  # e.g. a tensor of another dtype kind that cannot be copied
+        raise CheckpointError(f"{path}: state_dict: {(str(e).splitlines() or [''])[0][:120]}") from None
     return model.to(device).eval()
 
 

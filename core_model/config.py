@@ -96,8 +96,10 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
         """Build from a dict; unknown keys raise ValueError (an incompatible checkpoint)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"expected a dict of fields, got {type(d).__name__}")
         known = {f.name for f in fields(cls)}
-        extra = sorted(set(d) - known)
+        extra = sorted(str(k) for k in set(d) - known)
         if extra:
             raise ValueError(f"unknown config fields {extra}")
         cfg = cls(**d)
@@ -105,6 +107,10 @@ class ModelConfig:
         return cfg
 
     def validate(self) -> None:
+        """Check every field's type and bounds (ValueError "field: what is wrong"): a checkpoint's config
+        is user input, and an absurd value (``image_size: 10**6``) would otherwise allocate terabytes."""
+        for f in fields(self):
+            _check_field(f.name, getattr(self, f.name))
         if self.backbone not in ("small", "vit-b16"):
             raise ValueError(f"backbone: expected 'small' or 'vit-b16', got {self.backbone!r}")
         if self.order_head not in ("gcn", "lstm"):
@@ -122,6 +128,41 @@ class ModelConfig:
         cfg = replace(self, **kw)
         cfg.validate()
         return cfg
+
+
+#: Inclusive bounds of every numeric field: generous for real models (the paper preset is well inside),
+#: small enough that no config can ask for more memory than a workstation has.
+FIELD_BOUNDS: dict[str, tuple[float, float]] = {
+    "image_size": (16, 1024), "d_model": (1, 2048), "backbone_width": (1, 512), "num_queries": (1, 256),
+    "dec_layers": (1, 24), "nheads": (1, 64), "dim_feedforward": (1, 16384), "dropout": (0.0, 0.99),
+    "texture_size": (8, 512), "texture_width": (1, 256), "pointnet_width": (1, 1024), "heatmap_upsample": (1, 16),
+    "heatmap_sigma": (1e-3, 100.0), "num_views": (1, 64), "num_shapes": (0, 10000), "num_textures": (0, 10000),
+    "gcn_layers": (1, 24), "focal_alpha": (0.0, 1.0),
+}
+_WEIGHT_BOUNDS = (0.0, 1e6)  # loss and matcher weights: alpha, beta, gamma_*, w_exist, cost_*
+_FIELD_TYPES = {f.name: f.type for f in fields(ModelConfig)}  # "int" | "float" | "bool" | "str"
+
+
+def _check_field(name: str, value) -> None:
+    """ValueError "name: expected ..., got ..." when ``value`` has the wrong type or leaves the bounds."""
+    kind = _FIELD_TYPES[name]
+    if kind == "str":
+        if not isinstance(value, str) or len(value) > 64:
+            raise ValueError(f"{name}: expected a string (at most 64 characters), got {value!r:.80}")
+        return
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{name}: expected true or false, got {value!r:.80}")
+        return
+    lo, hi = FIELD_BOUNDS.get(name, _WEIGHT_BOUNDS)
+    if kind == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
+        if not ok:
+            raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r:.80}")
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi  # NaN fails
+    if not ok:
+        raise ValueError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r:.80}")
 
 
 PRESETS: dict[str, ModelConfig] = {

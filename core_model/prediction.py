@@ -7,7 +7,7 @@ Two layers, so that the network, the inference step and the viewers stay decoupl
   ``core_model.predict``.
 * :class:`Prediction` / :class:`PredictedBrick` - the selected bricks with their triangulated
   poses, the support graph and the assembly order. Produced by ``core_model.predict``, stored as
-  ``prediction.json`` (+ ``pred_mask_{k}.png``) beside the scene, read by the viewers, ``evaluate``
+  ``prediction.json`` (+ ``pred_mask_{k}_{token}.png``) beside the scene, read by the viewers, ``evaluate``
   and playback. See docs/format.md.
 
 Shapes: N queries (or selected bricks), K views, S shapes, T textures, (H, W) image size.
@@ -16,13 +16,17 @@ Shapes: N queries (or selected bricks), K views, S shapes, T textures, (H, W) im
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .graph import check_order, find_cycle
 from .io import atomic_write_json, read_image, write_png
 
 PREDICTION_FORMAT = "neural-assembler-prediction"
@@ -109,6 +113,9 @@ class Prediction:
     checkpoint: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
     path: Path | None = None
+    #: True when the scene may hold more bricks than the network has queries (its predicted count, or the
+    #: scene's own brick list, exceeds them): every query was kept and bricks beyond them are missing.
+    truncated_to_queries: bool = False
 
     @property
     def num_bricks(self) -> int:
@@ -129,6 +136,7 @@ def prediction_to_dict(pred: Prediction) -> dict:
         "threshold": float(pred.threshold),
         "checkpoint": pred.checkpoint,
         "timing": pred.timing,
+        "truncated_to_queries": bool(pred.truncated_to_queries),
         "bricks": [
             {
                 "shape": b.shape, "texture": b.texture,
@@ -148,13 +156,32 @@ def prediction_to_dict(pred: Prediction) -> dict:
     }
 
 
+#: Mask files this module writes: ``pred_mask_{k}.png`` (before per-write tokens) or ``pred_mask_{k}_{token}.png``.
+_MASK_FILE = re.compile(r"pred_mask_\d+(?:_[0-9a-f]{8})?\.png")
+
+
 def save_prediction(pred: Prediction, scene_dir: str | os.PathLike) -> Path:
-    """Write ``prediction.json`` and ``pred_mask_{k}.png`` into ``scene_dir`` (each file atomically)."""
+    """Write ``prediction.json`` and its mask files into ``scene_dir`` as one unit.
+
+    The masks get names of their own for this write (``pred_mask_{k}_{token}.png``, ``token`` 8 hex
+    digits), then ``prediction.json`` naming them replaces the old one (atomic rename), and only then are
+    the masks of earlier writes removed. A reader therefore sees the old pair or the new pair, never new
+    masks with an old ``prediction.json``, whenever the process is killed.
+    """
     folder = Path(scene_dir)
+    d = prediction_to_dict(pred)
     if pred.masks is not None:
-        for k, m in enumerate(pred.masks):
-            write_png(folder / f"pred_mask_{k}.png", np.asarray(m).astype(np.uint8))
-    out = atomic_write_json(folder / PREDICTION_FILE, prediction_to_dict(pred))
+        token = secrets.token_hex(4)
+        while any(folder.glob(f"pred_mask_*_{token}.png")):  # never overwrite the masks prediction.json names now
+            token = secrets.token_hex(4)
+        d["masks"] = [f"pred_mask_{k}_{token}.png" for k in range(len(pred.masks))]
+        for name, m in zip(d["masks"], pred.masks):
+            write_png(folder / name, np.asarray(m).astype(np.uint8))
+    out = atomic_write_json(folder / PREDICTION_FILE, d)
+    keep = set(d["masks"] or [])
+    for old in folder.iterdir():
+        if _MASK_FILE.fullmatch(old.name) and old.name not in keep:
+            old.unlink(missing_ok=True)
     pred.path = folder
     return out
 
@@ -163,54 +190,205 @@ class PredictionFormatError(InputError):
     """``prediction.json`` is malformed; the message names the file and the field."""
 
 
-def load_prediction(scene_dir: str | os.PathLike) -> Prediction:
+#: Largest prediction.json read (bytes): a link to /dev/zero or a huge file is refused, not read into memory.
+MAX_PREDICTION_BYTES = 64 * 2**20
+
+
+def _field(f: Path, where: str, what: str) -> PredictionFormatError:
+    return PredictionFormatError(f"{f}: {where}: {what}")
+
+
+def _number(v, f: Path, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    """A finite real in [lo, hi] (not a bool, not NaN), else PredictionFormatError naming ``where``."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+        rng = "" if (lo, hi) == (-math.inf, math.inf) else f" in [{lo:g}, {hi:g}]"
+        raise _field(f, where, f"expected a finite number{rng}, got {v!r:.60}")
+    return float(v)
+
+
+def _integer(v, f: Path, where: str, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise _field(f, where, f"expected an integer in [{lo}, {hi}], got {v!r:.60}")
+    return v
+
+
+def _array(v, f: Path, where: str, shape: tuple, lo: float = -math.inf, hi: float = math.inf) -> np.ndarray:
+    """A finite float64 array of ``shape`` (None = any length) with values in [lo, hi]."""
+    bad = f"expected {'x'.join('N' if n is None else str(n) for n in shape)} finite numbers"
+    if not isinstance(v, list):
+        raise _field(f, where, f"{bad}, got {type(v).__name__}")
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise _field(f, where, f"{bad}, got a list of other values") from None
+    if a.ndim != len(shape) or any(n is not None and n != m for n, m in zip(shape, a.shape)):
+        raise _field(f, where, f"{bad}, got shape {list(a.shape)}")
+    if not np.isfinite(a).all() or (a.size and (a.min() < lo or a.max() > hi)):
+        raise _field(f, where, f"{bad} in [{lo:g}, {hi:g}]" if math.isfinite(lo) else f"{bad}: not finite")
+    return a
+
+
+def _text(v, f: Path, where: str) -> str:
+    if not isinstance(v, str):
+        raise _field(f, where, f"expected a string, got {v!r:.60}")
+    return v
+
+
+def _read_json(f: Path):
+    """The parsed file (NaN and Infinity refused), or PredictionFormatError with one line."""
+    try:
+        if not f.is_file():
+            raise PredictionFormatError(f"{f}: {'not a file' if f.exists() else 'file not found'}")
+        with open(f, "rb") as fh:
+            data = fh.read(MAX_PREDICTION_BYTES + 1)
+        if len(data) > MAX_PREDICTION_BYTES:
+            raise PredictionFormatError(f"{f}: larger than {MAX_PREDICTION_BYTES // 2**20} MB: not a prediction")
+        return json.loads(data.decode("utf-8"), parse_constant=lambda c: _bad_constant(f, c))
+    except json.JSONDecodeError as e:
+        raise PredictionFormatError(f"{f}: invalid JSON at line {e.lineno}: {e.msg}") from None
+    except UnicodeDecodeError:
+        raise PredictionFormatError(f"{f}: not UTF-8 text") from None
+    except RecursionError:
+        raise PredictionFormatError(f"{f}: JSON nested too deeply") from None
+    except OSError as e:
+        raise PredictionFormatError(f"{f}: cannot read ({e.strerror or type(e).__name__})") from None
+
+
+def _bad_constant(f: Path, name: str):
+    raise PredictionFormatError(f"{f}: {name} is not a number JSON allows (a value is not finite)")
+
+
+def _load_brick(b, i: int, f: Path, K: int | None) -> PredictedBrick:
+    """One entry of ``bricks``, every field checked; K = the view count of bricks[0] (None for the first)."""
+    w = f"bricks[{i}]"
+    if not isinstance(b, dict):
+        raise _field(f, w, f"expected an object, got {type(b).__name__}")
+    for key in ("shape", "texture", "shape_probs", "texture_probs", "pixel_coords", "confidence", "view_yaw",
+                "3d_coords", "yaw", "quaternion", "views_used", "residual"):
+        if key not in b:
+            raise _field(f, f"{w}.{key}", "missing")
+    kp = _array(b["pixel_coords"], f, f"{w}.pixel_coords", (K, 2))
+    K = kp.shape[0]
+    if K < 1:
+        raise _field(f, f"{w}.pixel_coords", "expected at least one view")
+    quat = _array(b["quaternion"], f, f"{w}.quaternion", (4,))
+    if np.linalg.norm(quat) < 1e-9:
+        raise _field(f, f"{w}.quaternion", "must not be zero")
+    views = b["views_used"]
+    if not isinstance(views, list):
+        raise _field(f, f"{w}.views_used", f"expected a list of view indices, got {views!r:.60}")
+    return PredictedBrick(
+        shape=_text(b["shape"], f, f"{w}.shape"), texture=_text(b["texture"], f, f"{w}.texture"),
+        shape_probs=_array(b["shape_probs"], f, f"{w}.shape_probs", (None,), 0.0, 1.0),
+        texture_probs=_array(b["texture_probs"], f, f"{w}.texture_probs", (None,), 0.0, 1.0),
+        keypoints=kp, confidence=_array(b["confidence"], f, f"{w}.confidence", (K,), 0.0, 1.0),
+        view_yaw=_array(b["view_yaw"], f, f"{w}.view_yaw", (K,)),
+        position=_array(b["3d_coords"], f, f"{w}.3d_coords", (3,)), yaw=_number(b["yaw"], f, f"{w}.yaw"),
+        quaternion=quat / np.linalg.norm(quat),
+        views_used=[_integer(v, f, f"{w}.views_used[{k}]", 0, K - 1) for k, v in enumerate(views)],
+        residual=_number(b["residual"], f, f"{w}.residual", 0.0),
+        fallback=_text(b.get("fallback", ""), f, f"{w}.fallback"),
+        query=_integer(b.get("query", -1), f, f"{w}.query", -1, 10**6),
+        exist=_number(b.get("exist", 1.0), f, f"{w}.exist", 0.0, 1.0),
+    )
+
+
+def _load_masks(d: dict, f: Path, n: int) -> list[np.ndarray] | None:
+    """The per-view mask images ``masks`` names: plain names inside the scene folder, 2-D, labels <= n."""
+    names = d.get("masks")
+    if names is None:
+        return None
+    if not isinstance(names, list):
+        raise _field(f, "masks", f"expected a list of file names or null, got {names!r:.60}")
+    masks = []
+    for k, name in enumerate(names):
+        if not isinstance(name, str) or not name:
+            raise _field(f, f"masks[{k}]", f"expected a file name, got {name!r:.60}")
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise _field(f, f"masks[{k}]", f"file name {name!r:.80} must stay inside the scene folder")
+        p = f.parent / name
+        if not p.is_file():
+            raise PredictionFormatError(f"{p}: masks[{k}]: {'not a file' if p.exists() else 'file not found'}")
+        try:
+            m = read_image(p)
+        except (OSError, ValueError, SyntaxError) as e:  # PIL: UnidentifiedImageError is an OSError
+            raise PredictionFormatError(f"{p}: masks[{k}]: not a readable image ({type(e).__name__})") from None
+        if m.ndim != 2 or not np.issubdtype(m.dtype, np.integer) or (m.size and (m.min() < 0 or m.max() > n)):
+            raise PredictionFormatError(f"{p}: masks[{k}]: expected a one-channel label image with values 0..{n}")
+        masks.append(m.astype(np.int32))
+    return masks
+
+
+def _beside_scene(folder: Path) -> tuple[str | None, int | None]:
+    """(library, number of cameras) from the scene.json beside a prediction, None where unreadable
+    (the scene loader reports a broken scene.json itself)."""
+    from .scene import read_scene_json
+
+    try:
+        raw, _ = read_scene_json(folder / "scene.json")
+    except (OSError, RecursionError, ValueError):
+        return None, None
+    if not isinstance(raw, dict):
+        return None, None
+    lib, cams = raw.get("library"), raw.get("cameras")
+    return (lib if isinstance(lib, str) else None), (len(cams) if isinstance(cams, list) else None)
+
+
+def load_prediction(scene_dir: str | os.PathLike, scene=None) -> Prediction:
+    """Read and check ``prediction.json`` (a scene folder or the file itself); PredictionFormatError.
+
+    Every field is checked by type, size and range (docs/format.md): finite numbers, probabilities and
+    confidences in [0, 1], one view count for every brick, edges between existing bricks without a
+    cycle, ``order`` a valid assembly order of them, mask names inside the scene folder. The prediction
+    must fit its scene (``scene`` when given, else the ``scene.json`` beside it): the same library and
+    as many views.
+    """
     folder = Path(scene_dir)
     f = folder / PREDICTION_FILE if folder.is_dir() else folder
     folder = f.parent
-    try:
-        d = json.loads(f.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PredictionFormatError(f"{f}: file not found") from None
-    except json.JSONDecodeError as e:
-        raise PredictionFormatError(f"{f}: invalid JSON at line {e.lineno}: {e.msg}") from None
+    d = _read_json(f)
     if not isinstance(d, dict) or d.get("format") != PREDICTION_FORMAT:
         raise PredictionFormatError(f"{f}: format: expected '{PREDICTION_FORMAT}'")
-    bricks = []
-    for i, b in enumerate(d.get("bricks", [])):
-        try:
-            bricks.append(
-                PredictedBrick(
-                    shape=b["shape"], texture=b["texture"],
-                    shape_probs=np.asarray(b["shape_probs"], dtype=np.float64),
-                    texture_probs=np.asarray(b["texture_probs"], dtype=np.float64),
-                    keypoints=np.asarray(b["pixel_coords"], dtype=np.float64).reshape(-1, 2),
-                    confidence=np.asarray(b["confidence"], dtype=np.float64),
-                    view_yaw=np.asarray(b["view_yaw"], dtype=np.float64),
-                    position=np.asarray(b["3d_coords"], dtype=np.float64),
-                    yaw=float(b["yaw"]), quaternion=np.asarray(b["quaternion"], dtype=np.float64),
-                    views_used=[int(v) for v in b["views_used"]], residual=float(b["residual"]),
-                    fallback=str(b.get("fallback", "")), query=int(b.get("query", -1)),
-                    exist=float(b.get("exist", 1.0)),
-                )
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise PredictionFormatError(f"{f}: bricks[{i}]: missing or malformed field {e}") from None
-    masks = None
-    if d.get("masks"):
-        masks = []
-        for k, name in enumerate(d["masks"]):
-            p = folder / name
-            if not p.exists():
-                raise PredictionFormatError(f"{p}: masks[{k}]: file not found")
-            masks.append(read_image(p).astype(np.int32))
+    raw_bricks = d.get("bricks", [])
+    if not isinstance(raw_bricks, list):
+        raise _field(f, "bricks", f"expected a list, got {raw_bricks!r:.60}")
+    bricks: list[PredictedBrick] = []
+    for i, b in enumerate(raw_bricks):
+        bricks.append(_load_brick(b, i, f, bricks[0].keypoints.shape[0] if bricks else None))
     n = len(bricks)
-    ep = np.asarray(d.get("edge_probs", []), dtype=np.float64)
-    if n and ep.shape != (n, n):
-        raise PredictionFormatError(f"{f}: edge_probs: expected {n}x{n}, got {list(ep.shape)}")
+    library = _text(d.get("library", ""), f, "library")
+    lib_s, views_s = (scene.library, scene.num_views) if scene is not None else _beside_scene(folder)
+    if lib_s is not None and library and library != lib_s:
+        raise _field(f, "library", f"'{library}', but the scene beside it uses '{lib_s}'")
+    if views_s is not None and n and bricks[0].keypoints.shape[0] != views_s:
+        raise _field(f, "bricks[0].pixel_coords", f"{bricks[0].keypoints.shape[0]} views, the scene has {views_s}")
+    ep = _array(d.get("edge_probs", []), f, "edge_probs", (n, n) if n else (None,), 0.0, 1.0).reshape(n, n)
+    edges, order = d.get("edges", []), d.get("order", list(range(n)))
+    for key, val in (("edges", edges), ("order", order)):
+        if not isinstance(val, list):
+            raise _field(f, key, f"expected a list, got {val!r:.60}")
+    pairs = []
+    for k, e in enumerate(edges):
+        if not isinstance(e, list) or len(e) != 2:
+            raise _field(f, f"edges[{k}]", f"expected a pair [i, j] of brick indices, got {e!r:.60}")
+        i, j = (_integer(x, f, f"edges[{k}]", 0, max(n - 1, 0)) for x in e)
+        if n == 0 or i == j:
+            raise _field(f, f"edges[{k}]", f"expected two different brick indices below {n}, got {e!r:.60}")
+        pairs.append((i, j))
+    order = [_integer(x, f, f"order[{k}]", 0, max(n - 1, 0)) for k, x in enumerate(order)]
+    cycle = find_cycle(n, pairs)
+    if cycle:
+        raise _field(f, "edges", "cycle " + " -> ".join(str(v) for v in cycle + cycle[:1]))
+    why = check_order(n, pairs, order)
+    if why:
+        raise _field(f, "order", why)
+    for key in ("checkpoint", "timing"):
+        if not isinstance(d.get(key, {}), dict):
+            raise _field(f, key, f"expected an object, got {d[key]!r:.60}")
     return Prediction(
-        scene=str(d.get("scene", folder.name)), library=str(d.get("library", "")), bricks=bricks,
-        edge_probs=ep.reshape(n, n), edges=[tuple(e) for e in d.get("edges", [])],
-        order=[int(x) for x in d.get("order", [])], count=float(d.get("count", n)),
-        threshold=float(d.get("threshold", DEFAULT_THRESHOLD)), masks=masks, checkpoint=d.get("checkpoint", {}),
-        timing=d.get("timing", {}), path=folder,
+        scene=_text(d.get("scene", folder.name), f, "scene"), library=library, bricks=bricks,
+        edge_probs=ep, edges=pairs, order=order, count=_number(d.get("count", n), f, "count", 0.0, 1e6),
+        threshold=_number(d.get("threshold", DEFAULT_THRESHOLD), f, "threshold", 0.0, 1.0),
+        masks=_load_masks(d, f, n), checkpoint=d.get("checkpoint", {}), timing=d.get("timing", {}), path=folder,
+        truncated_to_queries=d.get("truncated_to_queries") is True,
     )

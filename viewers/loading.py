@@ -103,7 +103,7 @@ def load_entry(folder: Path, predictor: Predictor | None = None, *, cache: bool 
         entry.notes.append("This scene has a single view: positions come from one ray and the ground plane.")
     if (folder / PREDICTION_FILE).exists():
         try:
-            entry.prediction = load_prediction(folder)
+            entry.prediction = load_prediction(folder, scene)  # checked against the scene: library, views
         except PredictionFormatError as e:
             entry.error = str(e)
             return entry
@@ -122,11 +122,6 @@ def load_entry(folder: Path, predictor: Predictor | None = None, *, cache: bool 
     else:
         entry.error = f"{folder / PREDICTION_FILE}: file not found (and no model given to compute it)"
         return entry
-    pred = entry.prediction
-    if len(pred.bricks) and pred.bricks[0].keypoints.shape[0] != scene.num_views:
-        entry.error = (f"{folder / PREDICTION_FILE}: bricks[0].pixel_coords: {pred.bricks[0].keypoints.shape[0]} "
-                       f"views, the scene has {scene.num_views}")
-        entry.prediction = None
     return entry
 
 
