@@ -114,6 +114,7 @@ def predict_scene(
     check_raw(raw, scene, library)
     exist = np.asarray(raw.exist, dtype=np.float64).reshape(-1)
     n_sel = int(np.clip(round(float(raw.count)), 0, len(exist)))
+    truncated = round(float(raw.count)) > len(exist) or len(scene.bricks) > len(exist)
     sel = np.argsort(-exist, kind="stable")[:n_sel]
     shape_names, texture_names = list(library.shapes), list(library.textures)
     cam_yaws = np.array([geometry.camera_yaw(c.world_from_camera) for c in scene.cameras])
@@ -136,6 +137,7 @@ def predict_scene(
         scene=scene.name, library=library.name, bricks=bricks,
         edge_probs=np.asarray(raw.edge_probs, np.float64)[np.ix_(sel, sel)], edges=[], order=[],
         count=float(raw.count), threshold=float(threshold), masks=label_masks(np.asarray(raw.masks)[sel]),
+        truncated_to_queries=bool(truncated),
     )
     out = repose(pred, scene, library, threshold)
     out.timing = {**out.timing, "inference_s": time.perf_counter() - t0}
@@ -264,6 +266,7 @@ def predict_path(
     *,
     split: str | None = None,
     progress: Callable[[Iterable], Iterable] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> list[Prediction]:
     """Run ``model`` on a scene folder or every scene of a dataset; write ``prediction.json`` beside each.
 
@@ -271,11 +274,14 @@ def predict_path(
         model: a loaded model (``core_model.checkpoint.load_model``): ``.run(scene) -> RawOutputs``,
             ``.library`` (BrickLibrary) and ``.meta`` (dict, stored as ``prediction.checkpoint``).
         progress: optional wrapper for the scene iterator (e.g. ``tqdm``).
+        warn: called once at the end with one line (:func:`truncation_warning`) when some scenes may hold
+            more bricks than the network has queries.
     Returns the predictions (their ``.path`` is the scene folder).
     """
     dirs = scene_dirs(path, split)
     library = model.library
     out = []
+    queries = 0
     for d in progress(dirs) if progress else dirs:
         scene = load_scene(d)
         if scene.library != library.name:
@@ -284,9 +290,28 @@ def predict_path(
         t0 = time.perf_counter()
         raw = model.run(scene)
         t_forward = time.perf_counter() - t0
+        queries = int(np.asarray(raw.exist).reshape(-1).shape[0])
         pred = predict_scene(raw, scene, library, threshold)
         pred.timing = {"forward_s": t_forward, **pred.timing}
         pred.checkpoint = dict(getattr(model, "meta", {}) or {})
         save_prediction(pred, d)
         out.append(pred)
+    line = truncation_warning(out, queries)
+    if line and warn is not None:
+        warn(line)
     return out
+
+
+def truncation_warning(preds: list[Prediction], queries: int) -> str:
+    """One line naming the scenes that may hold more bricks than the network's ``queries`` ("" when none).
+
+    A scene is named when its predicted count rounds above ``queries`` or its ``scene.json`` lists more
+    bricks than that (``Prediction.truncated_to_queries``): the network can find at most ``queries`` bricks.
+    """
+    cut = [p for p in preds if p.truncated_to_queries]
+    if not cut:
+        return ""
+    shown = ", ".join(f"{p.scene} (count {p.count:.1f}, kept {p.num_bricks})" for p in cut[:3])
+    more = f" and {len(cut) - 3} more" if len(cut) > 3 else ""
+    return (f"warning: {len(cut)} of {len(preds)} scene(s) may hold more bricks than the model's {queries} "
+            f"queries, so at most {queries} were found: {shown}{more} (prediction.json: truncated_to_queries)")

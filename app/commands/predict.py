@@ -38,11 +38,15 @@ def run(cfg: Config) -> int:
 
         progress = lambda it: tqdm(it, desc="predict", unit="scene")  # noqa: E731
     try:
-        preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress)
+        warnings: list[str] = []
+        preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress,
+                             warn=warnings.append)
     except PredictError as e:
         raise UserError(str(e)) from None
     bricks = sum(p.num_bricks for p in preds)
     print(f"wrote {len(preds)} prediction.json file(s) under {cfg.path} ({bricks} bricks)")
+    for line in warnings:
+        print(line)
     return 0
 
 

@@ -222,3 +222,137 @@ def test_predict_path_writes_prediction_json_for_a_dataset(tmp_path):
     assert len(predict_path(tmp_path / "ds" / "s0", _FakeModel(CLEVR))) == 1
     with pytest.raises(PredictError, match="library: scene uses 'clevr'"):
         predict_path(tmp_path / "ds", SimpleNamespace(library=LEGO, meta={}, run=None))
+
+
+# ----------------------------------------------------------------------------- prediction.json + masks as one unit
+
+
+def _saved_pair(folder):
+    """(prediction.json dict, {mask name: array}) as a reader sees them now."""
+    import json
+
+    d = json.loads((folder / "prediction.json").read_text())
+    return d, {n: np.asarray(m) for n, m in zip(d["masks"], load_prediction(folder).masks)}
+
+
+@pytest.mark.parametrize("crash_at", ["second_mask", "json"])
+def test_a_predict_killed_between_masks_and_json_leaves_the_old_pair(tmp_path, monkeypatch, crash_at):
+    import core_model.prediction as prediction_mod
+
+    folder = tmp_path / "s"
+    scene = synthetic_scene(CLEVR, 4, 3, seed=7, width=40, height=40)
+    save_scene(scene, folder, images=[np.zeros((40, 40, 3), np.uint8)] * 3, masks=box_masks(scene))
+    scene = load_scene(folder)
+    old = predict_scene(raw_from_truth(scene, CLEVR, seed=1), scene, CLEVR)
+    prediction_mod.save_prediction(old, folder)
+    old_json, old_masks = _saved_pair(folder)
+    # the new prediction: fewer bricks and different masks, so a mixed pair would show
+    raw = raw_from_truth(scene, CLEVR, seed=2)
+    raw.count = 2
+    new = predict_scene(raw, scene, CLEVR)
+    new.masks = [np.where(m > 0, 3 - m.clip(0, 2), 0) for m in new.masks]
+    real_png, real_json, writes = prediction_mod.write_png, prediction_mod.atomic_write_json, []
+
+    def png(path, array):
+        writes.append(path)
+        if crash_at == "second_mask" and len(writes) == 2:
+            raise KeyboardInterrupt("killed")
+        return real_png(path, array)
+
+    def json_write(path, obj):
+        raise KeyboardInterrupt("killed")
+
+    monkeypatch.setattr(prediction_mod, "write_png", png)
+    if crash_at == "json":
+        monkeypatch.setattr(prediction_mod, "atomic_write_json", json_write)
+    with pytest.raises(KeyboardInterrupt):
+        prediction_mod.save_prediction(new, folder)
+    # the reader still sees the old pair, mask for mask
+    got_json, got_masks = _saved_pair(folder)
+    assert got_json == old_json
+    assert got_masks.keys() == old_masks.keys()
+    assert all(np.array_equal(got_masks[n], old_masks[n]) for n in old_masks)
+    assert load_prediction(folder).num_bricks == 4
+    # the next complete write pairs the new masks with the new JSON and removes every other mask file
+    monkeypatch.setattr(prediction_mod, "write_png", real_png)
+    monkeypatch.setattr(prediction_mod, "atomic_write_json", real_json)
+    prediction_mod.save_prediction(new, folder)
+    loaded = load_prediction(folder)
+    assert loaded.num_bricks == 2
+    assert all(np.array_equal(a, b) for a, b in zip(loaded.masks, new.masks))
+    on_disk = sorted(p.name for p in folder.glob("pred_mask_*"))
+    assert on_disk == sorted(_saved_pair(folder)[0]["masks"]) and len(on_disk) == 3
+    assert not set(on_disk) & set(old_masks)
+
+
+def test_masks_of_the_old_naming_are_replaced_and_foreign_files_kept(tmp_path):
+    from core_model.io import write_png
+    from core_model.prediction import save_prediction
+
+    scene = synthetic_scene(CLEVR, 3, 2, seed=3, width=32, height=32)
+    folder = tmp_path / "s"
+    save_scene(scene, folder, images=[np.zeros((32, 32, 3), np.uint8)] * 2, masks=box_masks(scene))
+    write_png(folder / "pred_mask_0.png", np.zeros((32, 32), np.uint8))  # written before per-write tokens
+    (folder / "pred_mask_notes.png").write_bytes(b"mine")
+    save_prediction(predict_scene(raw_from_truth(scene, CLEVR), scene, CLEVR), folder)
+    assert not (folder / "pred_mask_0.png").exists()
+    assert (folder / "pred_mask_notes.png").read_bytes() == b"mine"
+    assert len(list(folder.glob("pred_mask_[0-9]_*.png"))) == 2
+
+
+# ----------------------------------------------------------------------------- more bricks than queries
+
+
+def test_a_scene_with_more_bricks_than_queries_is_flagged(tmp_path):
+    import dataclasses
+    import json
+
+    scene = synthetic_scene(CLEVR, 5, 4, seed=9)
+    raw = raw_from_truth(scene, CLEVR, extra_queries=4)  # 9 queries
+    assert not predict_scene(raw, scene, CLEVR).truncated_to_queries
+    raw.count = 37.2  # the count says 37: only the 9 queries can be kept
+    pred = predict_scene(raw, scene, CLEVR)
+    assert pred.num_bricks == 9 and pred.truncated_to_queries
+    # the scene lists more bricks than the network has queries, whatever the count says
+    small = dataclasses.replace(scene, bricks=scene.bricks[:3], edges=[e for e in scene.edges if max(e) < 3])
+    raw3 = raw_from_truth(small, CLEVR, extra_queries=0)
+    pred3 = predict_scene(raw3, scene, CLEVR)
+    assert pred3.num_bricks == 3 and pred3.truncated_to_queries
+    # the flag is stored, read back and survives repose
+    from core_model.prediction import save_prediction
+
+    save_scene(scene, tmp_path / "s", images=[np.zeros((64, 64, 3), np.uint8)] * 4)
+    save_prediction(pred, tmp_path / "s")
+    assert json.loads((tmp_path / "s" / "prediction.json").read_text())["truncated_to_queries"] is True
+    assert load_prediction(tmp_path / "s").truncated_to_queries
+    assert repose(pred, scene, CLEVR, 0.8).truncated_to_queries
+
+
+class _CrowdedModel(_FakeModel):
+    """Its count says 40 bricks; it has len(scene.bricks) + 4 queries."""
+
+    def run(self, scene):
+        raw = super().run(scene)
+        raw.count = 40.0
+        return raw
+
+
+def test_predict_says_when_bricks_were_cut_to_the_queries(tmp_path, monkeypatch, capsys):
+    import app.commands.predict as predict_cmd
+    from app.cli import main
+
+    for s in range(2):
+        scene = synthetic_scene(CLEVR, 3, 4, seed=s, width=48, height=48)
+        save_scene(scene, tmp_path / "ds" / f"s{s}", images=[np.zeros((48, 48, 3), np.uint8)] * 4)
+    lines = []
+    preds = predict_path(tmp_path / "ds", _CrowdedModel(CLEVR), warn=lines.append)
+    assert all(p.truncated_to_queries and p.num_bricks == 7 for p in preds)
+    assert len(lines) == 1 and "2 of 2 scene(s)" in lines[0] and "model's 7 queries" in lines[0]
+    assert "s0 (count 40.0, kept 7)" in lines[0]
+    lines.clear()
+    predict_path(tmp_path / "ds", _FakeModel(CLEVR), warn=lines.append)
+    assert lines == []
+    monkeypatch.setattr(predict_cmd, "_load", lambda *a: _CrowdedModel(CLEVR))
+    assert main(["predict", str(tmp_path / "ds"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "wrote 2 prediction.json" in out and "may hold more bricks than the model's 7 queries" in out
