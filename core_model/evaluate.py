@@ -17,7 +17,7 @@ from typing import Callable, Iterable
 
 from .dataset import is_dataset_dir, load_dataset, scene_dirs
 from .errors import InputError
-from .metrics import evaluate_predictions, per_scene_metrics
+from .metrics import Thresholds, aggregate_metrics, per_scene_metrics
 from .predict import PredictError, predict_scene, repose
 from .prediction import DEFAULT_THRESHOLD
 from .scene import is_scene_dir, load_scene
@@ -100,7 +100,7 @@ def evaluate_dataset(
     if model is None and not use_predictions:
         raise EvaluateError("give a model (--checkpoint) or evaluate stored predictions (--predictions)")
     library = model.library if model is not None else None
-    scenes, preds = [], []
+    rows, per_scene = [], []
     for d in progress(dirs) if progress else dirs:
         scene = load_scene(d)
         if library is None:
@@ -114,19 +114,22 @@ def evaluate_dataset(
                 pred = repose(pred, scene, library, threshold)
         else:
             pred = predict_scene(model.run(scene), scene, library, DEFAULT_THRESHOLD if threshold is None else threshold)
-        scenes.append(scene)
-        preds.append(pred)
-    result = evaluate_predictions(preds, scenes, library)
+        # Streamed: only the scene's metric row is kept; its images, masks and prediction are dropped here.
+        m = per_scene_metrics(pred, scene, library)
+        rows.append(m)
+        per_scene.append(_scene_row(m, scene))
+        del scene, pred
+    result = aggregate_metrics(rows, Thresholds.for_library(library))
     result.update(
         library=library.name, split=split or "all", source="predictions" if use_predictions else "model",
         threshold=threshold if threshold is not None else (None if use_predictions else DEFAULT_THRESHOLD),
-        per_scene=[_scene_row(p, s, library) for p, s in zip(preds, scenes)],
+        per_scene=per_scene,
     )
     return result
 
 
-def _scene_row(pred, scene, library) -> dict:
-    m = per_scene_metrics(pred, scene, library)
+def _scene_row(m: dict, scene) -> dict:
+    """The small per-scene summary of ``result["per_scene"]`` from a :func:`per_scene_metrics` row (percent)."""
     return {"scene": scene.name, "num_true": m["num_true"], "num_pred": m["num_pred"],
             "complete_rate": 100 * m["complete_rate"], "per_scene_correct": m["per_scene_correct"],
             "order_cr": 100 * m["order_cr"], "cca": m["cca"], "per_step_acc": 100 * m["per_step"]["correct"]}

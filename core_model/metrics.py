@@ -247,7 +247,16 @@ def evaluate_predictions(preds: list[Prediction], scenes: list[Scene], library: 
     if len(preds) != len(scenes):
         raise MetricsInputError(f"{len(preds)} predictions for {len(scenes)} scenes")
     thr = thresholds or Thresholds.for_library(library)
-    rows = [per_scene_metrics(p, s, library, thr) for p, s in zip(preds, scenes)]
+    return aggregate_metrics([per_scene_metrics(p, s, library, thr) for p, s in zip(preds, scenes)], thr)
+
+
+def aggregate_metrics(rows: list[dict], thresholds: Thresholds) -> dict:
+    """:func:`evaluate_predictions` from the :func:`per_scene_metrics` rows alone (scored with ``thresholds``).
+
+    The rows hold no images or masks (a few hundred bytes per brick), so a caller that scores scenes one at
+    a time and keeps only their rows (``core_model.evaluate``) needs memory flat in the number of scenes.
+    """
+    thr = thresholds
     n = len(rows)
 
     def mean_pct(key):
