@@ -108,10 +108,26 @@ def parse_shard(shard: str | tuple[int, int] | None) -> tuple[int, int]:
 
 @dataclass
 class GenerateResult:
+    """What a :func:`generate_dataset` run did. ``bricks``: brick count per scene index generated in this run;
+    ``short``: brick count per scene name, for every scene of the dataset (this run's and earlier ones) with
+    fewer bricks than ``min_bricks`` asked (the generator ran out of placements; see ``short_warning``)."""
+
     out: Path
     generated: list[int] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    bricks: dict[int, int] = field(default_factory=dict)
+    short: dict[str, int] = field(default_factory=dict)
+    min_bricks: int = 1
+
+    def short_warning(self) -> str:
+        """One line on the scenes short of ``min_bricks`` ("" when none)."""
+        if not self.short:
+            return ""
+        n = sum(1 for _ in self.out.glob("scene_*/" + SCENE_FILE))
+        return (f"warning: {len(self.short)} of {n} scene(s) have fewer bricks than --min-bricks {self.min_bricks} "
+                f"(fewest {min(self.short.values())}, e.g. {min(self.short)}): the generator ran out of room or "
+                f"placement attempts; dataset.json: generator.short_of_min_bricks")
 
 
 def generate_dataset(kind: str, count: int, out: str | os.PathLike, *, seed: int = 0, workers: int = 1,
@@ -154,12 +170,14 @@ def generate_dataset(kind: str, count: int, out: str | os.PathLike, *, seed: int
         if bar is not None:
             bar.close()
     res.timings = totals
-    write_index(out, kind, count, seed, params, (si, sn))
+    res.min_bricks = params.min_bricks
+    write_index(out, kind, count, seed, params, (si, sn), bricks=res.bricks, short=res.short)
     return res
 
 
 def _account(res: GenerateResult, totals: dict, index: int, t: dict, bar) -> None:
     res.generated.append(index)
+    res.bricks[index] = int(t["bricks"])
     for k, v in t.items():
         totals[k] = totals.get(k, 0.0) + v
     if bar is not None:
@@ -187,11 +205,33 @@ def _check_settings(out: Path, kind: str, seed: int, params) -> None:
             raise ValueError(f"{f}: generator.{key} differs from this run's; use another --out or the same settings")
 
 
-def write_index(out: Path, kind: str, count: int, seed: int, params, shard: tuple[int, int] = (0, 1)) -> Path:
-    """(Re)write ``dataset.json`` listing the complete scenes of ``range(count)`` by split."""
+def write_index(out: Path, kind: str, count: int, seed: int, params, shard: tuple[int, int] = (0, 1), *,
+                bricks: dict[int, int] | None = None, short: dict[str, int] | None = None) -> Path:
+    """(Re)write ``dataset.json`` listing the complete scenes of ``range(count)`` by split.
+
+    ``generator.short_of_min_bricks`` counts the scenes with fewer bricks than ``params.min_bricks``
+    (``generator.fewest_bricks``: the smallest count). ``bricks`` gives the counts known from this run (by
+    index); the other scenes' ``scene.json`` are read. ``short`` (name -> bricks) is filled in when given.
+    """
     present = {i for i in range(count) if (out / scene_name(i) / SCENE_FILE).exists()}
     splits = {k: [scene_name(i) for i in v if i in present] for k, v in splits_for(count, seed).items()}
     counts = {"scenes": len(present), "requested": count, **{k: len(v) for k, v in splits.items()}}
+    known = bricks or {}
+    found = {i: n for i in sorted(present) if (n := known[i] if i in known else _bricks_in(out / scene_name(i))) is not None}
+    low = {scene_name(i): n for i, n in found.items() if n < params.min_bricks}
+    if short is not None:
+        short.update(low)
     gen = {**_settings(kind, seed, params), "count": count, "shard": f"{shard[0]}/{shard[1]}",
-           "split_fractions": list(SPLIT_FRACTIONS)}
+           "split_fractions": list(SPLIT_FRACTIONS), "short_of_min_bricks": len(low),
+           "fewest_bricks": min(found.values()) if found else None}
     return save_dataset_index(out, library=kind, splits=splits, generator=gen, counts=counts)
+
+
+def _bricks_in(scene_dir: Path) -> int | None:
+    """The number of bricks ``scene_dir/scene.json`` lists (None when it cannot be read)."""
+    import json
+
+    try:
+        return len(json.loads((scene_dir / SCENE_FILE).read_text(encoding="utf-8"))["bricks"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

@@ -34,7 +34,8 @@ from core_model.sim.world import BrickWorld
 @dataclass
 class LegoParams:
     min_bricks: int = 5
-    """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks])."""
+    """Fewest bricks in a scene (the target count is uniform in [min_bricks, max_bricks]; a scene whose area
+    (``extent``, ``max_level``) has no room left stops short of it; ``generate`` counts such scenes)."""
     max_bricks: int = 10
     """Most bricks in a scene."""
     extent: int = 8

@@ -46,5 +46,7 @@ def run(cfg: Config) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     print(f"{cfg.out}: {len(res.generated)} scene(s) generated, {len(res.skipped)} already complete")
+    if res.short:
+        print(res.short_warning())
     print(dataset_stats(cfg.out).table())
     return 0

@@ -81,3 +81,42 @@ def test_cli_bad_arguments_are_one_line(tmp_path, capsys, args, needle):
     assert cli(["generate", "--kind", "lego", "--count", "1", "--out", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+# A LEGO model of at most 2 plates on a 4 x 4 stud area holds few bricks: most scenes fall short of 12.
+CRAMPED = dict(image_size=32, views=1, min_bricks=12, max_bricks=12, extent=2, max_level=2)
+
+
+def test_scenes_short_of_min_bricks_are_counted_and_reported(tmp_path):
+    out = tmp_path / "ds"
+    res = generate_dataset("lego", 4, out, seed=0, progress=False, **CRAMPED)
+    counts = {scene_name(i): len(json.loads((out / scene_name(i) / "scene.json").read_text())["bricks"])
+              for i in range(4)}
+    short = {n: c for n, c in counts.items() if c < 12}
+    assert short and res.short == short
+    gen = json.loads((out / "dataset.json").read_text())["generator"]
+    assert gen["short_of_min_bricks"] == len(short) and gen["fewest_bricks"] == min(counts.values())
+    line = res.short_warning()
+    assert line.startswith(f"warning: {len(short)} of 4 scene(s) have fewer bricks than --min-bricks 12")
+    assert f"fewest {min(counts.values())}" in line and "\n" not in line
+    # resumed (nothing to generate), the earlier scenes are still counted, from their scene.json
+    shutil.rmtree(out / scene_name(3))
+    again = generate_dataset("lego", 4, out, seed=0, progress=False, **CRAMPED)
+    assert again.generated == [3] and again.short == short
+    assert json.loads((out / "dataset.json").read_text())["generator"]["short_of_min_bricks"] == len(short)
+    # scenes that reach the minimum: no warning, a zero count
+    ok = generate_dataset("lego", 2, tmp_path / "ok", seed=0, progress=False, **{**CRAMPED, "min_bricks": 1})
+    assert ok.short == {} and ok.short_warning() == ""
+    assert json.loads((tmp_path / "ok" / "dataset.json").read_text())["generator"]["short_of_min_bricks"] == 0
+
+
+def test_cli_generate_prints_one_line_for_short_scenes(tmp_path, capsys, monkeypatch):
+    import functools
+
+    import sample_scenes.generate as gen_mod
+
+    monkeypatch.setattr(gen_mod, "LegoParams", functools.partial(gen_mod.LegoParams, extent=2, max_level=2))
+    assert cli(["generate", "--kind", "lego", "--count", "3", "--out", str(tmp_path / "ds"), "--image-size", "32",
+                "--views", "1", "--min-bricks", "12", "--max-bricks", "12"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("warning:")]
+    assert len(lines) == 1 and "have fewer bricks than --min-bricks 12" in lines[0]
