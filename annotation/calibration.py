@@ -26,6 +26,11 @@ from core_model.errors import InputError
 
 MIN_CORNERS = 6
 MAX_ERROR_PX = 2.0
+#: squares per board side, and the largest square (metres), accepted by :class:`BoardSpec`
+BOARD_SQUARES = (3, 100)
+MAX_SQUARE_M = 1.0
+#: the longest side (px) :func:`draw_board` will draw
+MAX_BOARD_PX = 20_000
 
 
 class CalibrationError(InputError):
@@ -44,15 +49,25 @@ class BoardSpec:
     dictionary: str = "DICT_5X5_100"
 
     def __post_init__(self):
-        if self.squares_x < 3 or self.squares_y < 3:
-            raise CalibrationError(f"board: needs at least 3 x 3 squares, got {self.squares_x} x {self.squares_y}")
-        if not (0 < self.marker_m < self.square_m) or not math.isfinite(self.square_m):
-            raise CalibrationError(f"board: marker size must be positive and smaller than the square "
-                                   f"({self.marker_m} vs {self.square_m} m)")
+        lo, hi = BOARD_SQUARES
+        if not all(isinstance(n, int) and lo <= n <= hi for n in (self.squares_x, self.squares_y)):
+            raise CalibrationError(f"board: squares must be {lo} to {hi} per side, got {self.squares_x} x {self.squares_y}")
+        if not (0 < self.marker_m < self.square_m <= MAX_SQUARE_M):
+            raise CalibrationError(f"board: marker size must be positive and smaller than the square, the square "
+                                   f"at most {MAX_SQUARE_M:g} m ({self.marker_m} vs {self.square_m} m)")
         import cv2
 
-        if not hasattr(cv2.aruco, self.dictionary):
+        if not (self.dictionary.startswith("DICT_") and hasattr(cv2.aruco, self.dictionary)):
             raise CalibrationError(f"board: unknown ArUco dictionary {self.dictionary!r}")
+        have = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)).bytesList.shape[0]
+        if self.markers > have:
+            raise CalibrationError(f"board: {self.squares_x} x {self.squares_y} squares need {self.markers} markers, "
+                                   f"dictionary {self.dictionary} has {have}")
+
+    @property
+    def markers(self) -> int:
+        """ArUco markers on the board (one in every white square)."""
+        return self.squares_x * self.squares_y // 2
 
     @property
     def size_m(self) -> tuple[float, float]:
@@ -73,6 +88,9 @@ class BoardSpec:
 def draw_board(spec: BoardSpec, *, px_per_m: float = 5000.0, margin_px: int = 40) -> np.ndarray:
     """(H, W) uint8 printable image of the board (default about 127 dpi), with a white margin."""
     w_m, h_m = spec.size_m
+    if not (math.isfinite(px_per_m) and px_per_m > 0 and max(w_m, h_m) * px_per_m + 2 * margin_px <= MAX_BOARD_PX):
+        raise CalibrationError(f"board: a {w_m * 1000:g} x {h_m * 1000:g} mm board at {px_per_m:g} px/m is more than "
+                               f"{MAX_BOARD_PX} px long; lower the resolution or the square size")
     size = (int(round(w_m * px_per_m)), int(round(h_m * px_per_m)))
     img = spec.board().generateImage(size, marginSize=0, borderBits=1)
     return np.pad(img, margin_px, constant_values=255)
@@ -116,17 +134,21 @@ def detect_chessboard(image: np.ndarray, inner: tuple[int, int], square_m: float
 
 @dataclass
 class ViewCalibration:
-    """One view: ``world_from_camera`` (4x4), RMS reprojection error (px), number of board corners used."""
+    """One view: ``world_from_camera`` (4x4), RMS reprojection error (px), number of board corners used,
+    ``centre_std``: 1-sigma uncertainty of the camera centre (world units, root of the covariance's trace:
+    the view's own corner noise plus the intrinsics' standard deviations, linearised)."""
 
     name: str
     world_from_camera: np.ndarray
     error_px: float
     corners: int
+    centre_std: float = 0.0
 
 
 @dataclass
 class CalibrationResult:
-    """``K`` (3x3), ``dist`` (5,) OpenCV distortion, image size, accepted views, refused views (one line each)."""
+    """``K`` (3x3), ``dist`` (5,) OpenCV distortion, image size, accepted views, refused views (one line each),
+    the :class:`Intrinsics` with their uncertainty, and warnings (too uncertain, one line each with the remedy)."""
 
     K: np.ndarray
     dist: np.ndarray
@@ -137,6 +159,8 @@ class CalibrationResult:
     refused: list[str] = field(default_factory=list)
     board: BoardSpec | None = None
     unit_m: float = 1.0
+    intrinsics: Intrinsics | None = None
+    warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
         """The cameras JSON that ``capture import --cameras`` reads."""
@@ -144,35 +168,206 @@ class CalibrationResult:
             "format": "neural-assembler-cameras", "unit_m": self.unit_m,
             "board": asdict(self.board) if self.board else None,
             "intrinsics_error_px": self.intrinsics_error_px, "dist": self.dist.tolist(),
+            "intrinsics_free": list(self.intrinsics.free) if self.intrinsics else [],
+            "intrinsics_std": dict(self.intrinsics.std) if self.intrinsics else {},
             "cameras": [{"image": v.name, "width": self.width, "height": self.height, "K": self.K.tolist(),
                          "dist": self.dist.tolist(), "world_from_camera": v.world_from_camera.tolist(),
-                         "reprojection_error_px": v.error_px, "corners": v.corners} for v in self.views],
-            "refused": self.refused,
+                         "reprojection_error_px": v.error_px, "corners": v.corners,
+                         "centre_std": v.centre_std} for v in self.views],
+            "refused": self.refused, "warnings": self.warnings,
         }
 
 
+#: the intrinsic parameters in OpenCV's ``stdDeviationsIntrinsics`` order (first six)
+PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2")
+#: a parameter group is freed only when every free parameter's standard deviation moves the image corner
+#: by less than this many pixels (f: std * corner radius / f; cx, cy: std; k1, k2: std * r^3 or r^5 * f) ...
+FREE_STD_PX = 2.0
+#: ... and the photos tell it from its held value (centre, fx = fy, 0): more than this many deviations away
+SIGNIFICANT_STD = 3.0
+#: warn when the focal length's standard deviation exceeds this fraction of it ...
+WARN_FOCAL_STD = 0.005
+#: ... or a camera centre's uncertainty exceeds this many world units
+WARN_CENTRE_STD = 0.025
+REMEDY = ("calibrate the intrinsics from more, varied photos of the board with --intrinsics DIR "
+          "(10 or more, tilted 20-60 degrees from several sides and distances, the board filling the frame)")
+
+
+@dataclass
+class Intrinsics:
+    """``K`` (3x3, px), ``dist`` (5,) OpenCV k1 k2 p1 p2 k3, RMS reprojection error (px), the free parameters
+    (``free``, names of :data:`PARAMS`; fx and fy tied when "fy" is absent), their standard deviations
+    (``std``, px for fx fy cx cy, unitless k1 k2; OpenCV's ``calibrateCameraExtended``), and for each group
+    held fixed the standard deviations it would have had if freed (``held``: why it stays fixed)."""
+
+    K: np.ndarray
+    dist: np.ndarray
+    rms_px: float
+    free: tuple[str, ...] = ()
+    std: dict = field(default_factory=dict)
+    held: dict = field(default_factory=dict)
+    std_opencv: dict = field(default_factory=dict)
+
+    def describe(self) -> str:
+        """One line: each intrinsic with its uncertainty, and what is held fixed."""
+        K, s = self.K, self.std
+        def pm(v, k, fmt):
+            return f"{v:{fmt}} ± {s[k]:{fmt}}" if k in s else f"{v:{fmt}} (fixed)"
+        f = (f"fx {pm(K[0, 0], 'fx', '.1f')} fy {pm(K[1, 1], 'fy', '.1f')}" if "fy" in self.free
+             else f"f {pm(K[0, 0], 'fx', '.1f')} (square pixels)")
+        line = (f"{f}, cx {pm(K[0, 2], 'cx', '.1f')} cy {pm(K[1, 2], 'cy', '.1f')} px, "
+                f"k1 {pm(self.dist[0], 'k1', '.4f')} k2 {pm(self.dist[1], 'k2', '.4f')}")
+        if np.isfinite(self.rms_px):
+            line += f", RMS {self.rms_px:.3f} px"
+        for group, std in self.held.items():
+            line += f"; {group} held (freed: ± {', '.join(f'{k} {v:.3g}' for k, v in std.items())})"
+        return line
+
+    def warnings(self) -> list[str]:
+        if "fx" in self.std and self.std["fx"] > WARN_FOCAL_STD * self.K[0, 0]:
+            return [f"intrinsics: focal length uncertain (± {100 * self.std['fx'] / self.K[0, 0]:.1f} %); {REMEDY}"]
+        return []
+
+
+#: the groups tried in turn on top of "f only, principal point at the image centre, square pixels,
+#: no distortion": (name, parameters it frees, OpenCV flag it clears)
+_GROUPS = (("principal point", ("cx", "cy"), "CALIB_FIX_PRINCIPAL_POINT"),
+           ("aspect ratio", ("fy",), "CALIB_FIX_ASPECT_RATIO"),
+           ("k1", ("k1",), "CALIB_FIX_K1"), ("k2", ("k2",), "CALIB_FIX_K2"))
+
+
+def _corner_shift_px(name: str, std: float, K: np.ndarray, size: tuple[int, int]) -> float:
+    """How far (px) a change of ``std`` in parameter ``name`` moves the image corner."""
+    f = K[0, 0]
+    r = math.hypot(size[0] / 2, size[1] / 2) / f  # normalised corner radius
+    return {"fx": std * r, "fy": std * r, "cx": std, "cy": std, "k1": std * r ** 3 * f, "k2": std * r ** 5 * f}[name]
+
+
 def calibrate_intrinsics(detections: Sequence[tuple[np.ndarray, np.ndarray]], size: tuple[int, int], *,
-                         distortion: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
-    """K (3x3), dist (5,) and RMS error (px) from per-image (board points, pixels). ``size`` = (W, H)."""
+                         distortion: bool = True) -> Intrinsics:
+    """Intrinsics from per-image (board points, pixels), ``size`` = (W, H), with the model the views constrain.
+
+    Starts from one focal length, the principal point at the image centre (W/2, H/2, the convention of
+    ``core_model.geometry.intrinsics``), square pixels and no distortion; then frees, in turn, the principal
+    point, the aspect ratio, k1 and k2 (the last two only with ``distortion``), keeping each only when the
+    standard deviations of every free parameter move the image corner by less than :data:`FREE_STD_PX`
+    and the new parameters differ from their held values by more than :data:`SIGNIFICANT_STD` deviations.
+    Four views of one planar board rarely constrain the principal point: freeing it anyway put the focal
+    length up to 10 % and the cameras up to 3 units off on the tests' view sets (docs/annotation.md).
+    """
     import cv2
 
-    use = [(o, p) for o, p in detections if len(o) >= MIN_CORNERS]
+    use = [(o.astype(np.float32), p.astype(np.float32)) for o, p in detections if len(o) >= MIN_CORNERS]
     if len(use) < 3:
         raise CalibrationError(f"intrinsics: need the board in at least 3 images, found it in {len(use)}")
-    flags = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3
-    if not distortion:
-        flags |= cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2
-    rms, K, dist, _, _ = cv2.calibrateCamera(
-        [o.astype(np.float32) for o, _ in use], [p.astype(np.float32) for _, p in use], size, None, None, flags=flags)
-    return np.asarray(K, np.float64), np.asarray(dist, np.float64).reshape(-1)[:5], float(rms)
+    objs, pix = [o for o, _ in use], [p for _, p in use]
+    try:
+        f0 = float(cv2.initCameraMatrix2D(objs, pix, size)[0, 0])
+    except cv2.error:
+        f0 = float("nan")
+    f0 = f0 if math.isfinite(f0) and f0 > 0 else float(max(size))
+    start = Intrinsics(np.array([[f0, 0, size[0] / 2], [0, f0, size[1] / 2], [0, 0, 1]]), np.zeros(5), math.nan)
+
+    def solve(free: tuple[str, ...], start: Intrinsics) -> Intrinsics:
+        flags = cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3
+        for _, params, flag in _GROUPS:
+            flags |= 0 if set(params) <= set(free) else getattr(cv2, flag)
+        rms, K, dist, rv, tv, cv_std, _, _ = cv2.calibrateCameraExtended(
+            objs, pix, size, start.K.copy(), start.dist.copy(), flags=flags,
+            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12))
+        K, dist, cv_std = np.asarray(K, np.float64), np.asarray(dist, np.float64).reshape(-1)[:5], cv_std.reshape(-1)
+        cv = {k: float(cv_std[1 if k == "fx" and "fy" not in free else i]) for i, k in enumerate(PARAMS) if k in free}
+        return Intrinsics(K, dist, float(rms), free, _joint_std(objs, pix, K, dist, rv, tv, free), std_opencv=cv)
+
+    best, held = solve(("fx",), start), {}
+    for group, params, _ in _GROUPS:
+        if (params[0].startswith("k") and not distortion) or (group == "k2" and "k1" not in best.free):
+            continue
+        trial = solve(best.free + params, best)  # warm start: the model so far
+        K, sd = trial.K, trial.std
+        value = {"cx": K[0, 2] - size[0] / 2, "cy": K[1, 2] - size[1] / 2, "fy": K[1, 1] - K[0, 0],
+                 "k1": trial.dist[0], "k2": trial.dist[1]}  # departure from the held value
+        if (all(_corner_shift_px(k, v, K, size) < FREE_STD_PX for k, v in sd.items())
+                and any(abs(value[k]) > SIGNIFICANT_STD * sd[k] for k in params)):
+            best = trial
+        else:
+            held[group] = {k: sd[k] for k in params}
+    best.held = held
+    return best
 
 
-def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K: np.ndarray, dist: np.ndarray, spec: BoardSpec,
-              unit_m: float, *, max_error_px: float = MAX_ERROR_PX) -> ViewCalibration:
-    """Pose of one view from its ChArUco corners; :class:`CalibrationError` when the board is missing
-    or the reprojection error exceeds ``max_error_px``."""
+def _jacobian_columns(J: np.ndarray, free: Sequence[str]) -> np.ndarray:
+    """The columns of a ``cv2.projectPoints`` Jacobian for the free intrinsics (fx + fy when tied)."""
+    cols = {"fx": J[:, 6] if "fy" in free else J[:, 6] + J[:, 7], "fy": J[:, 7], "cx": J[:, 8], "cy": J[:, 9],
+            "k1": J[:, 10], "k2": J[:, 11]}
+    return np.stack([cols[k] for k in free], 1)
+
+
+def _joint_std(objs, pix, K, dist, rvecs, tvecs, free) -> dict:
+    """Standard deviations of the free intrinsics: sigma^2 (J^T J)^-1 over every view's pose and the
+    intrinsics, sigma^2 = residual^2 sum / (rows - parameters), OpenCV's formula; but inverted outright
+    (columns scaled), where OpenCV's SVD pseudo-inverse drops the directions four views leave flat
+    (measured: it reports cy ± 0.19 px where the curvature gives ± 442 px). inf where singular."""
     import cv2
 
+    n, blocks, res = len(objs), [], []
+    for i, (o, p) in enumerate(zip(objs, pix)):
+        proj, J = cv2.projectPoints(o.astype(np.float64), rvecs[i], tvecs[i], K, dist)
+        B = np.zeros((J.shape[0], 6 * n + len(free)))
+        B[:, 6 * i:6 * i + 6], B[:, 6 * n:] = J[:, :6], _jacobian_columns(J, free)
+        blocks.append(B)
+        res.append(proj.reshape(-1) - p.reshape(-1).astype(np.float64))
+    A, r = np.vstack(blocks), np.concatenate(res)
+    scale = np.sqrt((A * A).sum(0)) + 1e-300
+    try:
+        cov = np.linalg.inv((A / scale).T @ (A / scale)) / np.outer(scale, scale)
+    except np.linalg.LinAlgError:
+        return {k: math.inf for k in free}
+    var = np.diag(cov)[6 * n:] * float(r @ r) / max(1, r.size - A.shape[1])
+    return {k: float(math.sqrt(v)) if v >= 0 else math.inf for k, v in zip(free, var)}
+
+
+def _centre(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return -cv2.Rodrigues(rvec)[0].T @ tvec.reshape(3)
+
+
+def centre_std(world: np.ndarray, pix: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, intr: Intrinsics) -> float:
+    """1-sigma uncertainty (world units) of the camera centre of a pose solved with ``intr`` fixed.
+
+    Pose covariance = corner noise sigma^2 (Jp^T Jp)^-1 (sigma^2 = residual^2 sum / (2N - 6)) plus, for each
+    free intrinsic with standard deviation s, s^2 a a^T, where a = -(Jp^T Jp)^-1 Jp^T Jk is how the pose
+    follows that intrinsic (correlations between intrinsics ignored); mapped to the centre -R^T t.
+    """
+    import cv2
+
+    proj, J = cv2.projectPoints(world, rvec, tvec, intr.K, intr.dist)
+    res = proj.reshape(-1) - pix.reshape(-1)
+    Jp = J[:, :6]
+    N = np.linalg.inv(Jp.T @ Jp)
+    cov = N * float(res @ res) / max(1, res.size - 6)
+    if intr.free:
+        a = -N @ (Jp.T @ _jacobian_columns(J, intr.free))  # (6, free): pose change per unit intrinsic
+        cov += (a * np.array([intr.std[k] for k in intr.free]) ** 2) @ a.T
+    x0 = np.concatenate([rvec.reshape(3), tvec.reshape(3)])
+    G = np.zeros((3, 6))
+    for i in range(6):  # centre Jacobian by central differences (rad / world units)
+        d = np.zeros(6)
+        d[i] = 1e-6
+        G[:, i] = (_centre((x0 + d)[:3], (x0 + d)[3:]) - _centre((x0 - d)[:3], (x0 - d)[3:])) / 2e-6
+    return float(math.sqrt(max(0.0, np.trace(G @ cov @ G.T))))
+
+
+def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K, dist: np.ndarray | None, spec: BoardSpec,
+              unit_m: float, *, max_error_px: float = MAX_ERROR_PX) -> ViewCalibration:
+    """Pose of one view from its ChArUco corners (``K``: an :class:`Intrinsics`, or a 3x3 taken as exact,
+    with ``dist``); :class:`CalibrationError` when the board is missing or the reprojection error exceeds
+    ``max_error_px``."""
+    import cv2
+
+    intr = K if isinstance(K, Intrinsics) else Intrinsics(np.asarray(K, np.float64), _dist(dist), float("nan"))
+    K, dist = intr.K, intr.dist
     if len(obj_m) < MIN_CORNERS:
         raise CalibrationError(f"{name}: no ChArUco board found ({len(obj_m)} corners, need {MIN_CORNERS})")
     world = board_points_to_world(obj_m, spec, unit_m)
@@ -191,15 +386,44 @@ def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K: np.ndarray, dist
     wfc = np.linalg.inv(cfw)
     if wfc[2, 3] <= 0:
         raise CalibrationError(f"{name}: camera found below the board; is the board upside down?")
-    return ViewCalibration(name, wfc, err, int(len(world)))
+    return ViewCalibration(name, wfc, err, int(len(world)), centre_std(world, pix, rvec, tvec, intr))
+
+
+def _dist(dist) -> np.ndarray:
+    d = np.zeros(5)
+    if dist is not None:
+        v = np.asarray(dist, np.float64).reshape(-1)[:5]
+        d[:len(v)] = v
+    return d
+
+
+def check_max_error(max_error_px: float) -> None:
+    """:class:`CalibrationError` unless ``max_error_px`` is a positive, finite number of pixels."""
+    if not (isinstance(max_error_px, (int, float)) and math.isfinite(max_error_px) and max_error_px > 0):
+        raise CalibrationError(f"max_error_px: must be a positive number of pixels, got {max_error_px}")
+
+
+#: inner corners per row / column of a plain chessboard (OpenCV needs 3 or more)
+CHESSBOARD_RANGE = (3, 100)
+
+
+def check_chessboard(inner) -> None:
+    """:class:`CalibrationError` unless ``inner`` is two integers within :data:`CHESSBOARD_RANGE`."""
+    lo, hi = CHESSBOARD_RANGE
+    if not (len(inner) == 2 and all(isinstance(n, int) and lo <= n <= hi for n in inner)):
+        raise CalibrationError(f"chessboard: inner corners per row and per column must be {lo} to {hi}, "
+                               f"got {' '.join(map(str, inner))}")
 
 
 def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m: float, *,
-              intrinsics_photos: Sequence[tuple[str, np.ndarray]] | None = None, K: np.ndarray | None = None,
+              intrinsics_photos: Sequence[tuple[str, np.ndarray]] | None = None, K=None,
               dist: np.ndarray | None = None, distortion: bool = True,
               max_error_px: float = MAX_ERROR_PX) -> CalibrationResult:
-    """Calibrate a capture: intrinsics (given ``K``, or from ``intrinsics_photos``, else from ``photos``),
-    then each photo's pose from the board on the ground. Views that fail are listed in ``refused``."""
+    """Calibrate a capture: intrinsics (given ``K``: an :class:`Intrinsics`, or a 3x3 taken as exact with
+    ``dist``; else from ``intrinsics_photos``, else from ``photos``, by :func:`calibrate_intrinsics`), then
+    each photo's pose from the board on the ground. Views that fail are listed in ``refused``; too
+    uncertain intrinsics or camera centres in ``warnings``, naming the remedy."""
+    check_max_error(max_error_px)
     if not (unit_m > 0 and math.isfinite(unit_m)):
         raise CalibrationError(f"unit_m: must be a positive number of metres per world unit, got {unit_m}")
     if not photos:
@@ -209,18 +433,24 @@ def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m:
         raise CalibrationError(f"photos: all photos must have one size (one camera), got {sorted(sizes)}")
     size = sizes.pop()
     dets = {name: detect_board(img, spec) for name, img in photos}
-    rms = float("nan")
     if K is None:
         src = [detect_board(img, spec) for _, img in intrinsics_photos] if intrinsics_photos else list(dets.values())
-        K, dist, rms = calibrate_intrinsics(src, size, distortion=distortion)
-    dist = np.zeros(5) if dist is None else np.asarray(dist, np.float64).reshape(-1)
+        intr = calibrate_intrinsics(src, size, distortion=distortion)
+    else:
+        intr = K if isinstance(K, Intrinsics) else Intrinsics(np.asarray(K, np.float64), _dist(dist), float("nan"))
     views, refused = [], []
     for name, _ in photos:
         try:
-            views.append(view_pose(name, *dets[name], K, dist, spec, unit_m, max_error_px=max_error_px))
+            views.append(view_pose(name, *dets[name], intr, None, spec, unit_m, max_error_px=max_error_px))
         except CalibrationError as e:
             refused.append(str(e))
-    return CalibrationResult(np.asarray(K, float), dist, size[0], size[1], rms, views, refused, spec, unit_m)
+    warnings = intr.warnings()
+    worst = max(views, key=lambda v: v.centre_std, default=None)
+    if worst is not None and worst.centre_std > WARN_CENTRE_STD:
+        warnings.append(f"{worst.name}: camera centre uncertain (± {worst.centre_std:.3f} units, more than "
+                        f"{WARN_CENTRE_STD:g}); {REMEDY}")
+    return CalibrationResult(intr.K, intr.dist, size[0], size[1], intr.rms_px, views, refused, spec, unit_m,
+                             intrinsics=intr, warnings=warnings)
 
 
 #: millimetres per world unit of the bundled libraries with a real size (LEGO: stud pitch)
@@ -239,6 +469,11 @@ def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit
 
     from .capture import find_photos, load_photo
 
+    check_max_error(max_error_px)
+    if chessboard is not None:
+        check_chessboard(chessboard)
+        if intrinsics is None:
+            raise CalibrationError("chessboard: a plain chessboard is for the intrinsics photos; give --intrinsics DIR")
     unit_mm = unit_mm if unit_mm is not None else UNIT_MM.get(library)
     if unit_mm is None:
         raise CalibrationError(f"unit_mm: library {library!r} has no real size; give --unit-mm "
@@ -257,7 +492,7 @@ def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit
         return good, bad
 
     photos, refused = load(photos_dir)
-    K = dist = None
+    K = None
     if intrinsics is not None:
         extra, bad = load(intrinsics)
         refused += bad
@@ -268,7 +503,7 @@ def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit
         sizes = {(img.shape[1], img.shape[0]) for _, img in extra}
         if len(sizes) != 1:
             raise CalibrationError(f"{intrinsics}: intrinsics photos must all have one size, got {sorted(sizes)}")
-        K, dist, _ = calibrate_intrinsics(dets, sizes.pop(), distortion=distortion)
-    res = calibrate(photos, spec, unit_mm / 1000.0, K=K, dist=dist, distortion=distortion, max_error_px=max_error_px)
+        K = calibrate_intrinsics(dets, sizes.pop(), distortion=distortion)
+    res = calibrate(photos, spec, unit_mm / 1000.0, K=K, distortion=distortion, max_error_px=max_error_px)
     res.refused = refused + res.refused
     return res

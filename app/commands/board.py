@@ -31,13 +31,13 @@ def run(cfg: Config) -> int:
     from app.cli import UserError
     from core_model.io import write_png
 
-    try:
-        spec = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
-    except CalibrationError as e:
-        raise UserError(str(e)) from None
     if not 30 <= cfg.dpi <= 1200:
         raise UserError(f"dpi: expected 30 to 1200, got {cfg.dpi}")
-    img = draw_board(spec, px_per_m=cfg.dpi / 0.0254, margin_px=int(cfg.dpi / 4))
+    try:
+        spec = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
+        img = draw_board(spec, px_per_m=cfg.dpi / 0.0254, margin_px=int(cfg.dpi / 4))
+    except CalibrationError as e:
+        raise UserError(str(e)) from None
     write_png(cfg.out, img)
     print(f"{cfg.out}: {spec.describe()}, {img.shape[1]}x{img.shape[0]} px at {cfg.dpi:g} dpi")
     print("Print at 100 % scale, glue it flat, measure one square and pass --square-mm to calibrate.")

@@ -7,7 +7,8 @@ import tyro
 
 from annotation.calibration import BoardSpec
 
-HELP = "Calibrate cameras from a ChArUco board on the ground: intrinsics, each view's pose, reprojection errors."
+HELP = ("Calibrate cameras from a ChArUco board on the ground: intrinsics (only what the photos constrain) and "
+        "each view's pose, with their uncertainty and reprojection errors.")
 
 
 @dataclass
@@ -31,9 +32,9 @@ class Config:
     marker_mm: float = BoardSpec.marker_m * 1000
     dictionary: str = BoardSpec.dictionary
     max_error_px: float = 2.0
-    """Refuse a view whose RMS reprojection error exceeds this (pixels)."""
+    """Refuse a view whose RMS reprojection error exceeds this (pixels, positive)."""
     no_distortion: bool = False
-    """Assume an undistorted (pinhole) camera."""
+    """Assume an undistorted (pinhole) camera; otherwise k1, k2 are fitted when the photos constrain them."""
 
 
 def run(cfg: Config) -> int:
@@ -48,13 +49,14 @@ def run(cfg: Config) -> int:
                                distortion=not cfg.no_distortion, max_error_px=cfg.max_error_px)
     except CalibrationError as e:
         raise UserError(str(e)) from None
-    K = res.K
-    print(f"intrinsics: fx {K[0, 0]:.1f} fy {K[1, 1]:.1f} cx {K[0, 2]:.1f} cy {K[1, 2]:.1f} px, "
-          f"RMS {res.intrinsics_error_px:.3f} px, distortion {[round(float(x), 4) for x in res.dist]}")
+    print(f"intrinsics: {res.intrinsics.describe()}")
     for v in res.views:
-        print(f"  {v.name}: reprojection error {v.error_px:.3f} px ({v.corners} corners)")
+        print(f"  {v.name}: reprojection error {v.error_px:.3f} px ({v.corners} corners), "
+              f"camera centre ± {v.centre_std:.3f} units")
     for line in res.refused:
         print(f"  refused: {line}")
+    for line in res.warnings:
+        print(f"warning: {line}")
     if not res.views:
         raise UserError(f"{cfg.photos}: no view could be calibrated")
     atomic_write_json(cfg.out, res.to_json())

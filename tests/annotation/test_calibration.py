@@ -28,16 +28,25 @@ UNIT_M = 0.01  # one world unit = 1 cm
 PX_PER_M, MARGIN = 4000.0, 40
 
 
-def render_board(spec: BoardSpec, K: np.ndarray, world_from_camera: np.ndarray) -> np.ndarray:
-    """(H, W, 3) view of the board lying on the ground (world frame of annotation.calibration)."""
-    board = draw_board(spec, px_per_m=PX_PER_M, margin_px=MARGIN)
+def render_board(spec: BoardSpec, K: np.ndarray, world_from_camera: np.ndarray, *, unit_m: float = UNIT_M,
+                 size: tuple[int, int] = (W, H), px_per_m: float = PX_PER_M, supersample: int = 1) -> np.ndarray:
+    """(H, W, 3) view of the board lying on the ground (world frame of annotation.calibration, ``unit_m``
+    metres per world unit): the board OpenCV draws at ``px_per_m``, warped by the ground homography;
+    ``supersample`` > 1 warps at that many times the resolution and averages down (pixel area, as a
+    sensor integrates), which keeps the corners free of the bilinear warp's aliasing."""
+    board = draw_board(spec, px_per_m=px_per_m, margin_px=MARGIN)
     w, h = spec.size_m
     # board image pixel -> world (units): x right, y up the print, origin at the board centre
-    A = np.array([[1 / PX_PER_M / UNIT_M, 0, -(MARGIN / PX_PER_M + w / 2) / UNIT_M],
-                  [0, -1 / PX_PER_M / UNIT_M, (MARGIN / PX_PER_M + h / 2) / UNIT_M], [0, 0, 1]])
+    A = np.array([[1 / px_per_m / unit_m, 0, -(MARGIN / px_per_m + w / 2) / unit_m],
+                  [0, -1 / px_per_m / unit_m, (MARGIN / px_per_m + h / 2) / unit_m], [0, 0, 1]])
     cfw = np.linalg.inv(world_from_camera)
-    Hm = K @ np.stack([cfw[:3, 0], cfw[:3, 1], cfw[:3, 3]], 1) @ A
-    img = cv2.warpPerspective(board, Hm, (W, H), flags=cv2.INTER_LINEAR, borderValue=225)
+    s = int(supersample)
+    # pixel centres: full-res pixel u covers sub-pixels s*u .. s*u + s - 1, centre s*u + (s - 1) / 2
+    S = np.array([[s, 0, (s - 1) / 2], [0, s, (s - 1) / 2], [0, 0, 1]])
+    Hm = S @ K @ np.stack([cfw[:3, 0], cfw[:3, 1], cfw[:3, 3]], 1) @ A
+    img = cv2.warpPerspective(board, Hm, (size[0] * s, size[1] * s), flags=cv2.INTER_LINEAR, borderValue=225)
+    if s > 1:
+        img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
     return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
 
 
