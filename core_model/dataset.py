@@ -14,13 +14,12 @@ so a path means the same scenes to ``predict``, ``evaluate``, ``train``, ``playb
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
-from .io import atomic_write_json
+from .io import UnreadableFileError, atomic_write_json, first_nonfinite, read_json_file
 from .prediction import PREDICTION_FILE
 from .scene import FORMAT_VERSION, Problem, Scene, SceneFormatError, is_scene_dir, load_scene, read_scene_json
 
@@ -91,8 +90,9 @@ class Dataset:
 
 
 def is_dataset_dir(path: str | os.PathLike) -> bool:
-    """True when ``path`` is a folder holding a ``dataset.json``."""
-    return (Path(path) / DATASET_FILE).exists()
+    """True when ``path`` is a folder holding a ``dataset.json`` (even a broken link: loading names it)."""
+    f = Path(path) / DATASET_FILE
+    return f.exists() or f.is_symlink()
 
 
 def holds_scene(folder: str | os.PathLike, *, predictions: bool = False) -> bool:
@@ -102,21 +102,122 @@ def holds_scene(folder: str | os.PathLike, *, predictions: bool = False) -> bool
 
 
 def _folder_of_scenes(folder: Path, predictions: bool) -> Dataset:
-    """A folder without ``dataset.json``: its sub-folders that hold a scene, sorted by name, as split ``all``."""
-    names = sorted(d.name for d in folder.iterdir() if d.is_dir() and holds_scene(d, predictions=predictions))
+    """A folder without ``dataset.json``: its sub-folders that hold a scene, sorted by name, as split ``all``.
+
+    Hidden (dot) folders are no scenes: they are the temporary folders of an interrupted atomic write
+    (``save_scene``'s ``.scene_000003.xxxx``, an export's staging folder).
+    """
+    names = sorted(d.name for d in folder.iterdir()
+                   if not d.name.startswith(".") and d.is_dir() and holds_scene(d, predictions=predictions))
     if not names:
+        if is_scene_dir(folder):  # load_dataset of one scene (scene_dirs takes it as itself)
+            raise SceneFolderError(folder, "is a single scene folder (scene.json), not a dataset folder")
         raise SceneFolderError(folder, "no scene.json, dataset.json or scene folders found")
     data, _ = read_scene_json(folder / names[0])
-    lib = str(data.get("library", "")) if isinstance(data, dict) else ""
+    lib = data.get("library", "") if isinstance(data, dict) else ""
+    lib = lib if isinstance(lib, str) else ""
     return Dataset(folder, lib, {"all": names}, {}, {"scenes": len(names)}, names)
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+_GENERATOR_TYPES = {"kind": (str, "a string"), "shard": (str, "a string"), "tool": (str, "a string"),
+                    "parameters": (dict, "an object"), "split_fractions": (list, "a list of numbers")}
+
+
+def _index_problems(data: Any, f: str) -> list[Problem]:
+    """Every type problem of a parsed ``dataset.json`` (docs/format.md), each naming the field."""
+    if not isinstance(data, dict):
+        return [Problem(f, "", "top level must be a JSON object")]
+    problems: list[Problem] = []
+    add = lambda field_, msg: problems.append(Problem(f, field_, msg))  # noqa: E731
+    if data.get("format") != DATASET_FORMAT:
+        add("format", f"expected '{DATASET_FORMAT}', got {data.get('format')!r:.60}")
+    version = data.get("version")
+    if not _is_int(version) or not 1 <= version <= FORMAT_VERSION:
+        add("version", f"expected an integer from 1 to {FORMAT_VERSION}, got {version!r:.60}")
+    library = data.get("library")
+    if not isinstance(library, str) or not library:
+        add("library", f"expected a library name, got {library!r:.60}")
+    splits = data.get("splits")
+    if not isinstance(splits, dict) or not all(isinstance(v, list) for v in splits.values()):
+        add("splits", "expected an object of lists of scene folder names")
+    else:
+        for s, names in splits.items():
+            for k, n in enumerate(names):
+                if not isinstance(n, str) or not n or n.startswith(".") or "/" in n or "\\" in n:
+                    add(f"splits.{s}[{k}]", f"{n!r:.60} is not a scene folder name inside the dataset")
+        if not problems and not any(splits.values()):
+            add("splits", "lists no scene folder")
+    for key in ("generator", "counts"):
+        value = data.get(key, {})
+        if not isinstance(value, dict):
+            add(key, f"expected an object, got {value!r:.60}")
+            continue
+        bad = first_nonfinite(value, key)
+        if bad:
+            add(bad, "NaN or infinite number")
+    gen = data.get("generator", {})
+    if isinstance(gen, dict):
+        for key, (kind, what) in _GENERATOR_TYPES.items():
+            if key in gen and not isinstance(gen[key], kind):
+                add(f"generator.{key}", f"expected {what}, got {gen[key]!r:.60}")
+        for key in ("seed", "count"):
+            if key in gen and (not _is_int(gen[key]) or gen[key] < 0):
+                add(f"generator.{key}", f"expected a non-negative integer, got {gen[key]!r:.60}")
+        fr = gen.get("split_fractions", [])
+        if isinstance(fr, list) and not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                            and 0 <= x <= 1 for x in fr):
+            add("generator.split_fractions", "expected fractions in [0, 1]")
+    counts = data.get("counts", {})
+    if isinstance(counts, dict):
+        for key, v in counts.items():
+            if not _is_int(v) or v < 0:
+                add(f"counts.{key}", f"expected a non-negative integer, got {v!r:.60}")
+    return problems
+
+
+def _library_problem(folder: Path, library: str, names: list[str]) -> Problem | None:
+    """The index's library against the first listed scene that reads (one file, so loading stays cheap):
+    the problem when they differ. Every scene is compared by :func:`core_model.validate.validate_path`."""
+    for n in names:
+        data, problems = read_scene_json(folder / n)
+        if problems:
+            continue
+        its = data.get("library") if isinstance(data, dict) else None
+        if isinstance(its, str) and its != library:
+            return Problem(str(folder / DATASET_FILE), "library", f"is {library!r:.60}, but its scene {n!r} uses {its!r:.60}")
+        return None
+    return None
+
+
+def split_problems(ds: Dataset) -> list[Problem]:
+    """Problems of a dataset's splits that loading lets through but that make a score wrong: a scene
+    listed twice in one split, or in two splits (a test scene that is also trained on)."""
+    f = str(ds.path / DATASET_FILE)
+    problems: list[Problem] = []
+    seen: dict[str, str] = {}
+    for split, names in ds.splits.items():
+        for n in names:
+            if n not in seen:
+                seen[n] = split
+            elif seen[n] == split:
+                problems.append(Problem(f, f"splits.{split}", f"scene {n!r} is listed twice"))
+            else:
+                problems.append(Problem(f, f"splits.{split}", f"scene {n!r} is also in split {seen[n]!r}"))
+    return problems
 
 
 def load_dataset(path: str | os.PathLike) -> Dataset:
     """Load a dataset folder (``dataset.json`` + scene folders).
 
-    A folder of scene folders without ``dataset.json`` is accepted too: every scene is then in split
-    ``all``. Raises :class:`SceneFolderError` for a missing path or a folder without scenes, and
-    :class:`SceneFormatError` naming the field for a malformed ``dataset.json``.
+    A folder of scene folders without ``dataset.json`` is accepted too: every scene (hidden dot folders
+    excepted) is then in split ``all``. Raises :class:`SceneFolderError` for a missing path or a folder
+    without scenes, and :class:`SceneFormatError` naming the field for a ``dataset.json`` that is not a
+    regular UTF-8 JSON file, has a field of the wrong type, lists no scene, or names another library than
+    its first scene's.
     """
     folder = Path(path)
     f = folder / DATASET_FILE
@@ -124,29 +225,21 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
         raise SceneFolderError(folder, "not found")
     if not folder.is_dir():
         raise SceneFolderError(folder, "not a folder")
-    if not f.exists():
+    if not f.exists() and not f.is_symlink():
         return _folder_of_scenes(folder, predictions=False)
     try:
-        data = json.loads(f.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise SceneFormatError(Problem(str(f), "", f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}")) from None
-    if not isinstance(data, dict):
-        raise SceneFormatError(Problem(str(f), "", "top level must be a JSON object"))
-    problems: list[Problem] = []
-    if data.get("format") != DATASET_FORMAT:
-        problems.append(Problem(str(f), "format", f"expected '{DATASET_FORMAT}', got {data.get('format')!r}"))
-    splits = data.get("splits", {})
-    if not isinstance(splits, dict) or not all(isinstance(v, list) for v in splits.values()):
-        problems.append(Problem(str(f), "splits", "expected an object of lists of scene folder names"))
-        splits = {}
-    for s, names in splits.items():
-        for n in names:
-            if not isinstance(n, str) or Path(n).is_absolute() or ".." in Path(n).parts or "/" in n:
-                problems.append(Problem(str(f), f"splits.{s}", f"{n!r} is not a scene folder name inside the dataset"))
+        data = read_json_file(f)
+    except UnreadableFileError as e:
+        raise SceneFormatError(Problem(e.path, "", e.reason)) from None
+    problems = _index_problems(data, str(f))
     if problems:
         raise SceneFormatError(problems)
+    splits = data["splits"]
     names = list(dict.fromkeys(n for listed in splits.values() for n in listed))
-    return Dataset(folder, str(data.get("library", "")), {k: list(v) for k, v in splits.items()},
+    wrong = _library_problem(folder, data["library"], names)
+    if wrong:
+        raise SceneFormatError(wrong)
+    return Dataset(folder, data["library"], {k: list(v) for k, v in splits.items()},
                    data.get("generator", {}), data.get("counts", {}), names)
 
 

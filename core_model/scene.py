@@ -18,7 +18,6 @@ naming the file and the field; ``load_scene`` raises :class:`SceneFormatError` w
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -31,7 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .geometry import project_with_depth
-from .io import _UMASK, atomic_write_json, read_image, write_png
+from .io import _UMASK, UnreadableFileError, atomic_write_json, read_image, read_json_file, regular_file, write_png
 
 SCENE_FORMAT = "neural-assembler-scene"
 FORMAT_VERSION = 1
@@ -154,32 +153,53 @@ class Scene:
             raise FileNotFoundError("scene has no folder on disk")
         return self.path / name
 
+    def _read(self, k: int, key: str) -> np.ndarray:
+        """The decoded ``image``/``mask``/``depth`` file of view k; :class:`SceneFormatError` naming the file
+        and the field (``cameras[k].mask``) when it is missing, not a regular file or does not decode."""
+        p = self._file(getattr(self.cameras[k], key))
+        try:
+            if p.suffix == ".npy":
+                regular_file(p)
+                try:
+                    return np.load(p, allow_pickle=False)
+                except MemoryError:
+                    raise
+                except Exception as e:  # noqa: BLE001 - a corrupt .npy raises ValueError, EOFError, OSError, ...
+                    raise UnreadableFileError(p, f"cannot read: {type(e).__name__}: {e}") from None
+            return read_image(p)
+        except UnreadableFileError as e:
+            raise SceneFormatError(Problem(e.path, f"cameras[{k}].{key}", e.reason)) from None
+
     def image(self, k: int) -> np.ndarray:
-        """(H, W, 3) uint8 RGB of view k."""
-        img = read_image(self._file(self.cameras[k].image))
+        """(H, W, 3) uint8 RGB of view k. Raises :class:`SceneFormatError` (file, field) if it does not decode."""
+        img = self._read(k, "image")
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
         return img[..., :3]
 
     def mask(self, k: int) -> np.ndarray | None:
-        """(H, W) int array, brick index + 1 per pixel (0 = background), or None without a mask file."""
+        """(H, W) int array, brick index + 1 per pixel (0 = background), or None without a mask file.
+
+        Raises :class:`SceneFormatError` (file, field) when the named file does not decode.
+        """
         cam = self.cameras[k]
         if not cam.mask or self.path is None or not (self.path / cam.mask).exists():
             return None
-        m = read_image(self.path / cam.mask)
+        m = self._read(k, "mask")
         return m.astype(np.int32) if m.ndim == 2 else m[..., 0].astype(np.int32)
 
     def depth(self, k: int) -> np.ndarray | None:
-        """(H, W) float32 depth in world units, or None."""
+        """(H, W) float32 depth in world units (file value x ``depth_scale``), or None without a depth file.
+
+        Raises :class:`SceneFormatError` (file, field) when the named file does not decode.
+        """
         cam = self.cameras[k]
         if not cam.depth or self.path is None:
             return None
-        p = self.path / cam.depth
-        if p.suffix == ".npy":
-            d = np.load(p).astype(np.float32)
-        else:
-            d = read_image(p).astype(np.float32)
-        return d * float(cam.depth_scale or 1.0)
+        d = self._read(k, "depth")
+        if d.ndim == 3:
+            d = d[..., 0]
+        return d.astype(np.float32) * float(cam.depth_scale or 1.0)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -191,17 +211,17 @@ def is_scene_dir(path: str | os.PathLike) -> bool:
 
 
 def read_scene_json(path: str | os.PathLike) -> tuple[Any, list[Problem]]:
-    """The parsed ``scene.json`` of a scene folder (or the file itself), or None and the one problem."""
+    """The parsed ``scene.json`` of a scene folder (or the file itself), or None and the one problem.
+
+    Read by :func:`core_model.io.read_json_file`: only a regular file of at most 64 MiB, UTF-8, nesting
+    bounded, integers beyond float64 read as inf (which the field checks name).
+    """
     p = Path(path)
-    f = p / SCENE_FILE if p.is_dir() else p
-    if not f.exists():
-        return None, [Problem(str(f), "", "file not found")]
+    f = p if p.name == SCENE_FILE or not p.is_dir() else p / SCENE_FILE
     try:
-        return json.loads(f.read_text(encoding="utf-8")), []
-    except json.JSONDecodeError as e:
-        return None, [Problem(str(f), "", f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}")]
-    except UnicodeDecodeError:
-        return None, [Problem(str(f), "", "not UTF-8 text")]
+        return read_json_file(f), []
+    except UnreadableFileError as e:
+        return None, [Problem(e.path, "", e.reason)]
 
 
 def load_scene(path: str | os.PathLike, *, check_files: bool = True) -> Scene:

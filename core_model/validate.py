@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .dataset import DATASET_FILE, load_dataset
+from .dataset import DATASET_FILE, is_dataset_dir, load_dataset, split_problems
 from .graph import check_order, find_cycle
-from .io import image_size, read_image
+from .io import UnreadableFileError, first_nonfinite, image_size, read_image, regular_file
 from .scene import (
     FORMAT_VERSION, SCENE_FILE, SCENE_FORMAT, Brick, Camera, Problem, Scene, SceneFormatError, is_scene_dir,
     read_scene_json,
@@ -39,9 +39,16 @@ class _Checker:
     def _numbers(self, value: Any, field_: str, what: str) -> np.ndarray | None:
         try:
             return np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             self.add(field_, f"expected {what}")
             return None
+
+    def free_form(self, value: Any, field_: str) -> None:
+        """A free-form value (``source``, ``annotation``, extra brick fields) must be writable back as JSON:
+        no NaN or infinite number anywhere inside it."""
+        bad = first_nonfinite(value, field_)
+        if bad:
+            self.add(bad, "NaN or infinite number")
 
     def _finite(self, arr: np.ndarray, field_: str) -> np.ndarray | None:
         if not np.all(np.isfinite(arr)):
@@ -130,7 +137,7 @@ def _parse(data: Any, folder: Path, chk: _Checker) -> Scene | None:
     if data.get("format") != SCENE_FORMAT:
         chk.add("format", f"expected '{SCENE_FORMAT}', got {data.get('format')!r}")
     version = data.get("version")
-    if not isinstance(version, int) or version < 1 or version > FORMAT_VERSION:
+    if not _is_int(version) or version < 1 or version > FORMAT_VERSION:
         chk.add("version", f"expected an integer from 1 to {FORMAT_VERSION}, got {version!r}")
     lib_name = data.get("library")
     library = None
@@ -144,20 +151,40 @@ def _parse(data: Any, folder: Path, chk: _Checker) -> Scene | None:
         except LibraryError as e:
             chk.add("library", str(e))
 
-    cameras, n_views = _parse_cameras(data.get("cameras"), chk)
-    bricks, n = _parse_bricks(data.get("bricks", []), library, n_views, chk)
+    cameras, n_views, pixels = _parse_cameras(data.get("cameras"), chk)
+    bricks, n = _parse_bricks(data.get("bricks", []), library, n_views, pixels, chk)
     edges, order = _parse_graph(data, n, chk)
+    source, annotation = data.get("source", {}), data.get("annotation")
+    if not isinstance(source, dict):
+        chk.add("source", f"expected an object, got {source!r:.60}")
+        source = {}
+    if annotation is not None and not isinstance(annotation, dict):
+        chk.add("annotation", f"expected an object or null, got {annotation!r:.60}")
+        annotation = None
+    chk.free_form(source, "source")
+    chk.free_form(annotation, "annotation")
     return Scene(
         library=str(lib_name), cameras=cameras, bricks=bricks, edges=edges, order=order,
-        source=data.get("source", {}) if isinstance(data.get("source", {}), dict) else {},
-        path=folder, name=folder.name, annotation=data.get("annotation"),
+        source=source, path=folder, name=folder.name, annotation=annotation,
     )
 
 
-def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int]:
-    """The well-formed cameras of ``cameras`` and the number of views the file declares."""
+def _is_int(x: Any) -> bool:
+    """An integer that is not a bool (JSON ``true`` is no count, index or size)."""
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: Any) -> bool:
+    """A finite JSON number (not a bool)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int, list[float | None]]:
+    """The well-formed cameras of ``cameras``, the number of views the file declares, and per declared view
+    its width x height in pixels (None where that camera is malformed)."""
     cameras: list[Camera] = []
     items, n_views = _objects(chk, raw, "cameras", nonempty=True)
+    pixels: list[float | None] = [None] * n_views
     for k, f, c in items:
         K = chk.matrix(c.get("K"), f"{f}.K", (3, 3))
         T = chk.matrix(c.get("world_from_camera"), f"{f}.world_from_camera", (4, 4))
@@ -165,47 +192,74 @@ def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int]:
         ok = (_check_K(chk, K, f"{f}.K") if K is not None else False) and ok
         ok = (_check_rigid(chk, T, f"{f}.world_from_camera") if T is not None else False) and ok
         w, h = c.get("width"), c.get("height")
-        if not isinstance(w, int) or not isinstance(h, int) or w <= 0 or h <= 0:
-            chk.add(f"{f}.width", f"width and height must be positive integers, got {w!r} x {h!r}")
+        if not _is_int(w) or not _is_int(h) or w <= 0 or h <= 0:
+            chk.add(f"{f}.width", f"width and height must be positive integers, got {w!r:.40} x {h!r:.40}")
             ok = False
         image = c.get("image")
         if not isinstance(image, str) or not image:
-            chk.add(f"{f}.image", "missing image file name")
+            chk.add(f"{f}.image", f"expected an image file name, got {image!r:.60}")
             ok = False
+        for key in ("mask", "depth"):
+            name = c.get(key)
+            if name is not None and (not isinstance(name, str) or not name):
+                chk.add(f"{f}.{key}", f"expected a file name or null, got {name!r:.60}")
+                ok = False
         for key in ("image", "mask", "depth"):
             name = c.get(key)
             if isinstance(name, str) and (Path(name).is_absolute() or ".." in Path(name).parts):
                 chk.add(f"{f}.{key}", f"file name {name!r} must stay inside the scene folder")
                 ok = False
+        scale = c.get("depth_scale")
+        if scale is not None and (not _is_number(scale) or scale <= 0):
+            chk.add(f"{f}.depth_scale", f"expected a positive number (world units per stored unit) or null, got {scale!r:.60}")
+            ok = False
+        if not isinstance(c.get("name", ""), str):
+            chk.add(f"{f}.name", f"expected a string, got {c.get('name')!r:.60}")
+            ok = False
         if ok:
+            pixels[k] = float(w) * float(h)
             cameras.append(
                 Camera(
                     K=K, world_from_camera=T, width=w, height=h, image=image,
                     mask=c.get("mask"), depth=c.get("depth"),
-                    depth_scale=c.get("depth_scale"), name=str(c.get("name", f"view_{k}")),
+                    depth_scale=scale, name=c.get("name", f"view_{k}"),
                 )
             )
-    return cameras, n_views
+    return cameras, n_views, pixels
 
 
-def _parse_bricks(raw: Any, library, n_views: int, chk: _Checker) -> tuple[list[Brick], int]:
-    """The well-formed bricks of ``bricks`` (names checked against ``library`` when it loaded) and their count."""
+def _parse_bricks(raw: Any, library, n_views: int, pixels: list[float | None],
+                  chk: _Checker) -> tuple[list[Brick], int]:
+    """The well-formed bricks of ``bricks`` (names checked against ``library`` when it loaded) and their count.
+
+    ``pixels[k]`` is camera k's width x height (None when malformed): no brick shows more pixels than that.
+    """
     bricks: list[Brick] = []
     items, n = _objects(chk, raw, "bricks")
-    for _, f, b in items:
+    for i, f, b in items:
         shape, texture = b.get("shape"), b.get("texture")
-        if library is not None:
-            if shape not in library.shapes:
-                chk.add(f"{f}.shape", f"unknown shape {shape!r} in library '{library.name}'")
-            if texture not in library.textures:
-                chk.add(f"{f}.texture", f"unknown texture {texture!r} in library '{library.name}'")
+        for key, name, table in (("shape", shape, "shapes"), ("texture", texture, "textures")):
+            if not isinstance(name, str):
+                chk.add(f"{f}.{key}", f"expected a {key} name (a string), got {name!r:.60}")
+            elif library is not None and name not in getattr(library, table):
+                chk.add(f"{f}.{key}", f"unknown {key} {name!r:.60} in library '{library.name}'")
+        if "index" in b and (not _is_int(b["index"]) or b["index"] != i):
+            chk.add(f"{f}.index", f"expected {i} (the brick's place in the list), got {b['index']!r:.60}")
+        rotation, yaw = b.get("rotation"), b.get("yaw")
+        if "rotation" in b and not _is_number(rotation):
+            chk.add(f"{f}.rotation", f"expected a finite number (degrees), got {rotation!r:.60}")
+        elif "rotation" in b and _is_number(yaw) and abs((rotation - math.degrees(yaw) + 180) % 360 - 180) > 1e-3:
+            chk.add(f"{f}.rotation", f"{rotation:.4f} degrees disagrees with yaw {yaw:.6f} rad (= {math.degrees(yaw):.4f} degrees)")
+        grid = b.get("grid")
+        if "grid" in b and (not isinstance(grid, list) or len(grid) != 4 or not all(_is_int(x) for x in grid)
+                            or not 0 <= grid[3] <= 3):
+            chk.add(f"{f}.grid", f"expected [i0, j0, k0, quarter_turns] integers, quarter_turns 0..3, got {grid!r:.60}")
         pos = chk.vector(b.get("3d_coords"), f"{f}.3d_coords", 3)
         quat = chk.vector(b.get("quaternion"), f"{f}.quaternion", 4)
         if quat is not None and abs(np.linalg.norm(quat) - 1.0) > 1e-3:
             chk.add(f"{f}.quaternion", f"must have unit norm, has {np.linalg.norm(quat):.4f}")
-        yaw = b.get("yaw")
-        if not isinstance(yaw, (int, float)) or not math.isfinite(yaw):
-            chk.add(f"{f}.yaw", f"expected a finite number (radians), got {yaw!r}")
+        if not _is_number(yaw):
+            chk.add(f"{f}.yaw", f"expected a finite number (radians), got {yaw!r:.60}")
         kps_raw = b.get("pixel_coords")
         kps = None
         if not isinstance(kps_raw, list) or len(kps_raw) != n_views:
@@ -215,17 +269,29 @@ def _parse_bricks(raw: Any, library, n_views: int, chk: _Checker) -> tuple[list[
             arr = chk.matrix(kps_raw, f"{f}.pixel_coords", (n_views, 3))
             kps = arr[:, :2] if arr is not None else None
         vis_px = chk.vector(b.get("visible_pixels"), f"{f}.visible_pixels", n_views)
+        if vis_px is not None:
+            limit = np.array([np.inf if p is None else p for p in pixels], dtype=np.float64)
+            if np.any(vis_px < 0) or np.any(vis_px != np.round(vis_px)):
+                chk.add(f"{f}.visible_pixels", "expected whole numbers >= 0 (pixels of the brick in each mask)")
+                vis_px = None
+            elif np.any(vis_px > limit):
+                k = int(np.argmax(vis_px > limit))
+                chk.add(f"{f}.visible_pixels", f"view {k}: {vis_px[k]:.0f} pixels, more than the image's {limit[k]:.0f}")
+                vis_px = None
         vis_fr = chk.vector(b.get("visible_fraction"), f"{f}.visible_fraction", n_views)
         if vis_fr is not None and (np.any(vis_fr < 0) or np.any(vis_fr > 1 + 1e-6)):
             chk.add(f"{f}.visible_fraction", "values must lie in [0, 1]")
-        if all(x is not None for x in (pos, quat, kps, vis_px, vis_fr)) and isinstance(yaw, (int, float)):
-            known = {"shape", "texture", "3d_coords", "quaternion", "yaw", "rotation", "pixel_coords",
-                     "visible_pixels", "visible_fraction", "index"}
+        known = {"shape", "texture", "3d_coords", "quaternion", "yaw", "rotation", "pixel_coords",
+                 "visible_pixels", "visible_fraction", "index"}
+        extra = {k: v for k, v in b.items() if k not in known}
+        chk.free_form(extra, f)
+        if (all(x is not None for x in (pos, quat, kps, vis_px, vis_fr)) and _is_number(yaw)
+                and isinstance(shape, str) and isinstance(texture, str)):
             bricks.append(
                 Brick(
-                    shape=str(shape), texture=str(texture), position=pos, quaternion=quat / np.linalg.norm(quat),
+                    shape=shape, texture=texture, position=pos, quaternion=quat / np.linalg.norm(quat),
                     yaw=float(yaw), keypoints=kps, visible_pixels=vis_px.astype(np.int64),
-                    visible_fraction=vis_fr, extra={k: v for k, v in b.items() if k not in known},
+                    visible_fraction=vis_fr, extra=extra,
                 )
             )
     return bricks, n
@@ -239,8 +305,8 @@ def _parse_graph(data: dict, n: int, chk: _Checker) -> tuple[list[tuple[int, int
         chk.add("edges", "expected a list of [i, j] pairs")
         edges_raw = []
     for e, pair in enumerate(edges_raw):
-        if (not isinstance(pair, list) or len(pair) != 2 or not all(isinstance(x, int) for x in pair)):
-            chk.add(f"edges[{e}]", f"expected [i, j] with integer brick indices, got {pair!r}")
+        if (not isinstance(pair, list) or len(pair) != 2 or not all(_is_int(x) for x in pair)):
+            chk.add(f"edges[{e}]", f"expected [i, j] with integer brick indices, got {pair!r:.60}")
             continue
         i, j = pair
         if not (0 <= i < n and 0 <= j < n):
@@ -256,7 +322,7 @@ def _parse_graph(data: dict, n: int, chk: _Checker) -> tuple[list[tuple[int, int
 
     order_raw = data.get("order", list(range(n)) if n == 0 else None)
     order: list[int] = []
-    if not isinstance(order_raw, list) or not all(isinstance(x, int) for x in order_raw):
+    if not isinstance(order_raw, list) or not all(_is_int(x) for x in order_raw):
         chk.add("order", "expected a list of brick indices")
     else:
         order = list(order_raw)
@@ -268,7 +334,8 @@ def _parse_graph(data: dict, n: int, chk: _Checker) -> tuple[list[tuple[int, int
 
 
 def check_scene_files(scene: Scene, *, decode: bool = True) -> list[Problem]:
-    """Problems of the files a scene's cameras name: missing, unreadable, or not of the camera's size.
+    """Problems of the files a scene's cameras name: missing, not a regular file, unreadable, not of the
+    camera's size, and (``decode``) masks holding a label beyond the scene's brick count.
 
     ``decode`` reads every image whole (else only its header, for the size).
     """
@@ -282,49 +349,56 @@ def check_scene_files(scene: Scene, *, decode: bool = True) -> list[Problem]:
                 continue
             p = folder / name
             fld = f"cameras[{k}].{key}"
-            if not p.exists():
-                problems.append(Problem(str(p), fld, "file not found"))
-                continue
-            if p.suffix == ".npy":
-                try:
-                    arr = np.load(p, mmap_mode="r")
-                    hw = arr.shape[:2]
-                except Exception as e:  # noqa: BLE001 - any unreadable file is one problem line
-                    problems.append(Problem(str(p), fld, f"cannot read: {e}"))
-                    continue
-                size = (hw[1], hw[0]) if len(hw) == 2 else None
-            else:
-                try:
+            try:
+                regular_file(p)
+                if p.suffix == ".npy":
+                    try:
+                        hw = np.load(p, mmap_mode="r", allow_pickle=False).shape[:2]
+                    except Exception as e:  # noqa: BLE001 - any unreadable file is one problem line
+                        raise UnreadableFileError(p, f"cannot read: {type(e).__name__}: {e}") from None
+                    size = (hw[1], hw[0]) if len(hw) == 2 else None
+                else:
                     size = image_size(p)
-                    if decode:
-                        read_image(p)
-                except Exception as e:  # noqa: BLE001
-                    problems.append(Problem(str(p), fld, f"cannot decode image: {type(e).__name__}: {e}"))
-                    continue
+                    pixels = read_image(p) if decode else None
+            except UnreadableFileError as e:
+                problems.append(Problem(e.path, fld, e.reason))
+                continue
             if size != (cam.width, cam.height):
                 problems.append(
                     Problem(str(p), fld, f"image is {size[0] if size else '?'}x{size[1] if size else '?'}, "
                             f"camera says {cam.width}x{cam.height}")
                 )
+            elif key == "mask" and pixels is not None:
+                labels = pixels if pixels.ndim == 2 else pixels[..., 0]
+                top = int(labels.max(initial=0))
+                if top > len(scene.bricks):
+                    problems.append(Problem(str(p), fld, f"label {top} (brick index + 1) but the scene has "
+                                            f"{len(scene.bricks)} bricks"))
     return problems
+
+
+def _validate(folder: Path, *, decode_images: bool = True) -> tuple[Scene | None, list[Problem]]:
+    data, problems = read_scene_json(folder)
+    if problems:
+        return None, problems
+    scene, problems = parse_scene(data, folder)
+    if scene is not None:
+        problems += check_scene_files(scene, decode=decode_images)
+    return scene, problems
 
 
 def validate_scene(path: str | os.PathLike, *, decode_images: bool = True) -> list[Problem]:
     """All problems of a scene folder (empty list when it is valid)."""
-    folder = Path(path)
-    data, problems = read_scene_json(folder)
-    if problems:
-        return problems
-    scene, problems = parse_scene(data, folder)
-    if scene is not None:
-        problems += check_scene_files(scene, decode=decode_images)
-    return problems
+    return _validate(Path(path), decode_images=decode_images)[1]
 
 
 def validate_path(path: str | os.PathLike) -> list[Problem]:
     """Problems of a scene folder, or of a dataset folder (or folder of scenes) and all its scenes.
 
-    A file names the folder holding it (``scene/scene.json`` is the scene), as in ``core_model.dataset.scene_dirs``.
+    Beyond each scene's own problems, a dataset's: a listed folder that is missing, a scene listed twice
+    or in two splits (``core_model.dataset.split_problems``), and scenes of another library than the index
+    names (or, without an index, than the first scene's). A file names the folder holding it
+    (``scene/scene.json`` is the scene), as in ``core_model.dataset.scene_dirs``.
     """
     p = Path(path)
     if not p.exists():
@@ -337,11 +411,21 @@ def validate_path(path: str | os.PathLike) -> list[Problem]:
         ds = load_dataset(p)
     except SceneFormatError as e:
         return e.problems
-    problems: list[Problem] = []
+    problems: list[Problem] = split_problems(ds)
     missing = set(ds.missing())
+    library = ds.library
+    first = DATASET_FILE if is_dataset_dir(p) else f"scene {ds.scene_names[0]!r}"
     for n in ds.scene_names:
         if n in missing:
             problems.append(Problem(str(p / DATASET_FILE), "splits", f"scene folder {n!r} not found"))
             continue
-        problems.extend(validate_scene(p / n))
+        scene, found = _validate(p / n)
+        problems.extend(found)
+        if scene is None or any(q.field == "library" for q in found):
+            continue
+        if not library:  # a folder of scenes whose first scene names no library
+            library, first = scene.library, f"scene {n!r}"
+        elif scene.library != library:
+            problems.append(Problem(str(p / n / SCENE_FILE), "library",
+                                    f"{scene.library!r:.60}, but {first} uses {library!r:.60}: a dataset holds one library"))
     return problems
