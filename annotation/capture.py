@@ -126,7 +126,15 @@ def read_cameras_json(path: Path) -> tuple[dict[str, dict], dict]:
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
             raise CaptureError(f"{path}: {f}.world_from_camera: not a rigid transform")
-        dist = np.asarray(c.get("dist", data.get("dist", [0] * 5) if isinstance(data, dict) else [0] * 5), np.float64)
+        raw_dist = c.get("dist", data.get("dist", [0] * 5) if isinstance(data, dict) else [0] * 5)
+        try:  # OpenCV's distortion models: 4, 5, 8, 12 or 14 coefficients
+            dist = np.asarray(raw_dist, np.float64).reshape(-1)
+            ok = isinstance(raw_dist, list) and dist.size in (4, 5, 8, 12, 14) and np.all(np.isfinite(dist))
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            raise CaptureError(f"{path}: {f}.dist: expected 4, 5, 8, 12 or 14 finite distortion coefficients, "
+                               f"got {raw_dist!r:.60}")
         out[Path(c["image"]).name] = {"K": K, "T": T, "dist": dist.reshape(-1), "name": c.get("name")}
     return out, data if isinstance(data, dict) else {}
 

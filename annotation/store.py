@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Callable
 
-from core_model.io import atomic_write_json
+from core_model.io import atomic_write_json, first_nonfinite, read_json_file
 from core_model.library import BrickLibrary
 
 ANNOTATION_FILE = "annotation.json"
@@ -25,10 +25,20 @@ UNDO_KEEP = 100
 
 
 def read_annotation(f: Path, library: BrickLibrary) -> dict:
-    """The data of one annotation file; ``ValueError`` (or ``KeyError``/``TypeError``) when it is not one for ``library``."""
-    data = json.loads(Path(f).read_text(encoding="utf-8"))
+    """The data of one annotation file; ``ValueError`` (or ``KeyError``/``TypeError``) when it is not one for ``library``.
+
+    Read with ``core_model.io.read_json_file`` (a regular file, bounded size and nesting); a NaN or
+    infinite number anywhere is refused too (it could never be saved back), so :func:`restore` falls
+    back to the history instead of opening a capture it cannot save.
+    """
+    data = read_json_file(f)
     if not isinstance(data, dict) or data.get("format") != ANNOTATION_FORMAT:
         raise ValueError(f"format is not {ANNOTATION_FORMAT!r}")
+    bad = first_nonfinite(data)
+    if bad:
+        raise ValueError(f"{bad}: not a finite number")
+    if not isinstance(data["bricks"], list):
+        raise ValueError("bricks: expected a list")
     for b in data["bricks"]:
         if b["shape"] not in library.shapes or b["texture"] not in library.textures:
             raise ValueError(f"unknown shape or texture {b['shape']!r}/{b['texture']!r}")
@@ -62,7 +72,7 @@ def disk_revision(folder: Path) -> int | None:
     """The revision of ``annotation.json`` as it is on disk now, or None when it cannot be read."""
     try:
         return int(json.loads((Path(folder) / ANNOTATION_FILE).read_text(encoding="utf-8")).get("revision", 0))
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, TypeError, OverflowError):
         return None
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from .errors import InputError
 from .graph import check_order, find_cycle
-from .io import atomic_write_json, read_image, write_png
+from .io import UnreadableFileError, atomic_write_json, first_nonfinite, read_image, read_json_file, write_png
 
 PREDICTION_FORMAT = "neural-assembler-prediction"
 PREDICTION_VERSION = 1
@@ -169,6 +169,8 @@ def save_prediction(pred: Prediction, scene_dir: str | os.PathLike) -> Path:
     masks with an old ``prediction.json``, whenever the process is killed.
     """
     folder = Path(scene_dir)
+    if (folder / PREDICTION_FILE).is_dir():
+        raise PredictionFormatError(f"{folder / PREDICTION_FILE}: is a folder: cannot write the prediction there")
     d = prediction_to_dict(pred)
     if pred.masks is not None:
         token = secrets.token_hex(4)
@@ -188,10 +190,6 @@ def save_prediction(pred: Prediction, scene_dir: str | os.PathLike) -> Path:
 
 class PredictionFormatError(InputError):
     """``prediction.json`` is malformed; the message names the file and the field."""
-
-
-#: Largest prediction.json read (bytes): a link to /dev/zero or a huge file is refused, not read into memory.
-MAX_PREDICTION_BYTES = 64 * 2**20
 
 
 def _field(f: Path, where: str, what: str) -> PredictionFormatError:
@@ -235,27 +233,12 @@ def _text(v, f: Path, where: str) -> str:
 
 
 def _read_json(f: Path):
-    """The parsed file (NaN and Infinity refused), or PredictionFormatError with one line."""
+    """The parsed file (``core_model.io.read_json_file``: a regular file, bounded size and nesting, UTF-8),
+    or PredictionFormatError with its one line."""
     try:
-        if not f.is_file():
-            raise PredictionFormatError(f"{f}: {'not a file' if f.exists() else 'file not found'}")
-        with open(f, "rb") as fh:
-            data = fh.read(MAX_PREDICTION_BYTES + 1)
-        if len(data) > MAX_PREDICTION_BYTES:
-            raise PredictionFormatError(f"{f}: larger than {MAX_PREDICTION_BYTES // 2**20} MB: not a prediction")
-        return json.loads(data.decode("utf-8"), parse_constant=lambda c: _bad_constant(f, c))
-    except json.JSONDecodeError as e:
-        raise PredictionFormatError(f"{f}: invalid JSON at line {e.lineno}: {e.msg}") from None
-    except UnicodeDecodeError:
-        raise PredictionFormatError(f"{f}: not UTF-8 text") from None
-    except RecursionError:
-        raise PredictionFormatError(f"{f}: JSON nested too deeply") from None
-    except OSError as e:
-        raise PredictionFormatError(f"{f}: cannot read ({e.strerror or type(e).__name__})") from None
-
-
-def _bad_constant(f: Path, name: str):
-    raise PredictionFormatError(f"{f}: {name} is not a number JSON allows (a value is not finite)")
+        return read_json_file(f)
+    except UnreadableFileError as e:
+        raise PredictionFormatError(str(e)) from None
 
 
 def _load_brick(b, i: int, f: Path, K: int | None) -> PredictedBrick:
@@ -306,15 +289,12 @@ def _load_masks(d: dict, f: Path, n: int) -> list[np.ndarray] | None:
             raise _field(f, f"masks[{k}]", f"expected a file name, got {name!r:.60}")
         if Path(name).is_absolute() or ".." in Path(name).parts:
             raise _field(f, f"masks[{k}]", f"file name {name!r:.80} must stay inside the scene folder")
-        p = f.parent / name
-        if not p.is_file():
-            raise PredictionFormatError(f"{p}: masks[{k}]: {'not a file' if p.exists() else 'file not found'}")
         try:
-            m = read_image(p)
-        except (OSError, ValueError, SyntaxError) as e:  # PIL: UnidentifiedImageError is an OSError
-            raise PredictionFormatError(f"{p}: masks[{k}]: not a readable image ({type(e).__name__})") from None
+            m = read_image(f.parent / name)
+        except UnreadableFileError as e:
+            raise _field(f, f"masks[{k}]", f"{name}: {e.reason}") from None
         if m.ndim != 2 or not np.issubdtype(m.dtype, np.integer) or (m.size and (m.min() < 0 or m.max() > n)):
-            raise PredictionFormatError(f"{p}: masks[{k}]: expected a one-channel label image with values 0..{n}")
+            raise _field(f, f"masks[{k}]", f"{name}: expected a one-channel label image with values 0..{n}")
         masks.append(m.astype(np.int32))
     return masks
 
@@ -332,6 +312,24 @@ def _beside_scene(folder: Path) -> tuple[str | None, int | None]:
         return None, None
     lib, cams = raw.get("library"), raw.get("cameras")
     return (lib if isinstance(lib, str) else None), (len(cams) if isinstance(cams, list) else None)
+
+
+def _check_names(bricks: list[PredictedBrick], library: str | None, f: Path) -> None:
+    """Shapes and textures must be the library's, their probabilities one per library entry (bundled
+    libraries only: a library name in a user's file never makes us read another folder)."""
+    from .library import bundled_libraries, load_library
+
+    if not bricks or library not in bundled_libraries():
+        return
+    lib = load_library(library)
+    for i, b in enumerate(bricks):
+        for key, name, probs, names in (("shape", b.shape, b.shape_probs, lib.shapes),
+                                        ("texture", b.texture, b.texture_probs, lib.textures)):
+            if name not in names:
+                raise _field(f, f"bricks[{i}].{key}", f"{name!r:.60} is not in library '{library}'")
+            if len(probs) != len(names):
+                raise _field(f, f"bricks[{i}].{key}_probs", f"expected {len(names)} values (one per {key} of "
+                             f"'{library}'), got {len(probs)}")
 
 
 def load_prediction(scene_dir: str | os.PathLike, scene=None) -> Prediction:
@@ -362,6 +360,7 @@ def load_prediction(scene_dir: str | os.PathLike, scene=None) -> Prediction:
         raise _field(f, "library", f"'{library}', but the scene beside it uses '{lib_s}'")
     if views_s is not None and n and bricks[0].keypoints.shape[0] != views_s:
         raise _field(f, "bricks[0].pixel_coords", f"{bricks[0].keypoints.shape[0]} views, the scene has {views_s}")
+    _check_names(bricks, library or lib_s, f)
     ep = _array(d.get("edge_probs", []), f, "edge_probs", (n, n) if n else (None,), 0.0, 1.0).reshape(n, n)
     edges, order = d.get("edges", []), d.get("order", list(range(n)))
     for key, val in (("edges", edges), ("order", order)):
@@ -385,6 +384,9 @@ def load_prediction(scene_dir: str | os.PathLike, scene=None) -> Prediction:
     for key in ("checkpoint", "timing"):
         if not isinstance(d.get(key, {}), dict):
             raise _field(f, key, f"expected an object, got {d[key]!r:.60}")
+        bad = first_nonfinite(d.get(key, {}), key)
+        if bad:
+            raise _field(f, bad, "not a finite number")
     return Prediction(
         scene=_text(d.get("scene", folder.name), f, "scene"), library=library, bricks=bricks,
         edge_probs=ep, edges=pairs, order=order, count=_number(d.get("count", n), f, "count", 0.0, 1e6),

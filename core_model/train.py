@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from functools import partial
 from pathlib import Path
 
@@ -99,6 +99,35 @@ class TrainConfig:
 
 class TrainError(InputError):
     """A mistake in the training arguments; one line."""
+
+
+#: (name, minimum, maximum, minimum allowed?) of the numeric TrainConfig arguments checked before training;
+#: None stands for "no limit" (NaN fails every comparison, so it is refused too).
+_ARG_BOUNDS = (
+    ("epochs", 1, 100000, True), ("batch_size", 1, 4096, True), ("lr", 0.0, 10.0, False),
+    ("weight_decay", 0.0, 10.0, True), ("lr_decay", 0.0, 1.0, False), ("max_scenes", 1, None, True),
+    ("max_minutes", 0.0, None, False), ("max_val_scenes", 0, None, True), ("jitter", 0.0, 1.0, True),
+    ("workers", 0, 256, True), ("grad_clip", 0.0, None, True), ("threshold", 0.0, 1.0, True),
+    ("num_views", 1, 64, True), ("num_queries", 1, 256, True), ("head_weight", 0.0, None, True),
+)
+
+
+_TRAIN_TYPES = {f.name: str(f.type) for f in fields(TrainConfig)}
+
+
+def check_args(tc: TrainConfig) -> None:
+    """TrainError "--name: expected ..." for a numeric argument of the wrong type or out of range (NaN too)."""
+    for name, lo, hi, lo_ok in _ARG_BOUNDS:
+        v = getattr(tc, name)
+        if v is None and "None" in _TRAIN_TYPES[name]:  # an optional argument left out
+            continue
+        integer = isinstance(lo, int)
+        ok = (isinstance(v, int) if integer else isinstance(v, (int, float))) and not isinstance(v, bool)
+        ok = ok and (v >= lo if lo_ok else v > lo) and (hi is None or v <= hi) and v == v
+        if not ok or (not integer and abs(v) == float("inf")):
+            kind = "an integer" if integer else "a finite number"
+            rng = f"{'>=' if lo_ok else '>'} {lo}" + (f" and <= {hi}" if hi is not None else "")
+            raise TrainError(f"--{name.replace('_', '-')}: expected {kind} {rng}, got {v!r}")
 
 
 def _dist_info() -> tuple[bool, int, int, int]:
@@ -206,6 +235,7 @@ def train(tc: TrainConfig) -> dict:
     from .network import NeuralAssembler
     from .network.criterion import build_criterion
 
+    check_args(tc)
     distributed, rank, world, local_rank = _dist_info()
     warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")  # 1x1 convs, harmless
     device = _device(tc.device, local_rank)

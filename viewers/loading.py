@@ -67,13 +67,20 @@ def find_scene_dirs(path: str | os.PathLike) -> list[Path]:
         raise InspectorInputError(str(e)) from None
 
 
-def model_predictor(checkpoint: str | os.PathLike | None = None, threshold: float = DEFAULT_THRESHOLD) -> Predictor:
+def model_predictor(checkpoint: str | os.PathLike | None = None, threshold: float = DEFAULT_THRESHOLD, *,
+                    load_now: bool = False) -> Predictor:
     """A function scene -> Prediction that runs the network and ``core_model.predict.predict_scene``.
 
-    Each checkpoint is loaded once, when first needed; without ``checkpoint`` the bundled one of the
-    scene's library (``core_model.checkpoint.bundled_checkpoint_path``) is used.
+    Each checkpoint is loaded once, when first needed (a failure is then the scene's error line); with
+    ``load_now`` a given ``checkpoint`` is loaded here, so a bad one raises ``CheckpointError`` (one
+    line) before anything is shown or served (``view``, ``export-rerun``). Without ``checkpoint`` the
+    bundled one of the scene's library (``core_model.checkpoint.bundled_checkpoint_path``) is used.
     """
     state: dict = {}
+    if checkpoint is not None and load_now:
+        from core_model.checkpoint import load_model
+
+        state[checkpoint] = load_model(checkpoint)
 
     def predict(scene: Scene) -> Prediction:
         from core_model.checkpoint import bundled_checkpoint_path, load_model

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core_model.errors import InputError
 from core_model.geometry import pixel_rays, quat_to_matrix
 from core_model.library import load_library
 from core_model.palette import brick_colors, texture_rgb
@@ -124,14 +125,27 @@ def _blueprint(e: SceneEntry):
     )
 
 
+class RerunExportError(InputError):
+    """Nothing could be exported, or the output path cannot take a file; one line, and no file written."""
+
+
 def export_rerun(entries: list[SceneEntry], output: str | os.PathLike) -> tuple[Path, list[SceneEntry]]:
-    """Write every showable entry into one ``.rrd`` (atomically); returns (path, the skipped entries)."""
+    """Write every showable entry into one ``.rrd`` (atomically); returns (path, the skipped entries).
+
+    Raises :class:`RerunExportError`, writing nothing, when ``output`` is a folder or when every entry
+    would be skipped (an empty recording is a failure, not a result).
+    """
     import rerun as rr
 
     out = Path(output)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.is_dir():
+        raise RerunExportError(f"{out}: -o/--output: is a folder; give the .rrd file to write")
     good = [e for e in entries if e.ok]
     skipped = [e for e in entries if not e.ok]
+    if not good:
+        first = f"; first: {skipped[0].error}" if skipped and skipped[0].error else ""
+        raise RerunExportError(f"nothing to export: all {len(entries)} scene(s) were skipped{first}")
+    out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
     umask = os.umask(0)
@@ -139,7 +153,7 @@ def export_rerun(entries: list[SceneEntry], output: str | os.PathLike) -> tuple[
     os.chmod(tmp, 0o666 & ~umask)
     try:
         rec = rr.RecordingStream(APP_ID)
-        rec.save(tmp, default_blueprint=_blueprint(good[0]) if good else None)
+        rec.save(tmp, default_blueprint=_blueprint(good[0]))
         for e in good:
             _log_scene(rec, e)
         rec.flush()

@@ -29,6 +29,8 @@ class Config:
     predictions: bool = False
     """Score each scene's existing prediction.json instead of running a model."""
     progress: bool = True
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:
@@ -41,6 +43,8 @@ def run(cfg: Config) -> int:
 
     if cfg.threshold is not None and not 0.0 <= cfg.threshold <= 1.0:
         raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
+    if cfg.json is not None and cfg.json.is_dir():
+        raise UserError(f"{cfg.json}: --json: is a folder; give the JSON file to write")
     model = None
     if not cfg.predictions:
         from app.commands.predict import _load

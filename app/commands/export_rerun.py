@@ -21,15 +21,17 @@ class Config:
 
 def run(cfg: Config) -> int:
     from app.cli import UserError
-    from viewers.loading import InspectorInputError, open_path
+    from viewers.loading import InspectorInputError, model_predictor, open_path
     from viewers.rerun_export import export_rerun
 
     try:
-        entries = open_path(cfg.path, checkpoint=cfg.checkpoint, progress=True)
+        predictor = model_predictor(cfg.checkpoint, load_now=True)  # a bad --checkpoint: one line, now
+        entries = open_path(cfg.path, predictor=predictor, progress=True)
     except InspectorInputError as e:
         raise UserError(str(e)) from None
-    out, skipped = export_rerun(entries, cfg.output)
-    for e in skipped:
-        print(f"skipped {e.name}: {e.error}")
+    for e in entries:
+        if not e.ok:
+            print(f"skipped {e.name}: {e.error}")
+    out, skipped = export_rerun(entries, cfg.output)  # nothing to export: RerunExportError, no file written
     print(f"wrote {out} ({len(entries) - len(skipped)} scene(s)); open it with: rerun {out}")
     return 0

@@ -30,6 +30,8 @@ def run(cfg: Config) -> int:
 
     if not cfg.path.exists():
         raise UserError(f"{cfg.path}: not found")
+    if cfg.out.is_dir():
+        raise UserError(f"{cfg.out}: --out: is a folder; give the report.json file to write")
     try:
         report = play_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True)
     except PlaybackInputError as e:
@@ -39,4 +41,8 @@ def run(cfg: Config) -> int:
     cr = "-" if s["mean_complete_rate"] is None else f"{s['mean_complete_rate']:.1f}%"
     print(f"{s['scenes']} scenes, {s['steps']} steps in {s['wall_s']:.1f} s: stable {s['stable_share']:.0f}%, "
           f"stable and matching {s['stable_and_matching_share']:.0f}%, mean Complete Rate {cr}; report: {cfg.out}")
+    if s["errors"]:
+        first = next(r for r in report["scenes"] if "error" in r)
+        raise UserError(f"{s['errors']} of {s['scenes']} scene(s) could not be played (first: {first['error']}); "
+                        f"see {cfg.out}")
     return 0

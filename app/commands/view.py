@@ -18,17 +18,20 @@ class Config:
     """Address to bind; anything but 127.0.0.1 exposes the UI (it has no authentication)."""
     port: int = 8080
     """Port to serve on."""
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:
     from app.cli import UserError
     from viewers.inspector import Inspector
-    from viewers.loading import InspectorInputError, open_path
+    from viewers.loading import InspectorInputError, model_predictor, open_path
 
     if cfg.checkpoint is not None and not cfg.checkpoint.exists():
         raise UserError(f"{cfg.checkpoint}: checkpoint file not found")
     try:
-        entries = open_path(cfg.path, checkpoint=cfg.checkpoint, progress=True)
+        predictor = model_predictor(cfg.checkpoint, load_now=True)  # a bad --checkpoint: one line, now
+        entries = open_path(cfg.path, predictor=predictor, progress=True)
     except InspectorInputError as e:
         raise UserError(str(e)) from None
     Inspector(entries, host=cfg.host, port=cfg.port).serve_forever()

@@ -103,7 +103,8 @@ def play_path(path: str | Path, sequence: str = "predicted", params: PlaybackPar
               gif_dir: str | Path | None = None, progress: bool = False) -> dict:
     """Play every scene under ``path``: ``{"scenes": [...], "summary": {...}}`` (report.json).
 
-    A scene whose files are broken gets ``{"scene", "error"}`` and counts as not stable. With ``gif_dir``
+    A scene whose files are broken gets ``{"scene", "error"}`` and counts as not stable; ``summary["errors"]``
+    counts them (the CLI then exits non-zero, after writing the report). With ``gif_dir``
     an animated GIF per scene is written there (see :func:`write_gif`).
     """
     if sequence not in SEQUENCES:
@@ -128,7 +129,7 @@ def play_path(path: str | Path, sequence: str = "predicted", params: PlaybackPar
     for d in it:
         try:
             scene = load_scene(d)
-            pred = load_prediction(d) if sequence == "predicted" else None
+            pred = load_prediction(d, scene) if sequence == "predicted" else None  # checked: library, views
             lib = libraries.get(scene.library) or libraries.setdefault(scene.library, load_library(scene.library))
         except (SceneFormatError, PredictionFormatError, ValueError, OSError) as e:
             reports.append({"scene": d.name, "error": str(e), "stable": False, "matching": False,
@@ -141,6 +142,7 @@ def play_path(path: str | Path, sequence: str = "predicted", params: PlaybackPar
             rep["gif"] = str(write_gif(frames, Path(gif_dir) / f"{scene.name}.gif"))
         reports.append(rep)
     summary = summarize(reports)
+    summary["errors"] = sum(1 for r in reports if "error" in r)  # scenes that could not be played at all
     summary["wall_s"] = time.perf_counter() - t0
     summary["sequence"] = sequence
     return {"scenes": reports, "summary": summary}
