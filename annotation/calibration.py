@@ -1,17 +1,16 @@
 """Camera calibration with OpenCV: intrinsics from board images, view poses from a ChArUco board on the ground.
 
-The ChArUco board lying on the ground plane fixes the world frame: origin at the board centre,
-x along the board's columns, y along its rows (towards the printed top edge), z up out of the
-board, ground at z = 0; lengths in library units (``unit_m`` metres per world unit, e.g. LEGO:
-one stud pitch = 0.008 m)::
+The ChArUco board lying on the ground plane fixes the world frame: origin at the board centre, x along the
+board's columns, y along its rows (towards the printed top edge), z up out of the board, ground at z = 0;
+lengths in library units (``unit_m`` metres per world unit, e.g. LEGO: one stud pitch = 0.008 m)::
 
     from annotation.calibration import BoardSpec, calibrate
     spec = BoardSpec()                                   # 7 x 5 squares of 40 mm, markers 30 mm, DICT_5X5_100
     res = calibrate(photos, spec, unit_m=0.008)          # photos: list of (name, (H, W, 3) uint8)
-    res.K, res.dist, res.views[k].world_from_camera, res.views[k].error_px, res.refused
+    res.K, res.intrinsics.describe(), res.views[k].world_from_camera, res.views[k].centre_std, res.warnings
 
-OpenCV 4.7+/5.x API (``cv2.aruco.CharucoBoard``, ``CharucoDetector.detectBoard``,
-``Board.matchImagePoints``, ``cv2.calibrateCamera``, ``cv2.solvePnP``).
+The intrinsics model is what the photos constrain (:func:`calibrate_intrinsics`). OpenCV 4.7+/5.x API
+(``cv2.aruco.CharucoDetector``, ``cv2.calibrateCameraExtended``, ``cv2.solvePnP``, ``cv2.projectPoints``).
 """
 
 from __future__ import annotations
@@ -29,8 +28,8 @@ MAX_ERROR_PX = 2.0
 #: squares per board side, and the largest square (metres), accepted by :class:`BoardSpec`
 BOARD_SQUARES = (3, 100)
 MAX_SQUARE_M = 1.0
-#: the longest side (px) :func:`draw_board` will draw
-MAX_BOARD_PX = 20_000
+MAX_BOARD_PX = 20_000  #: the longest side (px) :func:`draw_board` will draw
+CHESSBOARD_RANGE = (3, 100)  #: inner corners per row / column of a plain chessboard (OpenCV needs 3+)
 
 
 class CalibrationError(InputError):
@@ -60,14 +59,10 @@ class BoardSpec:
         if not (self.dictionary.startswith("DICT_") and hasattr(cv2.aruco, self.dictionary)):
             raise CalibrationError(f"board: unknown ArUco dictionary {self.dictionary!r}")
         have = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)).bytesList.shape[0]
-        if self.markers > have:
-            raise CalibrationError(f"board: {self.squares_x} x {self.squares_y} squares need {self.markers} markers, "
+        need = self.squares_x * self.squares_y // 2  # one marker in every white square
+        if need > have:
+            raise CalibrationError(f"board: {self.squares_x} x {self.squares_y} squares need {need} markers, "
                                    f"dictionary {self.dictionary} has {have}")
-
-    @property
-    def markers(self) -> int:
-        """ArUco markers on the board (one in every white square)."""
-        return self.squares_x * self.squares_y // 2
 
     @property
     def size_m(self) -> tuple[float, float]:
@@ -104,12 +99,17 @@ def board_points_to_world(obj: np.ndarray, spec: BoardSpec, unit_m: float) -> np
     return np.stack([(obj[:, 0] - w / 2), -(obj[:, 1] - h / 2), -obj[:, 2]], axis=1) / unit_m
 
 
+def _gray(image: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return image if image.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
+
+
 def detect_board(image: np.ndarray, spec: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners of one image: (N, 3) board points (metres) and (N, 2) pixels; N = 0 when absent."""
     import cv2
 
-    gray = image if image.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
-    board = spec.board()
+    gray, board = _gray(image), spec.board()
     corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
     if ids is None or len(ids) < 4:
         return np.zeros((0, 3)), np.zeros((0, 2))
@@ -121,7 +121,7 @@ def detect_chessboard(image: np.ndarray, inner: tuple[int, int], square_m: float
     """Inner corners of a plain chessboard (``inner`` = corners per row, per column): (N, 3) metres, (N, 2) px."""
     import cv2
 
-    gray = image if image.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
+    gray = _gray(image)
     found, corners = cv2.findChessboardCorners(gray, inner)
     if not found:
         return np.zeros((0, 3)), np.zeros((0, 2))
@@ -135,8 +135,7 @@ def detect_chessboard(image: np.ndarray, inner: tuple[int, int], square_m: float
 @dataclass
 class ViewCalibration:
     """One view: ``world_from_camera`` (4x4), RMS reprojection error (px), number of board corners used,
-    ``centre_std``: 1-sigma uncertainty of the camera centre (world units, root of the covariance's trace:
-    the view's own corner noise plus the intrinsics' standard deviations, linearised)."""
+    ``centre_std``: 1-sigma uncertainty of the camera centre (world units, :func:`centre_std`)."""
 
     name: str
     world_from_camera: np.ndarray
@@ -168,8 +167,7 @@ class CalibrationResult:
             "format": "neural-assembler-cameras", "unit_m": self.unit_m,
             "board": asdict(self.board) if self.board else None,
             "intrinsics_error_px": self.intrinsics_error_px, "dist": self.dist.tolist(),
-            "intrinsics_free": list(self.intrinsics.free) if self.intrinsics else [],
-            "intrinsics_std": dict(self.intrinsics.std) if self.intrinsics else {},
+            "intrinsics_free": list(getattr(self.intrinsics, "free", ())), "intrinsics_std": getattr(self.intrinsics, "std", {}),
             "cameras": [{"image": v.name, "width": self.width, "height": self.height, "K": self.K.tolist(),
                          "dist": self.dist.tolist(), "world_from_camera": v.world_from_camera.tolist(),
                          "reprojection_error_px": v.error_px, "corners": v.corners,
@@ -178,27 +176,22 @@ class CalibrationResult:
         }
 
 
-#: the intrinsic parameters in OpenCV's ``stdDeviationsIntrinsics`` order (first six)
-PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2")
-#: a parameter group is freed only when every free parameter's standard deviation moves the image corner
-#: by less than this many pixels (f: std * corner radius / f; cx, cy: std; k1, k2: std * r^3 or r^5 * f) ...
-FREE_STD_PX = 2.0
-#: ... and the photos tell it from its held value (centre, fx = fy, 0): more than this many deviations away
-SIGNIFICANT_STD = 3.0
-#: warn when the focal length's standard deviation exceeds this fraction of it ...
-WARN_FOCAL_STD = 0.005
-#: ... or a camera centre's uncertainty exceeds this many world units
-WARN_CENTRE_STD = 0.025
+PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2")  #: intrinsics, in OpenCV's ``stdDeviationsIntrinsics`` order
+#: a group is freed only when each free parameter's standard deviation moves the image corner less than
+#: FREE_STD_PX (f: std * corner radius / f; cx, cy: std; k1, k2: std * r^3 or r^5 * f) and a new parameter
+#: is more than SIGNIFICANT_STD deviations from its held value (the centre, fx = fy, 0)
+FREE_STD_PX, SIGNIFICANT_STD = 2.0, 3.0
+#: warn when the focal length's standard deviation exceeds this fraction of it, or a centre's these units
+WARN_FOCAL_STD, WARN_CENTRE_STD = 0.005, 0.025
 REMEDY = ("calibrate the intrinsics from more, varied photos of the board with --intrinsics DIR "
           "(10 or more, tilted 20-60 degrees from several sides and distances, the board filling the frame)")
 
 
 @dataclass
 class Intrinsics:
-    """``K`` (3x3, px), ``dist`` (5,) OpenCV k1 k2 p1 p2 k3, RMS reprojection error (px), the free parameters
-    (``free``, names of :data:`PARAMS`; fx and fy tied when "fy" is absent), their standard deviations
-    (``std``, px for fx fy cx cy, unitless k1 k2; OpenCV's ``calibrateCameraExtended``), and for each group
-    held fixed the standard deviations it would have had if freed (``held``: why it stays fixed)."""
+    """``K`` (3x3, px), ``dist`` (5,) k1 k2 p1 p2 k3, RMS error (px), the free parameters (``free``, of
+    :data:`PARAMS`; fx = fy when "fy" is absent), their 1-sigma ``std`` (px; k1, k2 unitless), and ``held``:
+    each group held fixed with the stds it would have had if freed; ``std_opencv``: OpenCV's own stds."""
 
     K: np.ndarray
     dist: np.ndarray
@@ -208,29 +201,28 @@ class Intrinsics:
     held: dict = field(default_factory=dict)
     std_opencv: dict = field(default_factory=dict)
 
+    @staticmethod
+    def of(K, dist=None) -> Intrinsics:
+        """``K`` itself when an :class:`Intrinsics`, else the 3x3 ``K`` and ``dist`` (up to 5) taken as exact."""
+        d = np.zeros(5) if dist is None else np.asarray(dist, np.float64).reshape(-1)[:5]
+        return K if isinstance(K, Intrinsics) else Intrinsics(np.asarray(K, np.float64), np.pad(d, (0, 5 - d.size)), math.nan)
+
     def describe(self) -> str:
-        """One line: each intrinsic with its uncertainty, and what is held fixed."""
-        K, s = self.K, self.std
-        def pm(v, k, fmt):
-            return f"{v:{fmt}} ± {s[k]:{fmt}}" if k in s else f"{v:{fmt}} (fixed)"
-        f = (f"fx {pm(K[0, 0], 'fx', '.1f')} fy {pm(K[1, 1], 'fy', '.1f')}" if "fy" in self.free
-             else f"f {pm(K[0, 0], 'fx', '.1f')} (square pixels)")
-        line = (f"{f}, cx {pm(K[0, 2], 'cx', '.1f')} cy {pm(K[1, 2], 'cy', '.1f')} px, "
-                f"k1 {pm(self.dist[0], 'k1', '.4f')} k2 {pm(self.dist[1], 'k2', '.4f')}")
-        if np.isfinite(self.rms_px):
-            line += f", RMS {self.rms_px:.3f} px"
-        for group, std in self.held.items():
-            line += f"; {group} held (freed: ± {', '.join(f'{k} {v:.3g}' for k, v in std.items())})"
-        return line
-
-    def warnings(self) -> list[str]:
-        if "fx" in self.std and self.std["fx"] > WARN_FOCAL_STD * self.K[0, 0]:
-            return [f"intrinsics: focal length uncertain (± {100 * self.std['fx'] / self.K[0, 0]:.1f} %); {REMEDY}"]
-        return []
+        """One line: each intrinsic with its standard deviation or "fixed" (px; k1, k2 unitless), the RMS, and
+        each group held fixed with the deviations it would have had (why it is held)."""
+        K, d, tied = self.K, self.dist, "fy" not in self.free
+        value = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "k1": d[0], "k2": d[1]}
+        parts = []
+        for k in PARAMS[1:] if tied else PARAMS:  # tied: f = fx = fy, reported once
+            v, fmt = value["fx" if k == "fy" else k], ".4f" if k[0] == "k" else ".1f"
+            sd = self.std.get("fx" if k == "fy" else k)
+            parts.append(f"{'f' if tied and k == 'fy' else k} {v:{fmt}}" + (f" ± {sd:{fmt}}" if sd is not None else " fixed"))
+        line = ", ".join(parts) + (f"; RMS {self.rms_px:.3f} px" if math.isfinite(self.rms_px) else "")
+        return line + "".join(f"; {g} held (freed: ± {', '.join(f'{k} {v:.3g}' for k, v in sd.items())})"
+                              for g, sd in self.held.items())
 
 
-#: the groups tried in turn on top of "f only, principal point at the image centre, square pixels,
-#: no distortion": (name, parameters it frees, OpenCV flag it clears)
+#: groups tried in turn on top of f alone (centre, square pixels, no distortion): name, parameters, flag cleared
 _GROUPS = (("principal point", ("cx", "cy"), "CALIB_FIX_PRINCIPAL_POINT"),
            ("aspect ratio", ("fy",), "CALIB_FIX_ASPECT_RATIO"),
            ("k1", ("k1",), "CALIB_FIX_K1"), ("k2", ("k2",), "CALIB_FIX_K2"))
@@ -238,8 +230,7 @@ _GROUPS = (("principal point", ("cx", "cy"), "CALIB_FIX_PRINCIPAL_POINT"),
 
 def _corner_shift_px(name: str, std: float, K: np.ndarray, size: tuple[int, int]) -> float:
     """How far (px) a change of ``std`` in parameter ``name`` moves the image corner."""
-    f = K[0, 0]
-    r = math.hypot(size[0] / 2, size[1] / 2) / f  # normalised corner radius
+    f, r = K[0, 0], math.hypot(size[0] / 2, size[1] / 2) / K[0, 0]  # r: normalised corner radius
     return {"fx": std * r, "fy": std * r, "cx": std, "cy": std, "k1": std * r ** 3 * f, "k2": std * r ** 5 * f}[name]
 
 
@@ -261,10 +252,10 @@ def calibrate_intrinsics(detections: Sequence[tuple[np.ndarray, np.ndarray]], si
     if len(use) < 3:
         raise CalibrationError(f"intrinsics: need the board in at least 3 images, found it in {len(use)}")
     objs, pix = [o for o, _ in use], [p for _, p in use]
-    try:
+    try:  # a starting focal length from the board's homographies
         f0 = float(cv2.initCameraMatrix2D(objs, pix, size)[0, 0])
     except cv2.error:
-        f0 = float("nan")
+        f0 = math.nan
     f0 = f0 if math.isfinite(f0) and f0 > 0 else float(max(size))
     start = Intrinsics(np.array([[f0, 0, size[0] / 2], [0, f0, size[1] / 2], [0, 0, 1]]), np.zeros(5), math.nan)
 
@@ -284,9 +275,8 @@ def calibrate_intrinsics(detections: Sequence[tuple[np.ndarray, np.ndarray]], si
         if (params[0].startswith("k") and not distortion) or (group == "k2" and "k1" not in best.free):
             continue
         trial = solve(best.free + params, best)  # warm start: the model so far
-        K, sd = trial.K, trial.std
-        value = {"cx": K[0, 2] - size[0] / 2, "cy": K[1, 2] - size[1] / 2, "fy": K[1, 1] - K[0, 0],
-                 "k1": trial.dist[0], "k2": trial.dist[1]}  # departure from the held value
+        K, d, sd = trial.K, trial.dist, trial.std  # departures from the held values:
+        value = {"cx": K[0, 2] - size[0] / 2, "cy": K[1, 2] - size[1] / 2, "fy": K[1, 1] - K[0, 0], "k1": d[0], "k2": d[1]}
         if (all(_corner_shift_px(k, v, K, size) < FREE_STD_PX for k, v in sd.items())
                 and any(abs(value[k]) > SIGNIFICANT_STD * sd[k] for k in params)):
             best = trial
@@ -327,12 +317,6 @@ def _joint_std(objs, pix, K, dist, rvecs, tvecs, free) -> dict:
     return {k: float(math.sqrt(v)) if v >= 0 else math.inf for k, v in zip(free, var)}
 
 
-def _centre(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return -cv2.Rodrigues(rvec)[0].T @ tvec.reshape(3)
-
-
 def centre_std(world: np.ndarray, pix: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, intr: Intrinsics) -> float:
     """1-sigma uncertainty (world units) of the camera centre of a pose solved with ``intr`` fixed.
 
@@ -350,23 +334,18 @@ def centre_std(world: np.ndarray, pix: np.ndarray, rvec: np.ndarray, tvec: np.nd
     if intr.free:
         a = -N @ (Jp.T @ _jacobian_columns(J, intr.free))  # (6, free): pose change per unit intrinsic
         cov += (a * np.array([intr.std[k] for k in intr.free]) ** 2) @ a.T
-    x0 = np.concatenate([rvec.reshape(3), tvec.reshape(3)])
-    G = np.zeros((3, 6))
-    for i in range(6):  # centre Jacobian by central differences (rad / world units)
-        d = np.zeros(6)
-        d[i] = 1e-6
-        G[:, i] = (_centre((x0 + d)[:3], (x0 + d)[3:]) - _centre((x0 - d)[:3], (x0 - d)[3:])) / 2e-6
+    x0, centre = np.concatenate([rvec.reshape(3), tvec.reshape(3)]), lambda x: -cv2.Rodrigues(x[:3])[0].T @ x[3:]
+    G = np.stack([centre(x0 + d) - centre(x0 - d) for d in np.eye(6) * 1e-6], 1) / 2e-6  # central differences
     return float(math.sqrt(max(0.0, np.trace(G @ cov @ G.T))))
 
 
 def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K, dist: np.ndarray | None, spec: BoardSpec,
               unit_m: float, *, max_error_px: float = MAX_ERROR_PX) -> ViewCalibration:
-    """Pose of one view from its ChArUco corners (``K``: an :class:`Intrinsics`, or a 3x3 taken as exact,
-    with ``dist``); :class:`CalibrationError` when the board is missing or the reprojection error exceeds
-    ``max_error_px``."""
+    """Pose of one view from its ChArUco corners (``K``: :class:`Intrinsics`, or 3x3 taken as exact with ``dist``);
+    :class:`CalibrationError` when the board is missing or the reprojection error exceeds ``max_error_px``."""
     import cv2
 
-    intr = K if isinstance(K, Intrinsics) else Intrinsics(np.asarray(K, np.float64), _dist(dist), float("nan"))
+    intr = Intrinsics.of(K, dist)
     K, dist = intr.K, intr.dist
     if len(obj_m) < MIN_CORNERS:
         raise CalibrationError(f"{name}: no ChArUco board found ({len(obj_m)} corners, need {MIN_CORNERS})")
@@ -380,50 +359,33 @@ def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K, dist: np.ndarray
     if err > max_error_px:
         raise CalibrationError(f"{name}: reprojection error {err:.2f} px exceeds {max_error_px:g} px; "
                                "retake the photo with the whole board sharp and flat")
-    R, _ = cv2.Rodrigues(rvec)
     cfw = np.eye(4)
-    cfw[:3, :3], cfw[:3, 3] = R, tvec.reshape(3)
+    cfw[:3, :3], cfw[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.reshape(3)
     wfc = np.linalg.inv(cfw)
     if wfc[2, 3] <= 0:
         raise CalibrationError(f"{name}: camera found below the board; is the board upside down?")
     return ViewCalibration(name, wfc, err, int(len(world)), centre_std(world, pix, rvec, tvec, intr))
 
 
-def _dist(dist) -> np.ndarray:
-    d = np.zeros(5)
-    if dist is not None:
-        v = np.asarray(dist, np.float64).reshape(-1)[:5]
-        d[:len(v)] = v
-    return d
-
-
-def check_max_error(max_error_px: float) -> None:
-    """:class:`CalibrationError` unless ``max_error_px`` is a positive, finite number of pixels."""
+def check_options(max_error_px: float, chessboard: tuple[int, int] | None = None) -> None:
+    """:class:`CalibrationError` unless ``max_error_px`` is a positive, finite number of pixels and
+    ``chessboard`` (when given) two integers within :data:`CHESSBOARD_RANGE`."""
     if not (isinstance(max_error_px, (int, float)) and math.isfinite(max_error_px) and max_error_px > 0):
         raise CalibrationError(f"max_error_px: must be a positive number of pixels, got {max_error_px}")
-
-
-#: inner corners per row / column of a plain chessboard (OpenCV needs 3 or more)
-CHESSBOARD_RANGE = (3, 100)
-
-
-def check_chessboard(inner) -> None:
-    """:class:`CalibrationError` unless ``inner`` is two integers within :data:`CHESSBOARD_RANGE`."""
     lo, hi = CHESSBOARD_RANGE
-    if not (len(inner) == 2 and all(isinstance(n, int) and lo <= n <= hi for n in inner)):
+    if chessboard is not None and not (len(chessboard) == 2 and all(isinstance(n, int) and lo <= n <= hi
+                                                                    for n in chessboard)):
         raise CalibrationError(f"chessboard: inner corners per row and per column must be {lo} to {hi}, "
-                               f"got {' '.join(map(str, inner))}")
+                               f"got {' '.join(map(str, chessboard))}")
 
 
-def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m: float, *,
-              intrinsics_photos: Sequence[tuple[str, np.ndarray]] | None = None, K=None,
+def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m: float, *, K=None,
               dist: np.ndarray | None = None, distortion: bool = True,
               max_error_px: float = MAX_ERROR_PX) -> CalibrationResult:
     """Calibrate a capture: intrinsics (given ``K``: an :class:`Intrinsics`, or a 3x3 taken as exact with
-    ``dist``; else from ``intrinsics_photos``, else from ``photos``, by :func:`calibrate_intrinsics`), then
-    each photo's pose from the board on the ground. Views that fail are listed in ``refused``; too
-    uncertain intrinsics or camera centres in ``warnings``, naming the remedy."""
-    check_max_error(max_error_px)
+    ``dist``; else from ``photos`` by :func:`calibrate_intrinsics`), then each photo's pose from the board
+    on the ground. Views that fail are in ``refused``; too uncertain intrinsics or centres in ``warnings``."""
+    check_options(max_error_px)
     if not (unit_m > 0 and math.isfinite(unit_m)):
         raise CalibrationError(f"unit_m: must be a positive number of metres per world unit, got {unit_m}")
     if not photos:
@@ -433,22 +395,18 @@ def calibrate(photos: Sequence[tuple[str, np.ndarray]], spec: BoardSpec, unit_m:
         raise CalibrationError(f"photos: all photos must have one size (one camera), got {sorted(sizes)}")
     size = sizes.pop()
     dets = {name: detect_board(img, spec) for name, img in photos}
-    if K is None:
-        src = [detect_board(img, spec) for _, img in intrinsics_photos] if intrinsics_photos else list(dets.values())
-        intr = calibrate_intrinsics(src, size, distortion=distortion)
-    else:
-        intr = K if isinstance(K, Intrinsics) else Intrinsics(np.asarray(K, np.float64), _dist(dist), float("nan"))
+    intr = calibrate_intrinsics(list(dets.values()), size, distortion=distortion) if K is None else Intrinsics.of(K, dist)
     views, refused = [], []
     for name, _ in photos:
         try:
             views.append(view_pose(name, *dets[name], intr, None, spec, unit_m, max_error_px=max_error_px))
         except CalibrationError as e:
             refused.append(str(e))
-    warnings = intr.warnings()
+    rel = intr.std.get("fx", 0.0) / intr.K[0, 0]
+    warnings = [f"intrinsics: focal length uncertain (± {100 * rel:.2f} %); {REMEDY}"] if rel > WARN_FOCAL_STD else []
     worst = max(views, key=lambda v: v.centre_std, default=None)
     if worst is not None and worst.centre_std > WARN_CENTRE_STD:
-        warnings.append(f"{worst.name}: camera centre uncertain (± {worst.centre_std:.3f} units, more than "
-                        f"{WARN_CENTRE_STD:g}); {REMEDY}")
+        warnings.append(f"{worst.name}: camera centre uncertain (± {worst.centre_std:.3f} units); {REMEDY}")
     return CalibrationResult(intr.K, intr.dist, size[0], size[1], intr.rms_px, views, refused, spec, unit_m,
                              intrinsics=intr, warnings=warnings)
 
@@ -460,31 +418,26 @@ UNIT_MM = {"lego": 8.0}
 def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit_mm: float | None = None,
                      intrinsics=None, chessboard: tuple[int, int] | None = None, distortion: bool = True,
                      max_error_px: float = MAX_ERROR_PX) -> CalibrationResult:
-    """:func:`calibrate` on the photos of a folder (undecodable files are refused, one line each).
-
-    ``unit_mm`` defaults to the library's real unit (:data:`UNIT_MM`); ``intrinsics`` is an optional
-    folder of board photos, of a plain chessboard with ``chessboard`` inner corners when given.
-    """
+    """:func:`calibrate` on the photos of a folder (undecodable files are refused, one line each). ``unit_mm``
+    defaults to the library's real unit (:data:`UNIT_MM`); ``intrinsics``: an optional folder of board photos
+    (of a plain chessboard with ``chessboard`` inner corners when given) for :func:`calibrate_intrinsics`."""
     from pathlib import Path
 
     from .capture import find_photos, load_photo
 
-    check_max_error(max_error_px)
-    if chessboard is not None:
-        check_chessboard(chessboard)
-        if intrinsics is None:
-            raise CalibrationError("chessboard: a plain chessboard is for the intrinsics photos; give --intrinsics DIR")
+    check_options(max_error_px, chessboard)
+    if chessboard is not None and intrinsics is None:
+        raise CalibrationError("chessboard: a plain chessboard is for the intrinsics photos; give --intrinsics DIR")
     unit_mm = unit_mm if unit_mm is not None else UNIT_MM.get(library)
     if unit_mm is None:
         raise CalibrationError(f"unit_mm: library {library!r} has no real size; give --unit-mm "
                                "(millimetres per world unit, e.g. the edge of the smallest cube)")
 
     def load(folder) -> tuple[list, list]:
-        folder = Path(folder)
-        if not folder.is_dir():
+        if not Path(folder).is_dir():
             raise CalibrationError(f"{folder}: not a folder of photos")
         good, bad = [], []
-        for p in find_photos(folder):
+        for p in find_photos(Path(folder)):
             try:
                 good.append((p.name, load_photo(p)))
             except ValueError as e:
@@ -496,10 +449,8 @@ def calibrate_folder(photos_dir, spec: BoardSpec, *, library: str = "lego", unit
     if intrinsics is not None:
         extra, bad = load(intrinsics)
         refused += bad
-        if chessboard is not None:
-            dets = [detect_chessboard(img, chessboard, spec.square_m) for _, img in extra]
-        else:
-            dets = [detect_board(img, spec) for _, img in extra]
+        dets = [detect_board(img, spec) if chessboard is None else detect_chessboard(img, chessboard, spec.square_m)
+                for _, img in extra]
         sizes = {(img.shape[1], img.shape[0]) for _, img in extra}
         if len(sizes) != 1:
             raise CalibrationError(f"{intrinsics}: intrinsics photos must all have one size, got {sorted(sizes)}")
