@@ -11,6 +11,10 @@ their library: the shape's mesh (brick-centred, library units) in the texture's 
     add_camera_frustum(server.scene, "/cameras/view_0", scene.cameras[0], scale=0.5,
                        image=resize_to_width(scene.image(0), 320), format="jpeg")
     add_brick_mesh(server.scene, "/pred/brick_0", library, "cube", texture="red", position=p, wxyz=q)
+
+Importing this module installs :mod:`viewers.origin_guard` (every UI imports it before it starts its
+``viser.ViserServer``): from then on a viser server of this process answers only its own page (same
+``Origin`` and ``Host``), so no other web page the user visits can read or drive a UI.
 """
 
 from __future__ import annotations
@@ -26,7 +30,11 @@ import numpy as np
 from core_model.geometry import matrix_to_quat
 from core_model.palette import UNKNOWN_TEXTURE_RGB, texture_rgb
 
-LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+from . import origin_guard
+
+origin_guard.install()  # before any UI of the project starts its server (see the module docstring)
+
+LOOPBACK_HOSTS = tuple(sorted(origin_guard.LOOPBACK_NAMES))
 """Hosts a UI may bind without a warning: only this machine can reach them."""
 
 
