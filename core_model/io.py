@@ -136,7 +136,7 @@ def regular_file(path: str | os.PathLike, max_bytes: int | None = None) -> Path:
     if not stat.S_ISREG(st.st_mode):
         raise UnreadableFileError(p, f"is {_kind_of(st.st_mode)}, not a regular file")
     if max_bytes is not None and st.st_size > max_bytes:
-        raise UnreadableFileError(p, f"is {st.st_size / 2**20:.0f} MiB, larger than the {max_bytes / 2**20:.0f} MiB limit")
+        raise UnreadableFileError(p, f"is {st.st_size:,} bytes, more than the limit of {max_bytes:,} bytes")
     return p
 
 
@@ -154,12 +154,14 @@ def parse_json_text(text: str) -> Any:
     return json.loads(text, parse_int=_parse_int)
 
 
-def read_json_file(path: str | os.PathLike, *, max_bytes: int = MAX_JSON_BYTES) -> Any:
+def read_json_file(path: str | os.PathLike, *, max_bytes: int | None = None) -> Any:
     """The parsed JSON of a user's file, or :class:`UnreadableFileError` with one line saying why.
 
-    Refused: a missing path, anything but a regular file, more than ``max_bytes``, text that is not
-    UTF-8, invalid JSON (line and column named) and nesting deeper than Python's recursion limit.
+    Refused: a missing path, anything but a regular file, more than ``max_bytes`` (default
+    :data:`MAX_JSON_BYTES`), text that is not UTF-8, invalid JSON (line and column named) and nesting
+    deeper than Python's recursion limit.
     """
+    max_bytes = MAX_JSON_BYTES if max_bytes is None else max_bytes
     p = regular_file(path, max_bytes)
     try:
         with open(p, "rb") as f:
@@ -167,7 +169,7 @@ def read_json_file(path: str | os.PathLike, *, max_bytes: int = MAX_JSON_BYTES) 
     except OSError as e:
         raise UnreadableFileError(p, f"cannot read: {e.strerror or e}") from None
     if len(raw) > max_bytes:  # it grew since the stat
-        raise UnreadableFileError(p, f"larger than the {max_bytes / 2**20:.0f} MiB limit")
+        raise UnreadableFileError(p, f"more than the limit of {max_bytes:,} bytes")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ from core_model.errors import InputError
 from core_model.prediction import PREDICTION_FILE
 from core_model.scene import SceneFormatError, save_scene
 from core_model.validate import validate_path
-from tests.fixtures.scenes import two_brick_scene
+from tests.fixtures.scenes import SAMPLES, two_brick_scene
 
 
 def _scenes(root: Path, names) -> list[Path]:
@@ -121,3 +122,110 @@ def test_every_command_lists_the_same_scenes(ds: Path) -> None:
         playback_dirs(ds / "nope")
     with pytest.raises(InspectorInputError, match="nope: not found"):
         find_scene_dirs(ds / "nope")
+
+
+# ----------------------------------------------------------------------------- typed input, gaps (issue 15)
+
+
+def _index(ds: Path, fn) -> None:
+    index = json.loads((ds / "dataset.json").read_text())
+    fn(index)
+    (ds / "dataset.json").write_text(json.dumps(index))
+
+
+def test_dot_folders_are_no_scenes(tmp_path: Path) -> None:
+    """A generate killed inside a scene write leaves save_scene's hidden temporary folder (scene.json inside)."""
+    _scenes(tmp_path, ["scene_000000"])
+    half = save_scene(two_brick_scene()[0], tmp_path / "half", images=two_brick_scene()[1], masks=two_brick_scene()[2])
+    half.rename(tmp_path / ".scene_000001.k2j3h4")
+    assert [p.name for p in scene_dirs(tmp_path)] == ["scene_000000"]
+    assert load_dataset(tmp_path).scene_names == ["scene_000000"]
+    assert validate_path(tmp_path) == []
+    (tmp_path / "scene_000000").rename(tmp_path / ".scene_000000.x")  # only temporary folders: no scenes
+    with pytest.raises(SceneFolderError, match="no scene.json, dataset.json or scene folders found"):
+        scene_dirs(tmp_path)
+
+
+def test_a_dataset_may_not_list_a_hidden_folder(ds: Path) -> None:
+    (ds / "a").rename(ds / ".a")
+    _index(ds, lambda d: d["splits"]["test"].__setitem__(0, ".a"))
+    with pytest.raises(SceneFormatError, match=r"dataset.json: splits.test\[0\]: '.a' is not a scene folder name"):
+        load_dataset(ds)
+
+
+def test_load_dataset_of_a_scene_folder_says_so(ds: Path) -> None:
+    with pytest.raises(SceneFolderError, match="a: is a single scene folder"):
+        load_dataset(ds / "a")
+
+
+DATASET_CASES = {
+    "not an object": (lambda d: d.clear() or d.update({"x": 1}), "format", "expected"),
+    "version a string": (lambda d: d.__setitem__("version", "1"), "version", "integer from 1"),
+    "library not a string": (lambda d: d.__setitem__("library", ["clevr"]), "library", "library name"),
+    "library not its scenes'": (lambda d: d.__setitem__("library", "lego"), "library",
+                                "is 'lego', but its scene 'b' uses 'clevr'"),
+    "splits a list": (lambda d: d.__setitem__("splits", ["a"]), "splits", "object of lists"),
+    "a name not a string": (lambda d: d["splits"]["test"].__setitem__(1, 5), "splits.test[1]", "not a scene folder"),
+    "a name leaving the dataset": (lambda d: d["splits"]["test"].__setitem__(0, "../a"), "splits.test[0]", "inside"),
+    "no scene at all": (lambda d: d.__setitem__("splits", {"train": [], "test": []}), "splits", "lists no scene"),
+    "generator a list": (lambda d: d.__setitem__("generator", [1]), "generator", "expected an object"),
+    "generator seed negative": (lambda d: d.__setitem__("generator", {"seed": -1}), "generator.seed", "non-negative"),
+    "generator parameters a string": (lambda d: d.__setitem__("generator", {"parameters": "abc"}),
+                                      "generator.parameters", "an object"),
+    "NaN in generator": (lambda d: d.__setitem__("generator", {"parameters": {"area": float("nan")}}),
+                         "generator.parameters.area", "NaN"),
+    "counts negative": (lambda d: d.__setitem__("counts", {"scenes": -1}), "counts.scenes", "non-negative"),
+    "counts a number": (lambda d: d.__setitem__("counts", 3), "counts", "expected an object"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DATASET_CASES))
+def test_each_dataset_field_is_checked_by_type(ds: Path, case: str) -> None:
+    edit, field, words = DATASET_CASES[case]
+    _index(ds, edit)
+    with pytest.raises(SceneFormatError) as err:
+        scene_dirs(ds)
+    assert "\n" not in str(err.value) and str(ds / "dataset.json") in str(err.value)
+    assert any(p.field == field and words in p.message for p in err.value.problems), err.value.problems
+    assert any(p.field == field for p in validate_path(ds))
+
+
+def test_a_dataset_json_that_is_not_utf8_or_not_a_file(ds: Path) -> None:
+    f = ds / "dataset.json"
+    f.write_bytes(b'{"format": "neural-assembler-dataset", "library": "cl\xe9vr"}')
+    with pytest.raises(SceneFormatError, match=r"dataset.json: not UTF-8 text \(byte 53\)"):
+        scene_dirs(ds)
+    assert [p.message for p in validate_path(ds)] == ["not UTF-8 text (byte 53)"]
+    f.unlink()
+    f.mkdir()
+    with pytest.raises(SceneFormatError, match="dataset.json: is a folder, not a regular file"):
+        load_dataset(ds)
+    f.rmdir()
+    f.symlink_to("/dev/zero")
+    with pytest.raises(SceneFormatError, match="dataset.json: is a device, not a regular file"):
+        load_dataset(ds)
+    f.unlink()
+    f.write_text("[" * 100_000)
+    with pytest.raises(SceneFormatError, match="dataset.json: invalid JSON: nested too deeply"):
+        load_dataset(ds)
+
+
+def test_validate_reports_a_scene_in_two_splits(ds: Path) -> None:
+    _index(ds, lambda d: d["splits"]["train"].append("a"))
+    assert scene_dirs(ds, "train") == [ds / "b", ds / "a"]  # loading lets it through; validate says it
+    assert [str(p) for p in validate_path(ds)] == [
+        f"{ds / 'dataset.json'}: splits.test: scene 'a' is also in split 'train'"]
+    _index(ds, lambda d: d["splits"].__setitem__("train", ["b", "b"]))
+    assert [str(p) for p in validate_path(ds)] == [f"{ds / 'dataset.json'}: splits.train: scene 'b' is listed twice"]
+
+
+def test_validate_reports_a_dataset_of_mixed_libraries(ds: Path, tmp_path: Path) -> None:
+    lego = load_dataset(SAMPLES / "lego")
+    shutil.copytree(SAMPLES / "lego" / lego.scene_names[0], ds / "l")
+    _index(ds, lambda d: d["splits"]["test"].append("l"))
+    assert [str(p) for p in validate_path(ds)] == [
+        f"{ds / 'l' / 'scene.json'}: library: 'lego', but dataset.json uses 'clevr': a dataset holds one library"]
+    # a folder of scenes without an index: against the first scene's library
+    (ds / "dataset.json").unlink()
+    assert [str(p) for p in validate_path(ds)] == [
+        f"{ds / 'l' / 'scene.json'}: library: 'lego', but scene 'a' uses 'clevr': a dataset holds one library"]

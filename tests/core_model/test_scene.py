@@ -174,3 +174,138 @@ def test_validate_cli(tiny_scene_dir: Path) -> None:
     assert "Traceback" not in bad.stdout + bad.stderr
     lines = [ln for ln in bad.stdout.splitlines() if "scene.json" in ln or ".png" in ln]
     assert any("bricks[0].shape" in ln for ln in lines)
+
+
+# ----------------------------------------------------------------------------- typed input (issue 15)
+
+TYPE_CASES = {
+    "shape not a string": (lambda d: d["bricks"][0].__setitem__("shape", ["cube"]), "bricks[0].shape",
+                           "expected a shape name"),
+    "texture not a string": (lambda d: d["bricks"][1].__setitem__("texture", {"a": 1}), "bricks[1].texture",
+                             "expected a texture name"),
+    "mask not a name": (lambda d: d["cameras"][0].__setitem__("mask", 5), "cameras[0].mask", "expected a file name"),
+    "depth not a name": (lambda d: d["cameras"][1].__setitem__("depth", []), "cameras[1].depth", "expected a file name"),
+    "depth scale negative": (lambda d: d["cameras"][0].__setitem__("depth_scale", -1), "cameras[0].depth_scale",
+                             "positive number"),
+    "width a bool": (lambda d: d["cameras"][0].__setitem__("width", True), "cameras[0].width", "positive integers"),
+    "yaw a bool": (lambda d: d["bricks"][0].__setitem__("yaw", False), "bricks[0].yaw", "finite number"),
+    "edge of bools": (lambda d: d.__setitem__("edges", [[False, True]]), "edges[0]", "integer brick indices"),
+    "negative visible pixels": (lambda d: d["bricks"][0].__setitem__("visible_pixels", [-3, 20]),
+                                "bricks[0].visible_pixels", "whole numbers >= 0"),
+    "fractional visible pixels": (lambda d: d["bricks"][0].__setitem__("visible_pixels", [2.5, 20]),
+                                  "bricks[0].visible_pixels", "whole numbers"),
+    "more visible pixels than the image": (lambda d: d["bricks"][1].__setitem__("visible_pixels", [20, 5000]),
+                                           "bricks[1].visible_pixels", "view 1: 5000 pixels, more than the image's 1024"),
+    "rotation disagrees with yaw": (lambda d: d["bricks"][0].__setitem__("rotation", 90.0), "bricks[0].rotation",
+                                    "disagrees with yaw"),
+    "index out of place": (lambda d: d["bricks"][1].__setitem__("index", 0), "bricks[1].index", "expected 1"),
+    "source not an object": (lambda d: d.__setitem__("source", "abc"), "source", "expected an object"),
+    "NaN inside source": (lambda d: d["source"].__setitem__("p", [1, float("nan")]), "source.p[1]", "NaN"),
+    "annotation not an object": (lambda d: d.__setitem__("annotation", 5), "annotation", "expected an object"),
+    "camera name not a string": (lambda d: d["cameras"][0].__setitem__("name", 3), "cameras[0].name", "string"),
+    "bad LEGO grid": (lambda d: d["bricks"][0].__setitem__("grid", [0, 0, 0, 7]), "bricks[0].grid", "quarter_turns"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(TYPE_CASES))
+def test_each_field_is_checked_by_type(tiny_scene_dir: Path, case: str) -> None:
+    edit, field, words = TYPE_CASES[case]
+    _edit(tiny_scene_dir, edit)
+    with pytest.raises(SceneFormatError) as err:
+        load_scene(tiny_scene_dir)
+    assert "\n" not in str(err.value)
+    assert any(p.field == field and words in p.message for p in err.value.problems), err.value.problems
+    assert any(p.field == field for p in validate_scene(tiny_scene_dir))
+
+
+def _write(scene_dir: Path, text: str) -> None:
+    (scene_dir / "scene.json").write_text(text)
+
+
+def test_an_integer_too_large_for_a_float_is_named(tiny_scene_dir: Path) -> None:
+    text = (tiny_scene_dir / "scene.json").read_text()
+    data = json.loads(text)
+    yaw = data["bricks"][0]["yaw"]
+    for digits in (400, 5000):  # beyond float64; beyond Python's 4300-digit int parsing limit
+        _write(tiny_scene_dir, text.replace(f'"yaw": {json.dumps(yaw)}', f'"yaw": {"9" * digits}', 1))
+        with pytest.raises(SceneFormatError) as err:
+            load_scene(tiny_scene_dir)
+        assert err.value.field == "bricks[0].yaw" and "finite number" in str(err.value)
+    _write(tiny_scene_dir, text.replace('"width": 32', '"width": -' + "1" * 400, 1))
+    assert any(p.field == "cameras[0].width" for p in validate_scene(tiny_scene_dir))
+
+
+def test_deeply_nested_json_is_one_line(tiny_scene_dir: Path) -> None:
+    _write(tiny_scene_dir, "[" * 200_000 + "]" * 200_000)
+    with pytest.raises(SceneFormatError, match="scene.json: invalid JSON: nested too deeply"):
+        load_scene(tiny_scene_dir)
+    # nesting the parser accepts, where an object is expected: the field is named
+    _write(tiny_scene_dir, '{"format": "neural-assembler-scene", "version": 1, "library": "clevr", '
+           '"cameras": ' + "[" * 500 + "]" * 500 + ', "bricks": []}')
+    assert [p.field for p in validate_scene(tiny_scene_dir)] == ["cameras[0]"]
+
+
+def test_scene_json_must_be_a_regular_file(tiny_scene_dir: Path) -> None:
+    f = tiny_scene_dir / "scene.json"
+    f.unlink()
+    f.mkdir()
+    with pytest.raises(SceneFormatError, match="scene.json: is a folder, not a regular file"):
+        load_scene(tiny_scene_dir)
+    f.rmdir()
+    f.symlink_to("/dev/zero")  # read whole, this would fill the memory
+    with pytest.raises(SceneFormatError, match="scene.json: is a device, not a regular file"):
+        load_scene(tiny_scene_dir)
+    assert [p.message for p in validate_scene(tiny_scene_dir)] == ["is a device, not a regular file"]
+
+
+def test_scene_json_is_read_with_a_size_limit(tiny_scene_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import core_model.io
+
+    monkeypatch.setattr(core_model.io, "MAX_JSON_BYTES", 2**20)
+    (tiny_scene_dir / "scene.json").write_text(" " * (2**20 + 1) + "{}")
+    with pytest.raises(SceneFormatError, match="scene.json: is 1,048,579 bytes, more than the limit of 1,048,576 bytes"):
+        load_scene(tiny_scene_dir)
+
+
+def test_a_scene_json_that_is_not_utf8(tiny_scene_dir: Path) -> None:
+    (tiny_scene_dir / "scene.json").write_bytes(b'{"format": "\xff\xfe"}')
+    with pytest.raises(SceneFormatError, match=r"scene.json: not UTF-8 text \(byte 12\)"):
+        load_scene(tiny_scene_dir)
+
+
+@pytest.mark.parametrize("name,field", [("view_1.png", "cameras[1].image"), ("mask_0.png", "cameras[0].mask")])
+def test_a_truncated_png_raises_scene_format_error_when_read(tiny_scene_dir: Path, name: str, field: str) -> None:
+    """load_scene checks only headers; reading the pixels later names the file and the field, one line."""
+    f = tiny_scene_dir / name
+    f.write_bytes(f.read_bytes()[: len(f.read_bytes()) * 2 // 3])
+    scene = load_scene(tiny_scene_dir)  # the header is intact
+    with pytest.raises(SceneFormatError) as err:
+        scene.image(1) if "view" in name else scene.mask(0)
+    assert err.value.field == field and err.value.file == str(f)
+    assert "cannot decode image" in str(err.value) and "\n" not in str(err.value)
+    assert [p.field for p in validate_scene(tiny_scene_dir)] == [field]
+
+
+def test_a_corrupt_depth_file_raises_scene_format_error(tiny_scene_dir: Path) -> None:
+    scene = load_scene(tiny_scene_dir)
+    np.save(tiny_scene_dir / "depth_0.npy", np.ones((32, 32), np.float32))
+    scene.cameras[0].depth, scene.cameras[0].depth_scale = "depth_0.npy", 2.0
+    assert scene.depth(0).max() == 2.0
+    (tiny_scene_dir / "depth_0.npy").write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(SceneFormatError, match=r"depth_0.npy: cameras\[0\].depth: cannot read"):
+        scene.depth(0)
+
+
+def test_an_image_that_is_a_device_is_refused(tiny_scene_dir: Path) -> None:
+    (tiny_scene_dir / "view_0.png").unlink()
+    (tiny_scene_dir / "view_0.png").symlink_to("/dev/zero")
+    assert [str(p) for p in validate_scene(tiny_scene_dir)] == [
+        f"{tiny_scene_dir / 'view_0.png'}: cameras[0].image: is a device, not a regular file"]
+
+
+def test_mask_labels_beyond_the_brick_count(tiny_scene_dir: Path) -> None:
+    m = np.array(Image.open(tiny_scene_dir / "mask_1.png"))
+    m[0, 0] = 3  # brick index 2 of a two-brick scene
+    Image.fromarray(m).save(tiny_scene_dir / "mask_1.png")
+    assert [str(p) for p in validate_scene(tiny_scene_dir)] == [
+        f"{tiny_scene_dir / 'mask_1.png'}: cameras[1].mask: label 3 (brick index + 1) but the scene has 2 bricks"]
