@@ -9,6 +9,10 @@ Thin by design: each subcommand is a module in ``app/commands/`` that defines
 and calls into the packages below. Modules are discovered by file name
 (``export_rerun.py`` -> ``export-rerun``) and imported only when their command runs,
 so ``neural-assembler --help`` stays fast.
+
+Threads: before a command module is imported (so before torch loads) ``core_model.threads`` sets
+``OMP_WAIT_POLICY=PASSIVE`` unless the user set it; a command whose Config has a ``threads`` field (those
+that run the model) then gets ``use_threads(cfg.threads)``: ``--threads N``, default 1 (or OMP_NUM_THREADS).
 """
 
 from __future__ import annotations
@@ -94,6 +98,9 @@ def _dispatch(argv: list[str] | None) -> int:
     if name not in commands:
         print(f"{prog}: unknown command {name!r}\n\n{_usage(prog, commands)}", file=sys.stderr)
         return 2
+    from core_model import threads  # light: no torch; before any command module can import torch
+
+    threads.prepare_environment()
     module = importlib.import_module(f"app.commands.{commands[name][0]}")
     try:
         if hasattr(module, "main"):  # a command with sub-commands of its own (e.g. bench, capture)
@@ -102,6 +109,8 @@ def _dispatch(argv: list[str] | None) -> int:
             import tyro
 
             cfg = tyro.cli(module.Config, args=rest, prog=f"{prog} {name}", description=module.HELP)
+            if hasattr(cfg, "threads"):  # the commands that run the model: --threads N, default 1
+                threads.use_threads(cfg.threads)
             code = module.run(cfg)
     except InputError as e:
         print(f"{prog} {name}: error: {e}", file=sys.stderr)

@@ -3,7 +3,8 @@
 The paper (appendix, RTX 3090) reports T1 = 0.24 s and T2 = 1.79 s per scene. Targets on a CPU here:
 T1 < 150 ms (small config), T2 < 5 ms. Both are timed on real scenes: ``--data`` (a scene or dataset
 folder), by default the bundled samples of ``--library`` (sample_scenes/data/<library>). T1 runs the
-model on the scenes' images. T2 needs network outputs without a checkpoint: :func:`raw_from_truth`
+model on the scenes' images, with 1 and with 2 torch threads side by side in one process (``--threads``;
+docs/model.md, "Any machine"). T2 needs network outputs without a checkpoint: :func:`raw_from_truth`
 makes them from the scenes' ground truth plus keypoint noise; the paper's gradient-descent solver runs
 on the same rays in the same run, and the report gives the speed ratio and both solvers' position errors.
 
@@ -17,6 +18,7 @@ on the same rays in the same run, and the report gives the speed ratio and both 
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from dataclasses import dataclass
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
+from .errors import InputError
 from .graph import assembly_order
 from .library import BrickLibrary, load_library
 from .prediction import RawOutputs
@@ -124,6 +127,8 @@ class Config:
     """Checkpoint for T1; default: the bundled one of the data's library, else an untrained small model."""
     t1: bool = True
     """Time the forward pass (T1)."""
+    threads: tuple[int, ...] = (1, 2)
+    """Torch thread counts T1 is timed with, side by side in this process (medians and their ratio)."""
     seed: int = 0
     """Seed of the keypoint noise and of the query slots (run s uses seed + s)."""
     json: Path | None = None
@@ -137,7 +142,6 @@ def data_path(cfg: Config) -> Path:
 
 def load_scenes(cfg: Config) -> list[Scene]:
     """The scenes of :func:`data_path` that have ground truth (bricks), loaded; InputError when there are none."""
-    from .errors import InputError
     from .dataset import scene_dirs
     from .scene import load_scene
 
@@ -231,22 +235,45 @@ def _t1_model(cfg: Config):
 
 def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
     """T1: median forward pass per scene (``LoadedModel.run``: image loading, resize, network, to RawOutputs)
-    on the data's scenes and their images; one extra first run warms up and is not counted."""
+    on the data's scenes and their images, with each torch thread count of ``cfg.threads``, in this process.
+
+    The counts alternate run by run (scene s with 1 thread, then with 2, ...), so a change of the machine's
+    load hits both alike; one extra first run per count warms up and is not counted; torch's thread count
+    is restored after. ``t1_ms`` is the figure at the first count (1: the CLI's default, core_model.threads),
+    ``t1_ms_by_threads`` {count: median ms}, ``t1_ratio`` the last count's median over the first's.
+    """
     import torch
 
+    from .threads import resolve_threads
+
+    if not cfg.threads:
+        raise InputError("--threads: expected at least one torch thread count")
+    for n in cfg.threads:
+        resolve_threads(n)  # the one check of a thread count (an InputError line)
     try:
         model, what = _t1_model(cfg)
         scenes = load_scenes(cfg) if scenes is None else scenes
     except Exception as e:  # noqa: BLE001 - reported; the bench goes on with T2
         return {"t1_ms": None, "t1_note": f"no model: {e}"}
-    times = []
-    for s in range(cfg.scenes + 1):
-        scene = scenes[s % len(scenes)]
-        t0 = time.perf_counter()
-        model.run(scene)
-        if s > 0:  # the first call warms up
-            times.append(time.perf_counter() - t0)
-    return {"t1_ms": _median_ms(times), "t1_note": f"{what}; {torch.get_num_threads()} torch threads"}
+    counts = list(cfg.threads)
+    before = torch.get_num_threads()
+    times: dict[int, list[float]] = {n: [] for n in counts}
+    try:
+        for s in range(cfg.scenes + 1):
+            scene = scenes[s % len(scenes)]
+            for n in counts:
+                torch.set_num_threads(n)
+                t0 = time.perf_counter()
+                model.run(scene)
+                if s > 0:  # the first call of each count warms up
+                    times[n].append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(before)
+    by = {n: _median_ms(times[n]) for n in counts}
+    policy = os.environ.get("OMP_WAIT_POLICY", "unset")
+    return {"t1_ms": by[counts[0]], "t1_ms_by_threads": {str(n): v for n, v in by.items()},
+            "t1_ratio": by[counts[-1]] / by[counts[0]], "t1_threads": counts, "omp_wait_policy": policy,
+            "t1_note": f"{what}; OMP_WAIT_POLICY={policy}; {os.cpu_count()} CPUs"}
 
 
 def measure(cfg: Config) -> dict:
@@ -263,10 +290,13 @@ def run(cfg: Config) -> int:
     out = measure(cfg)
     t1 = out.get("t1_ms")
     out.setdefault("t1_note", "not timed (t1=False)")
-    print(f"T1 forward / scene (median):            {'%.1f ms' % t1 if t1 is not None else 'n/a (' + str(out.get('t1_note')) + ')'}"
-          "   target < 150 ms, paper 240 ms (RTX 3090)")
-    if t1 is not None:
-        print(f"   ({out['t1_note']})")
+    if t1 is None:
+        print(f"T1 forward / scene (median):            n/a ({out.get('t1_note')})")
+    else:
+        by = "  ".join(f"{n} thread{'s' if int(n) > 1 else ''}: {v:.1f} ms" for n, v in out["t1_ms_by_threads"].items())
+        print(f"T1 forward / scene (median):            {by}   target < 150 ms, paper 240 ms (RTX 3090)")
+        first, last = out["t1_threads"][0], out["t1_threads"][-1]
+        print(f"   {last} over {first} threads: {out['t1_ratio']:.2f}x   ({out['t1_note']})")
     print(f"T2 triangulation + order / scene:       {out['t2_ms']:.2f} ms   target < 5 ms, paper 1790 ms")
     print(f"   solver + order, ours / gradient:     {out['t2_solver_ms']:.2f} ms / {out['t2_gradient_ms']:.1f} ms"
           f"   (gradient is {out['gradient_over_ours']:.0f}x slower)")

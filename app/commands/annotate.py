@@ -30,6 +30,8 @@ class Config:
     """Address to bind (the UI has no authentication: keep 127.0.0.1 unless you know why)."""
     port: int = 8090
     """Port of the UI."""
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:

@@ -11,6 +11,8 @@ class Config:
     """Address to bind; anything but 127.0.0.1 exposes the UI (it has no authentication)."""
     port: int = 8080
     """Port to serve on."""
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:

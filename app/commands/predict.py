@@ -23,6 +23,8 @@ class Config:
     split: str | None = None
     """Only this split of a dataset (default: every scene)."""
     progress: bool = True
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:

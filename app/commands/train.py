@@ -1,12 +1,20 @@
-"""``neural-assembler train``: the CLI is generated from core_model.train.TrainConfig (see docs/model.md)."""
+"""``neural-assembler train``: the CLI is generated from core_model.train.TrainConfig, plus --threads (docs/model.md)."""
 
 from __future__ import annotations
 
-from core_model.train import TrainConfig as Config
+from dataclasses import dataclass
+
+from core_model.train import TrainConfig
 
 HELP = "Train the Neural Assembler on a dataset folder (AdamW, checkpoints each epoch, --resume, torchrun for DDP)."
 
 __all__ = ["Config", "HELP", "run"]
+
+
+@dataclass
+class Config(TrainConfig):
+    threads: int | None = None
+    """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
 
 
 def run(cfg: Config) -> int:

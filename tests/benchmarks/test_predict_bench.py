@@ -88,3 +88,26 @@ def test_bench_times_the_bundled_samples_or_a_given_scene(tmp_path, capsys):
     save_scene(bare, tmp_path / "capture", images=[load_scene(one).image(k) for k in range(bare.num_views)])
     with pytest.raises(InputError, match="no scene with ground-truth bricks"):
         time_t2(Config(data=tmp_path / "capture", scenes=1))
+
+
+def test_t1_with_1_and_2_threads_side_by_side(capsys):
+    """T1 is timed with 1 and 2 torch threads in one process (medians, ratio); torch's count is restored;
+    the printed table shows both; a bad count is one InputError line."""
+    import torch
+
+    from core_model.bench import time_t1
+    from core_model.errors import InputError
+
+    before = torch.get_num_threads()
+    out = time_t1(Config(scenes=2))
+    assert torch.get_num_threads() == before
+    assert out["t1_threads"] == [1, 2] and set(out["t1_ms_by_threads"]) == {"1", "2"}
+    one, two = out["t1_ms_by_threads"]["1"], out["t1_ms_by_threads"]["2"]
+    assert one > 0 and two > 0 and out["t1_ms"] == one and abs(out["t1_ratio"] - two / one) < 1e-9
+    assert "OMP_WAIT_POLICY=" in out["t1_note"]
+    assert run(Config(data=SAMPLES / "clevr" / "scene_000002", scenes=1, threads=(1, 2))) == 0
+    printed = capsys.readouterr().out
+    assert "1 thread: " in printed and "2 threads: " in printed and "2 over 1 threads: " in printed
+    for bad in ((), (0,)):
+        with pytest.raises(InputError, match="--threads"):
+            time_t1(Config(scenes=1, threads=bad))
