@@ -2,9 +2,12 @@
 
 Tolerances (6 views, 640 x 480, board 280 x 200 mm, cameras 0.38-0.50 m away, 24 corners each):
 focal lengths within 2 %, principal point within 10 px, camera centres within 2 % of their distance,
-rotations within 1 deg, reprojection error below 0.5 px. Measured: focal -0.9 %/-0.4 %, principal point
-(0.2, 5.9) px, centres 0.9-1.3 %, rotations 0.13-0.44 deg, 0.08-0.29 px (the residual comes from the
-bilinear warp of the drawn board, not from the solver).
+rotations within 1 deg, reprojection error below 0.5 px. Measured with every intrinsic free (before
+issue #15): focal -0.9 %/-0.4 %, principal point (0.2, 5.9) px off, centres 0.9-1.3 %, rotations
+0.13-0.44 deg; with the model chosen by what the views constrain (f, then the principal point, which
+these six views do constrain: it is 7, -5 px off the centre): focal +0.03 %, principal point (0.3, 1.8) px
+off, centres 0.05-0.38 %, rotations 0.07-0.25 deg; 0.08-0.29 px (the residual comes from the bilinear warp
+of the drawn board, not from the solver). The four-photo sets of the issue: test_calibration_views.py.
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ def test_recovers_intrinsics_and_poses(views):
     spec, K, poses, photos = views
     res = calibrate(photos, spec, UNIT_M, distortion=False)
     assert res.refused == []
+    assert res.intrinsics.free == ("fx", "cx", "cy")  # constrained and 7, -5 px off: freed; aspect ratio held
     assert abs(res.K[0, 0] / K[0, 0] - 1) < 0.02 and abs(res.K[1, 1] / K[1, 1] - 1) < 0.02
     assert np.abs(res.K[:2, 2] - K[:2, 2]).max() < 10
     for v, T in zip(res.views, poses):
