@@ -15,7 +15,6 @@ Shapes: N queries (or selected bricks), K views, S shapes, T textures, (H, W) im
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re

@@ -34,7 +34,7 @@ TOP = {
     "threshold": PROB,
     "bricks": [5, "abc", {"x": 1}, None, [5], [[]]],
     "edge_probs": ARRAY + [[[NAN]], [[2.0]]],
-    "edges": [5, "abc", [[0]], [[0, 0]], [[0, 99]], [["a", "b"]], [[-1, 0]], None],
+    "edges": [5, "abc", [[0]], [[0, 0]], [[0, 99]], [["a", "b"]], [[-1, 0]], None, [[0, 1], [1, 2], [2, 0]]],
     "order": [5, "abc", [0], [0, 0, 0, 0, 0, 0], [99], [-1], ["a"], None],
     "masks": [5, "abc", [5], ["../../../../etc/passwd"], ["/etc/passwd"], ["missing.png"], ["scene.json"]],
     "checkpoint": [5, "abc", [1], {"x": NAN}],
@@ -137,5 +137,19 @@ def test_each_wrong_field_is_one_line_in_every_reader(predicted, tmp_path, capsy
             line = _one_line_error(capsys, main(argv), f"{argv[0]} with {where}={value!r}")
             assert str(e.value) in line, line
         assert not (tmp_path / "a.rrd").exists()  # nothing to export: no empty recording
+    finally:
+        _write(folder, d)
+
+
+def test_an_order_that_places_a_brick_before_its_support_is_refused(predicted, tmp_path, capsys):
+    folder, d = predicted
+    i, j = d["edges"][0]  # j rests on i
+    bad = dict(d, order=[j] + [b for b in d["order"] if b != j])
+    _write(folder, bad)
+    try:
+        with pytest.raises(ValueError, match=rf"order: brick {j} is placed before brick {i}"):
+            load_prediction(folder)
+        line = _one_line_error(capsys, main(["export-rerun", str(folder), "-o", str(tmp_path / "a.rrd")]), "order")
+        assert "order: brick" in line and not (tmp_path / "a.rrd").exists()
     finally:
         _write(folder, d)
