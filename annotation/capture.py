@@ -17,6 +17,14 @@ is reported in one line naming the file, and the rest of the capture is imported
 Cameras JSON (what ``neural-assembler calibrate`` writes): ``{"cameras": [{"image": NAME, "K": 3x3,
 "world_from_camera": 4x4, "dist": [k1, k2, p1, p2, k3] (optional)}], "depth_scale": optional}``.
 Photos with a distortion are undistorted on import (the scene format is pinhole only).
+
+The capture folder ``out`` is never emptied: import never deletes or replaces a file it did not write.
+It may be missing, empty, or an un-annotated capture (a scene with no bricks, and no bricks, undo or redo
+in ``annotation.json`` or its history), whose files are replaced (other files in it are kept). Any other
+non-empty folder is refused unless ``force`` (then the capture's files are added beside its files; a
+file of the same name as one the capture writes is still refused). A capture that holds an annotation,
+that an ``annotate`` process holds (``.annotation.lock``), or the photo folder itself, is refused even
+with ``force``. The import holds the capture lock while it writes, so no ``annotate`` starts meanwhile.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +41,10 @@ import numpy as np
 
 from core_model.errors import InputError
 from core_model.io import read_image
-from core_model.scene import Camera, Scene, save_scene
+from core_model.scene import SCENE_FILE, Camera, Scene, SceneFormatError, load_scene, save_scene
+
+from .lock import LOCK_FILE, CaptureLock
+from .store import ANNOTATION_FILE, HISTORY_DIR
 
 PHOTO_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MAX_PIXELS = 40_000_000
@@ -147,17 +160,139 @@ def _undistort(img: np.ndarray, K: np.ndarray, dist: np.ndarray, nearest: bool =
     return cv2.remap(img, m1, m2, cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR)
 
 
+def _holds_annotation(out: Path) -> str | None:
+    """Why ``out`` holds an annotation (a version with bricks, undo or redo, or one unreadable), or None."""
+    for f in [out / ANNOTATION_FILE, *sorted((out / HISTORY_DIR).glob("annotation.*.json"))]:
+        if not (f.exists() or f.is_symlink()):
+            continue
+        if not f.is_file():
+            return f"{f} is not a regular file, so it may hold an annotation"
+        try:
+            data = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            return f"{f} cannot be read ({type(e).__name__}), so it may hold an annotation"
+        if not isinstance(data, dict) or not isinstance(data.get("bricks", []), list):
+            return f"{f} is not an annotation file, so it may hold one"
+        if data.get("bricks") or data.get("undo") or data.get("redo"):
+            return f"{f} holds an annotation (revision {data.get('revision')}, {len(data.get('bricks') or [])} bricks)"
+    return None
+
+
+def _capture_files(out: Path) -> set[str] | None:
+    """The files of an un-annotated capture in ``out`` (relative names), or None when ``out`` is not one."""
+    try:
+        scene = load_scene(out, check_files=False)
+    except (SceneFormatError, OSError, ValueError):
+        return None
+    if scene.bricks or not ((out / ANNOTATION_FILE).is_file() or "capture" in (scene.source or {})):
+        return None
+    own = {SCENE_FILE, ANNOTATION_FILE, LOCK_FILE}
+    own |= {f"{HISTORY_DIR}/{f.name}" for f in (out / HISTORY_DIR).glob("annotation.*.json")}
+    for c in scene.cameras:
+        own |= {n for n in (c.image, c.mask, c.depth) if n and "/" not in n and "\\" not in n and not n.startswith(".")}
+    return {n for n in own if (out / n).is_file() and not (out / n).is_symlink()}
+
+
+def _probe_lock(out: Path, lock: CaptureLock | None = None) -> None:
+    """Take the capture lock of ``out`` (and release it unless ``lock`` is given); CaptureError when held."""
+    from .errors import CaptureLockedError
+
+    probe = lock or CaptureLock(out)
+    try:
+        probe.acquire()
+    except CaptureLockedError as e:
+        raise CaptureError(f"{e}; capture import never writes into a capture being annotated, even with --force") from None
+    if lock is None:
+        probe.release()
+
+
+def check_out(src: str | os.PathLike, out: str | os.PathLike, *, force: bool = False,
+              _locked: bool = False) -> set[str] | None:
+    """Whether ``out`` may receive a capture imported from ``src`` (see the module docstring).
+
+    Returns None when ``out`` does not exist, else the names of the files import may replace or remove
+    there (an un-annotated capture's own files; none for an empty or, with ``force``, a foreign folder).
+    Raises :class:`CaptureError` (one line naming the folder, what is there and what to do) otherwise.
+    ``_locked``: this process holds the capture lock of ``out`` (the import, while it writes).
+    """
+    src, out = Path(src), Path(out)
+    if not (out.exists() or out.is_symlink()):
+        return None
+    if not out.is_dir():
+        raise CaptureError(f"{out}: --out is a file, not a folder; choose a capture folder")
+    if src.is_dir() and out.resolve() == src.resolve():
+        raise CaptureError(f"{out}: --out is the photo folder itself; choose another folder for the capture")
+    why = _holds_annotation(out)
+    if why is not None:
+        raise CaptureError(f"{out}: {why}; capture import never replaces an annotated capture, even with "
+                           "--force: import into a new folder")
+    if (out / LOCK_FILE).exists() and not _locked:
+        _probe_lock(out)
+    own = _capture_files(out)
+    if own is not None:
+        return own
+    if any(p.name != LOCK_FILE for p in out.iterdir()) and not force:
+        raise CaptureError(f"{out}: not empty and not a capture; capture import writes only into a new or empty "
+                           "folder or an un-annotated capture (--force adds the capture beside these files)")
+    return set()
+
+
+def _entries(out: Path) -> set[str]:
+    """What is in ``out``: its entries' names, the history folder's entries as ``HISTORY_DIR/NAME``."""
+    names = set()
+    for p in out.iterdir():
+        if p.name == HISTORY_DIR and p.is_dir() and not p.is_symlink():
+            names |= {f"{HISTORY_DIR}/{q.name}" for q in p.iterdir()}
+        else:
+            names.add(p.name)
+    return names
+
+
+def _write_capture(built: Path, out: Path, own: set[str] | None, staging: Path) -> None:
+    """Put the capture folder ``built`` at ``out``, deleting only ``own`` files there (see :func:`check_out`)."""
+    if own is None:
+        try:
+            os.rename(built, out)
+        except OSError as e:
+            raise CaptureError(f"{out}: appeared while importing ({e.strerror}); nothing was written") from None
+        return
+    new = sorted(str(p.relative_to(built)) for p in built.rglob("*") if p.is_file())
+    there = _entries(out) - {LOCK_FILE}
+    hist = out / HISTORY_DIR
+    bad_hist = hist.is_symlink() or (hist.exists() and not hist.is_dir())
+    clash = sorted(n for n in new if n not in own and (n in there or (bad_hist and n.startswith(f"{HISTORY_DIR}/"))))
+    if clash:
+        raise CaptureError(f"{out / clash[0]}: exists and was not written by capture import; nothing was "
+                           "written (move it away, or import into another folder)")
+    if own and there <= own:  # an un-annotated capture and nothing else: swap the folders in one step
+        old = staging / "old"
+        os.rename(out, old)
+        os.rename(built, out)
+        for n in sorted(_entries(old) - own - {LOCK_FILE}):  # put back what appeared since the check
+            (out / n).parent.mkdir(exist_ok=True)
+            if not (out / n).exists():
+                os.rename(old / n, out / n)
+        return
+    last = [n for n in (ANNOTATION_FILE, SCENE_FILE) if n in new]
+    for n in [n for n in new if n not in last] + last:  # scene.json last: a capture only once it is whole
+        (out / n).parent.mkdir(exist_ok=True)
+        os.replace(built / n, out / n)
+    for n in sorted(own - set(new) - {LOCK_FILE}):
+        (out / n).unlink(missing_ok=True)
+
+
 def import_capture(src: str | os.PathLike, out: str | os.PathLike, *, library: str, cameras: str | os.PathLike | None = None,
-                   calibration=None, depth_scale: float | None = None) -> CaptureReport:
+                   calibration=None, depth_scale: float | None = None, force: bool = False) -> CaptureReport:
     """Import a capture (see the module docstring).
 
     Args:
         src: folder of photos (and depth images).
-        out: the capture folder to write (replaced whole if it exists).
+        out: the capture folder to write: new, empty, or an un-annotated capture (see the module docstring).
         library: brick library of the capture ("clevr", "lego" or a library folder).
         cameras: cameras JSON; or ``calibration``: a :class:`annotation.calibration.CalibrationResult`.
         depth_scale: world units per raw depth count (required when depth images are present, unless the
             cameras JSON gives ``depth_scale``).
+        force: also write into a non-empty folder that is not a capture (its files are kept).
     """
     from core_model.library import load_library
 
@@ -166,6 +301,7 @@ def import_capture(src: str | os.PathLike, out: str | os.PathLike, *, library: s
     src, out = Path(src), Path(out)
     if not src.is_dir():
         raise CaptureError(f"{src}: not a folder of photos")
+    check_out(src, out, force=force)  # refuse early, before reading every photo
     load_library(library)
     report = CaptureReport(out)
     if cameras is not None:
@@ -221,15 +357,23 @@ def import_capture(src: str | os.PathLike, out: str | os.PathLike, *, library: s
                   source={"capture": str(src.resolve()), "photos": report.views})
     for c, d in zip(scene_cams, depths):
         c.depth_scale = 1.0 if d is not None else None
-    save_scene(scene, out, images=images)
-    for k, (c, d) in enumerate(zip(scene_cams, depths)):  # depth only for the views that have one
-        if d is not None:
-            np.save(out / f"depth_{k}.npy", d)
-            c.depth, c.depth_scale = f"depth_{k}.npy", 1.0
-    from core_model.io import atomic_write_json
-    from core_model.scene import scene_to_dict
-
-    atomic_write_json(out / "scene.json", scene_to_dict(scene))
-    with Annotation.open(out, lock=False) as ann:
-        ann.save()
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.import.", dir=out.parent))
+    except OSError as e:
+        raise CaptureError(f"{out.parent}: cannot write the capture here ({e.strerror or e})") from None
+    lock = CaptureLock(out) if out.is_dir() else None
+    try:
+        if lock is not None:
+            _probe_lock(out, lock)  # refuses a capture that annotate holds; keeps annotate off while we write
+        own = check_out(src, out, force=force, _locked=lock is not None)  # again, now that no annotate can start
+        built = staging / "capture"
+        save_scene(scene, built, images=images, depths=depths)
+        with Annotation.open(built, lock=False) as ann:
+            ann.save()
+        _write_capture(built, out, own, staging)
+    finally:
+        if lock is not None:
+            lock.release()
+        shutil.rmtree(staging, ignore_errors=True)
     return report

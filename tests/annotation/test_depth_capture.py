@@ -55,8 +55,9 @@ def test_icp_needs_points_near_the_brick():
         refine_pose_icp(np.zeros((5, 3)), lib.shapes["cube"], [0, 0, 0.5], 0.0)
 
 
-def _photos(clevr_scene, folder):
-    scene = load_scene(clevr_scene)
+def write_photos(scene_dir, folder):
+    """``folder``: the scene's photos as ``shot_{k}.png`` and their cameras as ``cameras.json``; the scene."""
+    scene = load_scene(scene_dir)
     folder.mkdir()
     cams = []
     for k, c in enumerate(scene.cameras):
@@ -68,7 +69,7 @@ def _photos(clevr_scene, folder):
 
 def test_import_reports_bad_files_and_keeps_the_rest(clevr_scene, tmp_path):
     src = tmp_path / "src"
-    scene = _photos(clevr_scene, src)
+    scene = write_photos(clevr_scene, src)
     (src / "shot_9.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")  # fails to decode
     np.save(src / "shot_0_depth.npy", np.full((scene.cameras[0].height, scene.cameras[0].width), 500, np.uint16))
     np.save(src / "shot_1_depth.npy", np.zeros((7, 9)))  # wrong size
@@ -87,7 +88,7 @@ def test_import_reports_bad_files_and_keeps_the_rest(clevr_scene, tmp_path):
 
 def test_import_command_one_line_errors(clevr_scene, tmp_path):
     src = tmp_path / "src"
-    _photos(clevr_scene, src)
+    write_photos(clevr_scene, src)
     run = lambda *a: subprocess.run([CLI, "capture", "import", *map(str, a)],  # noqa: E731
                                     capture_output=True, text=True, timeout=120)
     r = run(src, "--out", tmp_path / "cap", "--library", "clevr", "--cameras", src / "cameras.json")
