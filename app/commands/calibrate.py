@@ -5,14 +5,14 @@ from pathlib import Path
 
 import tyro
 
-from annotation.calibration import BoardSpec
+from app.commands.board import BoardArgs
 
 HELP = ("Calibrate cameras from a ChArUco board on the ground: intrinsics (only what the photos constrain) and "
         "each view's pose, with their uncertainty and reprojection errors.")
 
 
-@dataclass
-class Config:
+@dataclass(kw_only=True)
+class Config(BoardArgs):
     photos: tyro.conf.Positional[Path]
     """Folder of the capture's photos (the board lies on the ground in each)."""
     out: Path = Path("cameras.json")
@@ -25,12 +25,6 @@ class Config:
     """Folder of extra board photos for the intrinsics (default: the capture photos themselves)."""
     chessboard: tuple[int, int] | None = None
     """Use a plain chessboard for the intrinsics photos: inner corners per row and per column."""
-    squares_x: int = BoardSpec.squares_x
-    squares_y: int = BoardSpec.squares_y
-    square_mm: float = BoardSpec.square_m * 1000
-    """Measured side of one printed square (millimetres)."""
-    marker_mm: float = BoardSpec.marker_m * 1000
-    dictionary: str = BoardSpec.dictionary
     max_error_px: float = 2.0
     """Refuse a view whose RMS reprojection error exceeds this (pixels, positive)."""
     no_distortion: bool = False
@@ -43,8 +37,7 @@ def run(cfg: Config) -> int:
     from core_model.io import atomic_write_json
 
     try:
-        spec = BoardSpec(cfg.squares_x, cfg.squares_y, cfg.square_mm / 1000, cfg.marker_mm / 1000, cfg.dictionary)
-        res = calibrate_folder(cfg.photos, spec, library=cfg.library, unit_mm=cfg.unit_mm,
+        res = calibrate_folder(cfg.photos, cfg.spec(), library=cfg.library, unit_mm=cfg.unit_mm,
                                intrinsics=cfg.intrinsics, chessboard=cfg.chessboard,
                                distortion=not cfg.no_distortion, max_error_px=cfg.max_error_px)
     except CalibrationError as e:
