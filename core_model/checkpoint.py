@@ -27,7 +27,7 @@ import torch
 
 from .config import ModelConfig
 from .errors import InputError
-from .io import atomic_write_bytes
+from .io import UnreadableFileError, atomic_write_bytes, regular_file
 from .library import BrickLibrary, LibraryError, load_library
 from .prediction import RawOutputs
 
@@ -80,8 +80,10 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, model_confi
 def read_checkpoint(path: str | os.PathLike) -> dict:
     """The checkpoint dict, checked for format and config; raises CheckpointError."""
     p = Path(path)
-    if not p.is_file():
-        raise CheckpointError(f"{p}: checkpoint file not found")
+    try:
+        regular_file(p)  # a folder, /dev/zero or a pipe is refused before torch opens it
+    except UnreadableFileError as e:
+        raise CheckpointError(f"{p}: checkpoint {e.reason}") from None
     if p.stat().st_size == 0:
         raise CheckpointError(f"{p}: not a readable checkpoint (the file is empty)")
     try:

@@ -141,3 +141,10 @@ def test_config_that_fits_no_weights_is_one_line(full, scene, tmp_path, capsys):
     torch.save(dict(full, model_config=dict(full["model_config"], d_model=32, nheads=4)), ckpt)
     _one_line(capsys, ["predict", str(scene), "--checkpoint", str(ckpt), "--no-progress"],
               "state_dict: weights do not fit the model config")
+
+
+def test_a_folder_or_device_is_refused_before_torch_opens_it(scene, tmp_path, capsys):
+    for ckpt, needle in ((tmp_path, "is a folder"), (Path("/dev/zero"), "is a device")):
+        with pytest.raises(CheckpointError, match=f"{ckpt}: checkpoint {needle}"):
+            read_checkpoint(ckpt)
+        _one_line(capsys, ["evaluate", "--data", str(scene), "--checkpoint", str(ckpt), "--no-progress"], str(ckpt))
