@@ -101,7 +101,6 @@ def board_points_to_world(obj: np.ndarray, spec: BoardSpec, unit_m: float) -> np
 
 def _gray(image: np.ndarray) -> np.ndarray:
     import cv2
-
     return image if image.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
 
 
@@ -132,10 +131,14 @@ def detect_chessboard(image: np.ndarray, inner: tuple[int, int], square_m: float
     return obj, corners.reshape(-1, 2).astype(np.float64)
 
 
+def _finite(x: float) -> float | None:
+    """``x``, or None (JSON null) when NaN or infinite: unknown, or not constrained at all."""
+    return float(x) if math.isfinite(x) else None
+
+
 @dataclass
 class ViewCalibration:
-    """One view: ``world_from_camera`` (4x4), RMS reprojection error (px), number of board corners used,
-    ``centre_std``: 1-sigma uncertainty of the camera centre (world units, :func:`centre_std`)."""
+    """One view: ``world_from_camera`` (4x4), RMS error (px), corners used, ``centre_std`` (:func:`centre_std`)."""
 
     name: str
     world_from_camera: np.ndarray
@@ -166,20 +169,20 @@ class CalibrationResult:
         return {
             "format": "neural-assembler-cameras", "unit_m": self.unit_m,
             "board": asdict(self.board) if self.board else None,
-            "intrinsics_error_px": self.intrinsics_error_px, "dist": self.dist.tolist(),
-            "intrinsics_free": list(getattr(self.intrinsics, "free", ())), "intrinsics_std": getattr(self.intrinsics, "std", {}),
+            "intrinsics_error_px": _finite(self.intrinsics_error_px), "dist": self.dist.tolist(),
+            "intrinsics_free": list(getattr(self.intrinsics, "free", ())),
+            "intrinsics_std": {k: _finite(v) for k, v in getattr(self.intrinsics, "std", {}).items()},
             "cameras": [{"image": v.name, "width": self.width, "height": self.height, "K": self.K.tolist(),
                          "dist": self.dist.tolist(), "world_from_camera": v.world_from_camera.tolist(),
                          "reprojection_error_px": v.error_px, "corners": v.corners,
-                         "centre_std": v.centre_std} for v in self.views],
+                         "centre_std": _finite(v.centre_std)} for v in self.views],
             "refused": self.refused, "warnings": self.warnings,
         }
 
 
 PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2")  #: intrinsics, in OpenCV's ``stdDeviationsIntrinsics`` order
-#: a group is freed only when each free parameter's standard deviation moves the image corner less than
-#: FREE_STD_PX (f: std * corner radius / f; cx, cy: std; k1, k2: std * r^3 or r^5 * f) and a new parameter
-#: is more than SIGNIFICANT_STD deviations from its held value (the centre, fx = fy, 0)
+#: a group is freed only when every free std moves the image corner less than FREE_STD_PX (_corner_shift_px)
+#: and a new parameter is more than SIGNIFICANT_STD stds from its held value (the centre, fx = fy, 0)
 FREE_STD_PX, SIGNIFICANT_STD = 2.0, 3.0
 #: warn when the focal length's standard deviation exceeds this fraction of it, or a centre's these units
 WARN_FOCAL_STD, WARN_CENTRE_STD = 0.005, 0.025
@@ -223,9 +226,8 @@ class Intrinsics:
 
 
 #: groups tried in turn on top of f alone (centre, square pixels, no distortion): name, parameters, flag cleared
-_GROUPS = (("principal point", ("cx", "cy"), "CALIB_FIX_PRINCIPAL_POINT"),
-           ("aspect ratio", ("fy",), "CALIB_FIX_ASPECT_RATIO"),
-           ("k1", ("k1",), "CALIB_FIX_K1"), ("k2", ("k2",), "CALIB_FIX_K2"))
+_GROUPS = (("principal point", ("cx", "cy"), "CALIB_FIX_PRINCIPAL_POINT"), ("aspect ratio", ("fy",),
+           "CALIB_FIX_ASPECT_RATIO"), ("k1", ("k1",), "CALIB_FIX_K1"), ("k2", ("k2",), "CALIB_FIX_K2"))
 
 
 def _corner_shift_px(name: str, std: float, K: np.ndarray, size: tuple[int, int]) -> float:
@@ -243,8 +245,7 @@ def calibrate_intrinsics(detections: Sequence[tuple[np.ndarray, np.ndarray]], si
     point, the aspect ratio, k1 and k2 (the last two only with ``distortion``), keeping each only when the
     standard deviations of every free parameter move the image corner by less than :data:`FREE_STD_PX`
     and the new parameters differ from their held values by more than :data:`SIGNIFICANT_STD` deviations.
-    Four views of one planar board rarely constrain the principal point: freeing it anyway put the focal
-    length up to 10 % and the cameras up to 3 units off on the tests' view sets (docs/annotation.md).
+    Four views of one board rarely constrain the principal point (freed anyway: docs/annotation.md).
     """
     import cv2
 
@@ -309,10 +310,10 @@ def _joint_std(objs, pix, K, dist, rvecs, tvecs, free) -> dict:
         res.append(proj.reshape(-1) - p.reshape(-1).astype(np.float64))
     A, r = np.vstack(blocks), np.concatenate(res)
     scale = np.sqrt((A * A).sum(0)) + 1e-300
-    try:
-        cov = np.linalg.inv((A / scale).T @ (A / scale)) / np.outer(scale, scale)
-    except np.linalg.LinAlgError:
+    M = (A / scale).T @ (A / scale)
+    if not np.linalg.cond(M) < 1e15:  # singular: some parameter is not constrained at all
         return {k: math.inf for k in free}
+    cov = np.linalg.inv(M) / np.outer(scale, scale)
     var = np.diag(cov)[6 * n:] * float(r @ r) / max(1, r.size - A.shape[1])
     return {k: float(math.sqrt(v)) if v >= 0 else math.inf for k, v in zip(free, var)}
 
@@ -345,8 +346,7 @@ def view_pose(name: str, obj_m: np.ndarray, pix: np.ndarray, K, dist: np.ndarray
     :class:`CalibrationError` when the board is missing or the reprojection error exceeds ``max_error_px``."""
     import cv2
 
-    intr = Intrinsics.of(K, dist)
-    K, dist = intr.K, intr.dist
+    K, dist = (intr := Intrinsics.of(K, dist)).K, intr.dist
     if len(obj_m) < MIN_CORNERS:
         raise CalibrationError(f"{name}: no ChArUco board found ({len(obj_m)} corners, need {MIN_CORNERS})")
     world = board_points_to_world(obj_m, spec, unit_m)

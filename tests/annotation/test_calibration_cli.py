@@ -67,3 +67,20 @@ def test_library_refuses_the_same_values():
             BoardSpec(**kw)
     with pytest.raises(CalibrationError, match="board:"):
         draw_board(BoardSpec(squares_x=10, squares_y=6, square_m=0.9, marker_m=0.5), px_per_m=47000)
+
+
+def test_cameras_json_is_strict_json_when_a_value_is_unknown():
+    """Given K (no RMS) or an unconstrained focal length (std inf): null in the JSON, never NaN/Infinity."""
+    import json
+
+    import numpy as np
+
+    from annotation.calibration import CalibrationResult, Intrinsics, ViewCalibration
+    from core_model.io import dumps_json
+
+    intr = Intrinsics(np.diag([600.0, 600.0, 1.0]), np.zeros(5), float("nan"), ("fx",), {"fx": float("inf")})
+    res = CalibrationResult(intr.K, intr.dist, 640, 480, intr.rms_px,
+                            [ViewCalibration("a.png", np.eye(4), 0.1, 35, float("inf"))], intrinsics=intr)
+    data = json.loads(dumps_json(res.to_json()))
+    assert data["intrinsics_error_px"] is None and data["intrinsics_std"] == {"fx": None}
+    assert data["cameras"][0]["centre_std"] is None
