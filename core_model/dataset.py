@@ -181,15 +181,22 @@ def _index_problems(data: Any, f: str) -> list[Problem]:
 
 def _library_problem(folder: Path, library: str, names: list[str]) -> Problem | None:
     """The index's library against the first listed scene that reads (one file, so loading stays cheap):
-    the problem when they differ. Every scene is compared by :func:`core_model.validate.validate_path`."""
+    the problem when they differ and the scene's library loads (else the scene's own check names it).
+    Every scene is compared by :func:`core_model.validate.validate_path`."""
+    from .library import LibraryError, load_library
+
     for n in names:
         data, problems = read_scene_json(folder / n)
         if problems:
             continue
         its = data.get("library") if isinstance(data, dict) else None
-        if isinstance(its, str) and its != library:
-            return Problem(str(folder / DATASET_FILE), "library", f"is {library!r:.60}, but its scene {n!r} uses {its!r:.60}")
-        return None
+        if not isinstance(its, str) or its == library:
+            return None
+        try:
+            load_library(folder / n / its if its.startswith(".") else its)
+        except LibraryError:
+            return None
+        return Problem(str(folder / DATASET_FILE), "library", f"is {library!r:.60}, but its scene {n!r} uses {its!r:.60}")
     return None
 
 

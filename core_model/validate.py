@@ -152,7 +152,8 @@ def _parse(data: Any, folder: Path, chk: _Checker) -> Scene | None:
             chk.add("library", str(e))
 
     cameras, n_views, pixels = _parse_cameras(data.get("cameras"), chk)
-    bricks, n = _parse_bricks(data.get("bricks", []), library, n_views, pixels, chk)
+    bricks, n = _parse_bricks(data.get("bricks", []), library, cameras if len(cameras) == n_views else None,
+                              n_views, pixels, chk)
     edges, order = _parse_graph(data, n, chk)
     source, annotation = data.get("source", {}), data.get("annotation")
     if not isinstance(source, dict):
@@ -228,11 +229,13 @@ def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int, list[flo
     return cameras, n_views, pixels
 
 
-def _parse_bricks(raw: Any, library, n_views: int, pixels: list[float | None],
+def _parse_bricks(raw: Any, library, cameras: list[Camera] | None, n_views: int, pixels: list[float | None],
                   chk: _Checker) -> tuple[list[Brick], int]:
     """The well-formed bricks of ``bricks`` (names checked against ``library`` when it loaded) and their count.
 
     ``pixels[k]`` is camera k's width x height (None when malformed): no brick shows more pixels than that.
+    With ``cameras`` (every camera well formed), each ``pixel_coords[k]`` must be the projection of
+    ``3d_coords`` into camera k: (u, v) within :data:`KEYPOINT_TOL_PX`, depth within 0.1 % (or 0.001 units).
     """
     bricks: list[Brick] = []
     items, n = _objects(chk, raw, "bricks")
@@ -268,6 +271,8 @@ def _parse_bricks(raw: Any, library, n_views: int, pixels: list[float | None],
         else:
             arr = chk.matrix(kps_raw, f"{f}.pixel_coords", (n_views, 3))
             kps = arr[:, :2] if arr is not None else None
+            if arr is not None and pos is not None and cameras is not None:
+                kps = _check_projection(chk, arr, pos, cameras, f"{f}.pixel_coords")
         vis_px = chk.vector(b.get("visible_pixels"), f"{f}.visible_pixels", n_views)
         if vis_px is not None:
             limit = np.array([np.inf if p is None else p for p in pixels], dtype=np.float64)
@@ -295,6 +300,27 @@ def _parse_bricks(raw: Any, library, n_views: int, pixels: list[float | None],
                 )
             )
     return bricks, n
+
+
+KEYPOINT_TOL_PX = 0.5
+"""How far (pixels) a stored keypoint may lie from the projection of its brick's ``3d_coords``."""
+
+
+def _check_projection(chk: _Checker, uvd: np.ndarray, pos: np.ndarray, cameras: list[Camera],
+                      field_: str) -> np.ndarray | None:
+    """The (K, 2) keypoints of ``uvd`` (K rows [u, v, depth]) when each is the projection of ``pos`` into its
+    camera (docs/format.md), else None and the problem naming the first view that disagrees."""
+    with np.errstate(all="ignore"):  # absurd but finite poses overflow: they disagree, no warning
+        proj = np.concatenate([c.project(pos) for c in cameras])
+        off_px = np.linalg.norm(uvd[:, :2] - proj[:, :2], axis=1)
+        off_depth = np.abs(uvd[:, 2] - proj[:, 2]) / np.maximum(1.0, np.abs(proj[:, 2]))
+    bad = ~(off_px <= KEYPOINT_TOL_PX) | ~(off_depth <= 1e-3)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        chk.add(f"{field_}[{k}]", f"[{uvd[k, 0]:.2f}, {uvd[k, 1]:.2f}, {uvd[k, 2]:.3f}] is not the projection of "
+                f"3d_coords into camera {k} ([{proj[k, 0]:.2f}, {proj[k, 1]:.2f}, {proj[k, 2]:.3f}])")
+        return None
+    return uvd[:, :2]
 
 
 def _parse_graph(data: dict, n: int, chk: _Checker) -> tuple[list[tuple[int, int]], list[int]]:
