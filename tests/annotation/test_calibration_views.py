@@ -107,7 +107,7 @@ def test_off_centre_principal_point_is_freed_when_constrained():
             for k, T in enumerate(poses)]
     res = calibrate(imgs, SPEC, UNIT_M, distortion=False)
     assert {"cx", "cy"} <= set(res.intrinsics.free)
-    assert np.abs(res.K[:2, 2] - K[:2, 2]).max() < 3
+    assert np.abs(res.K[:2, 2] - K[:2, 2]).max() < 1  # measured 0.27 px
     assert centre_errors(res, poses).max() < 0.05
 
 
