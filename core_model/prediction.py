@@ -195,11 +195,15 @@ def _field(f: Path, where: str, what: str) -> PredictionFormatError:
     return PredictionFormatError(f"{f}: {where}: {what}")
 
 
-def _number(v, f: Path, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+#: Largest magnitude of any number in prediction.json (world units, pixels, radians): far beyond any real
+#: scene, small enough that squares and norms of it never overflow float64.
+MAX_MAGNITUDE = 1e6
+
+
+def _number(v, f: Path, where: str, lo: float = -MAX_MAGNITUDE, hi: float = MAX_MAGNITUDE) -> float:
     """A finite real in [lo, hi] (not a bool, not NaN), else PredictionFormatError naming ``where``."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-        rng = "" if (lo, hi) == (-math.inf, math.inf) else f" in [{lo:g}, {hi:g}]"
-        raise _field(f, where, f"expected a finite number{rng}, got {v!r:.60}")
+        raise _field(f, where, f"expected a finite number in [{lo:g}, {hi:g}], got {v!r:.60}")
     return float(v)
 
 
@@ -209,7 +213,7 @@ def _integer(v, f: Path, where: str, lo: int, hi: int) -> int:
     return v
 
 
-def _array(v, f: Path, where: str, shape: tuple, lo: float = -math.inf, hi: float = math.inf) -> np.ndarray:
+def _array(v, f: Path, where: str, shape: tuple, lo: float = -MAX_MAGNITUDE, hi: float = MAX_MAGNITUDE) -> np.ndarray:
     """A finite float64 array of ``shape`` (None = any length) with values in [lo, hi]."""
     bad = f"expected {'x'.join('N' if n is None else str(n) for n in shape)} finite numbers"
     if not isinstance(v, list):
@@ -221,7 +225,7 @@ def _array(v, f: Path, where: str, shape: tuple, lo: float = -math.inf, hi: floa
     if a.ndim != len(shape) or any(n is not None and n != m for n, m in zip(shape, a.shape)):
         raise _field(f, where, f"{bad}, got shape {list(a.shape)}")
     if not np.isfinite(a).all() or (a.size and (a.min() < lo or a.max() > hi)):
-        raise _field(f, where, f"{bad} in [{lo:g}, {hi:g}]" if math.isfinite(lo) else f"{bad}: not finite")
+        raise _field(f, where, f"{bad} in [{lo:g}, {hi:g}]")
     return a
 
 
