@@ -128,6 +128,8 @@ def check_args(tc: TrainConfig) -> None:
             kind = "an integer" if integer else "a finite number"
             rng = f"{'>=' if lo_ok else '>'} {lo}" + (f" and <= {hi}" if hi is not None else "")
             raise TrainError(f"--{name.replace('_', '-')}: expected {kind} {rng}, got {v!r}")
+    if Path(tc.out).exists() and not Path(tc.out).is_dir():
+        raise TrainError(f"{tc.out}: --out: is a file; give the run folder (checkpoints and log.json go there)")
 
 
 def _dist_info() -> tuple[bool, int, int, int]:

@@ -32,6 +32,8 @@ def run(cfg: Config) -> int:
         raise UserError(f"{cfg.path}: not found")
     if cfg.out.is_dir():
         raise UserError(f"{cfg.out}: --out: is a folder; give the report.json file to write")
+    if cfg.gif is not None and cfg.gif.exists() and not cfg.gif.is_dir():
+        raise UserError(f"{cfg.gif}: --gif: is a file; give the folder to write the GIFs into")
     try:
         report = play_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True)
     except PlaybackInputError as e:

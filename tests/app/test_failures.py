@@ -122,6 +122,14 @@ def test_output_paths_that_are_folders_are_one_line(scene, tmp_path, capsys, com
     assert target.is_dir() and not any(target.iterdir())
 
 
+def test_output_folders_that_are_files_are_one_line(scene, tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("keep")
+    assert "--gif: is a file" in _err(capsys, main(["playback", str(scene), "--gif", str(f), "--out", str(tmp_path / "r.json")]))
+    assert "--out: is a file" in _err(capsys, main(["train", "--data", str(scene), "--out", str(f)]))
+    assert f.read_text() == "keep" and not (tmp_path / "r.json").exists()
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--lr", "nan"], "--lr"), (["--lr", "0"], "--lr"), (["--lr", "inf"], "--lr"), (["--batch-size", "0"], "--batch-size"),
     (["--epochs", "-1"], "--epochs"), (["--lr-decay", "nan"], "--lr-decay"), (["--max-minutes", "nan"], "--max-minutes"),
