@@ -112,6 +112,20 @@ def _run(argv: list[str], capsys) -> tuple[int, str, str, list[str]]:
     return code, out, err, [f"{w.category.__name__}: {w.message}" for w in caught]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def model_loaded_once():
+    """The bundled checkpoint loads once for the module (0.1-0.2 s a time otherwise, most of the fuzz's time):
+    what this fuzz feeds is scene.json and dataset.json; broken checkpoints are test_bad_checkpoint's."""
+    import functools
+
+    import core_model.checkpoint as checkpoint
+
+    original = checkpoint.load_model
+    checkpoint.load_model = functools.lru_cache(maxsize=4)(original)
+    yield
+    checkpoint.load_model = original
+
+
 @pytest.fixture(scope="module")
 def base(tmp_path_factory) -> Path:
     """A one-scene dataset (split ``test``) with the scene's prediction.json."""
