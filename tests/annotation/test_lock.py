@@ -40,7 +40,8 @@ WORKER = textwrap.dedent("""
             result = "WON"
         except CaptureLockedError:
             result = "LOST"
-        (base / f"res_{r}_{me}").write_text(result)
+        (base / f"tmp_{r}_{me}").write_text(result)
+        os.replace(base / f"tmp_{r}_{me}", base / f"res_{r}_{me}")  # the parent never reads it half-written
         if result == "WON":
             while not end.exists():
                 if time.monotonic() > deadline:
