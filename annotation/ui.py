@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core_model.geometry import quat_from_yaw, yaw_from_quat
+from core_model.geometry import quat_from_yaw, triangulate, yaw_from_quat
 from viewers.viser_helpers import (add_brick_mesh, add_camera_frustum, resize_to_width, serve_until_interrupted,
                                    server_url, warn_if_exposed)
 
@@ -44,10 +44,33 @@ from .browser_input import (FRUSTUM_SCALE, MAX_UPLOAD_BYTES, decode_upload, pixe
                             safe_child)
 from .state import NUDGE_AXES, Annotation, AnnotationError, finite_vector
 
-__all__ = ["AnnotatorUI", "MAX_UPLOAD_BYTES", "decode_upload", "pixel_from_frustum_click", "replace_photo",
-           "safe_child"]
+__all__ = ["FIRST_HINT", "AnnotatorUI", "MAX_UPLOAD_BYTES", "decode_upload", "initial_view", "pixel_from_frustum_click",
+           "replace_photo", "safe_child"]
 
 PANEL_WIDTH = 320
+FIRST_HINT = ("**Start here:** pick a shape and a texture, press *Add brick*, then move it (gizmo, or W/S A/D R/F "
+              "E/Q) until its outline fits every photo (*Photos* tab); or *Pre-annotate with the model*.")
+
+
+def initial_view(cameras, fov: float) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at), world units, z up, of the browser camera the UI opens with: framed on the capture.
+
+    It looks at the point the photos look at (nearest to their optical axes), from the first photo's side,
+    25 degrees higher than that camera (at most 80), at the nearest distance where every camera centre is
+    within 85 % of the vertical field of view ``fov`` (radians): all frustums and their photos in view.
+    """
+    centres = np.array([c.center for c in cameras], dtype=np.float64)
+    target = triangulate(centres, np.array([c.world_from_camera[:3, 2] for c in cameras]), method="lstsq")[0]
+    side = centres[0] - target
+    elev = min(math.atan2(side[2], math.hypot(side[0], side[1])) + math.radians(25), math.radians(80))
+    az = math.atan2(side[1], side[0])
+    back = np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)])
+    far = np.linalg.norm(centres - target, axis=1).max() / math.sin(0.85 * fov / 2) + FRUSTUM_SCALE
+    for d in np.geomspace(FRUSTUM_SCALE, far, 96):  # the last distance always fits (the centres' sphere)
+        rel = centres - (target + d * back)
+        if np.all(-(rel @ back) >= math.cos(0.85 * fov / 2) * np.linalg.norm(rel, axis=1)):
+            break
+    return target + d * back, target
 HOTKEYS = {"x+": "W", "x-": "S", "y+": "D", "y-": "A", "z+": "R", "z-": "F", "yaw+": "E", "yaw-": "Q"}
 
 
@@ -80,6 +103,8 @@ class AnnotatorUI:
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose, label="Neural Assembler annotation")
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/grid", width=40, height=40, cell_size=1.0, plane_opacity=0.2)
+        cam = self.server.initial_camera  # every new tab (and "Reset view") opens framed on the capture
+        cam.position, cam.look_at = initial_view(self.ann.scene.cameras, float(cam.fov))
         self.brick_nodes: dict[int, object] = {}
         self._brick_keys: dict[int, tuple] = {}
         self._build_scene()
@@ -142,6 +167,7 @@ class AnnotatorUI:
     def _build_gui(self) -> None:
         gui = self.server.gui
         lib = self.ann.library
+        self.hint = gui.add_markdown(FIRST_HINT)
         self.status = gui.add_markdown("Ready.")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Bricks"):
