@@ -164,8 +164,8 @@ def _index_problems(data: Any, f: str) -> list[Problem]:
         for key, (kind, what) in _GENERATOR_TYPES.items():
             if key in gen and not isinstance(gen[key], kind):
                 add(f"generator.{key}", f"expected {what}, got {gen[key]!r:.60}")
-        for key in ("seed", "count"):
-            if key in gen and (not _is_int(gen[key]) or gen[key] < 0):
+        for key in ("seed", "count", "short_of_min_bricks", "fewest_bricks"):
+            if key in gen and not (key == "fewest_bricks" and gen[key] is None) and (not _is_int(gen[key]) or gen[key] < 0):
                 add(f"generator.{key}", f"expected a non-negative integer, got {gen[key]!r:.60}")
         fr = gen.get("split_fractions", [])
         if isinstance(fr, list) and not all(isinstance(x, (int, float)) and not isinstance(x, bool)

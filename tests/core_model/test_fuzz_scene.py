@@ -45,7 +45,7 @@ SCENE_FIELDS = [
 DATASET_FIELDS = [
     "format", "version", "library", "splits", "splits.test", "splits.test[0]", "generator", "generator.kind",
     "generator.seed", "generator.count", "generator.shard", "generator.parameters", "generator.split_fractions",
-    "counts", "counts.scenes",
+    "generator.short_of_min_bricks", "counts", "counts.scenes",
 ]
 
 _FREE = "a free-form field: any JSON without NaN or infinity"
