@@ -46,13 +46,26 @@ class Problem:
     message: str
 
     def __str__(self) -> str:
+        if not self.message:
+            return self.file
         return f"{self.file}: {self.field}: {self.message}" if self.field else f"{self.file}: {self.message}"
 
 
 class SceneFormatError(InputError):
-    """A scene or dataset file is malformed. ``str(err)`` is one line naming the file and the field."""
+    """A scene or dataset file is malformed. ``str(err)`` is one line naming the file and the field.
 
-    def __init__(self, problems: list[Problem] | Problem):
+    Built from a message string, it keeps the message's last line as its problem: torch's DataLoader
+    re-raises a worker's exception as ``type(err)(text)``, the text ending with the original traceback
+    whose last line is ``core_model.scene.SceneFormatError: <file>: <field>: <what>``; so ``train
+    --workers N`` still ends in the one line.
+    """
+
+    def __init__(self, problems: list[Problem] | Problem | str):
+        if isinstance(problems, str):
+            line = (problems.strip().splitlines() or [""])[-1]
+            line = line.split("Error: ", 1)[1] if line.startswith(f"{__name__}.") and "Error: " in line else line
+            parts = line.split(": ", 2)
+            problems = Problem(parts[0], parts[1] if len(parts) == 3 else "", parts[-1] if len(parts) > 1 else "")
         self.problems = [problems] if isinstance(problems, Problem) else list(problems)
         first = self.problems[0]
         self.file, self.field = first.file, first.field

@@ -201,8 +201,11 @@ def test_a_truncated_png_is_one_line_in_every_command_that_reads_it(base: Path, 
     assert code == 1 and f"{f}: cameras[" in out and "cannot decode image" in out
     commands = _commands(root, tmp_path)
     readers = ["predict", "evaluate", "export-rerun", "train"] if name.startswith("view") else ["evaluate", "train"]
-    for cmd in readers:
-        code, out, err, _ = _run(commands[cmd], capsys)
+    runs = [commands[cmd] for cmd in readers]
+    if name.startswith("view"):  # a DataLoader worker re-raises the error as type(err)(text): still one line
+        runs.append(commands["train"] + ["--workers", "1"])
+    for cmd in runs:
+        code, out, err, _ = _run(cmd, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip() and "%|" not in ln]
         assert code == 2 and len(lines) == 1 and "Traceback" not in err, (cmd, lines)
         assert f"{f}: cameras[" in lines[0] and "cannot decode image" in lines[0], (cmd, lines)

@@ -309,3 +309,14 @@ def test_mask_labels_beyond_the_brick_count(tiny_scene_dir: Path) -> None:
     Image.fromarray(m).save(tiny_scene_dir / "mask_1.png")
     assert [str(p) for p in validate_scene(tiny_scene_dir)] == [
         f"{tiny_scene_dir / 'mask_1.png'}: cameras[1].mask: label 3 (brick index + 1) but the scene has 2 bricks"]
+
+
+def test_scene_format_error_rebuilt_from_a_worker_traceback_is_one_line() -> None:
+    """torch's DataLoader re-raises a worker's exception as ``type(err)(message + traceback text)``."""
+    text = ("Caught SceneFormatError in DataLoader worker process 0.\nOriginal Traceback (most recent call last):\n"
+            '  File "x.py", line 1, in f\ncore_model.scene.SceneFormatError: /d/s/view_0.png: cameras[0].image: '
+            "cannot decode image: OSError: image file is truncated\n")
+    err = SceneFormatError(text)
+    assert str(err) == "/d/s/view_0.png: cameras[0].image: cannot decode image: OSError: image file is truncated"
+    assert (err.file, err.field) == ("/d/s/view_0.png", "cameras[0].image")
+    assert str(SceneFormatError("just words")) == "just words"
