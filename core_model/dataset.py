@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from .io import UnreadableFileError, atomic_write_json, first_nonfinite, read_json_file
+from .io import is_json_int as _is_int
 from .prediction import PREDICTION_FILE
 from .scene import FORMAT_VERSION, Problem, Scene, SceneFormatError, is_scene_dir, load_scene, read_scene_json
 
@@ -117,10 +118,6 @@ def _folder_of_scenes(folder: Path, predictions: bool) -> Dataset:
     lib = data.get("library", "") if isinstance(data, dict) else ""
     lib = lib if isinstance(lib, str) else ""
     return Dataset(folder, lib, {"all": names}, {}, {"scenes": len(names)}, names)
-
-
-def _is_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
 
 
 _GENERATOR_TYPES = {"kind": (str, "a string"), "shard": (str, "a string"), "tool": (str, "a string"),

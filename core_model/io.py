@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import stat
 import tempfile
@@ -152,6 +153,21 @@ def parse_json_text(text: str) -> Any:
     """``json.loads`` with integers bounded (:func:`_parse_int`); ``NaN``/``Infinity`` stay floats for the
     field checks to name. Raises ``json.JSONDecodeError`` or ``RecursionError`` (nesting too deep)."""
     return json.loads(text, parse_int=_parse_int)
+
+
+def is_json_int(x: Any) -> bool:
+    """An integer that is not a bool (JSON ``true`` is no count, index or size)."""
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def is_json_number(x: Any) -> bool:
+    """A finite number that is not a bool (an int beyond float64's range is not finite)."""
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
 
 
 def read_json_file(path: str | os.PathLike, *, max_bytes: int | None = None) -> Any:

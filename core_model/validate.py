@@ -20,6 +20,8 @@ import numpy as np
 from .dataset import DATASET_FILE, is_dataset_dir, load_dataset, split_problems
 from .graph import check_order, find_cycle
 from .io import UnreadableFileError, first_nonfinite, image_size, read_image, regular_file
+from .io import is_json_int as _is_int
+from .io import is_json_number as _is_number
 from .scene import (
     FORMAT_VERSION, SCENE_FILE, SCENE_FORMAT, Brick, Camera, Problem, Scene, SceneFormatError, is_scene_dir,
     read_scene_json,
@@ -78,7 +80,9 @@ class _Checker:
 
 
 def _check_K(chk: _Checker, K: np.ndarray, field_: str) -> bool:
-    if abs(np.linalg.det(K)) < 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0:
+    with np.errstate(all="ignore"):  # entries near float64's limit overflow the determinant: no warning
+        det = np.linalg.det(K)
+    if not abs(det) >= 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0:
         chk.add(field_, "singular intrinsics (fx and fy must be positive)")
         return False
     if not np.allclose(K[2], [0, 0, 1], atol=1e-6):
@@ -89,10 +93,12 @@ def _check_K(chk: _Checker, K: np.ndarray, field_: str) -> bool:
 
 def _check_rigid(chk: _Checker, T: np.ndarray, field_: str) -> bool:
     R = T[:3, :3]
+    with np.errstate(all="ignore"):
+        orthonormal = np.allclose(R @ R.T, np.eye(3), atol=1e-4) and np.linalg.det(R) > 0
     if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
         chk.add(field_, "last row must be [0, 0, 0, 1]")
         return False
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+    if not orthonormal:
         chk.add(field_, "not a rigid transform (rotation part is not orthonormal with determinant +1)")
         return False
     return True
@@ -169,15 +175,6 @@ def _parse(data: Any, folder: Path, chk: _Checker) -> Scene | None:
         source=source, path=folder, name=folder.name, annotation=annotation,
     )
 
-
-def _is_int(x: Any) -> bool:
-    """An integer that is not a bool (JSON ``true`` is no count, index or size)."""
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _is_number(x: Any) -> bool:
-    """A finite JSON number (not a bool)."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def _parse_cameras(raw: Any, chk: _Checker) -> tuple[list[Camera], int, list[float | None]]:
