@@ -7,7 +7,8 @@ drive), so the UI holds no annotation logic of its own::
     ui = AnnotatorUI("captures/tower", dataset="datasets/real", port=8090)
     ui.serve_forever()
 
-Layout: the views as camera frustums with their photos (click a frustum's photo to record a click for
+Layout: each tab opens framed on the capture (:func:`initial_view`) under a one-line first step
+(``FIRST_HINT``); the views as camera frustums with their photos (click a frustum's photo to record a click for
 click-to-place), the bricks as library meshes (click one to select it), a transform gizmo on the
 selected brick whose result is projected onto the brick's freedoms; the side panel has tabs
 *Bricks* (pickers with thumbnails, pose, nudges, snap, undo/redo, click-to-place, pre-annotation,

@@ -233,6 +233,15 @@ def _t1_model(cfg: Config):
                 "untrained 'small' config (no checkpoint; random weights time the same)")
 
 
+def _thread_counts(cfg: Config) -> list[int]:
+    """``cfg.threads`` as a list, each checked by core_model.threads (InputError "--threads: ..." otherwise)."""
+    from .threads import resolve_threads
+
+    if not cfg.threads:
+        raise InputError("--threads: expected at least one torch thread count")
+    return [resolve_threads(n) for n in cfg.threads]
+
+
 def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
     """T1: median forward pass per scene (``LoadedModel.run``: image loading, resize, network, to RawOutputs)
     on the data's scenes and their images, with each torch thread count of ``cfg.threads``, in this process.
@@ -244,18 +253,12 @@ def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
     """
     import torch
 
-    from .threads import resolve_threads
-
-    if not cfg.threads:
-        raise InputError("--threads: expected at least one torch thread count")
-    for n in cfg.threads:
-        resolve_threads(n)  # the one check of a thread count (an InputError line)
+    counts = _thread_counts(cfg)
     try:
         model, what = _t1_model(cfg)
         scenes = load_scenes(cfg) if scenes is None else scenes
     except Exception as e:  # noqa: BLE001 - reported; the bench goes on with T2
         return {"t1_ms": None, "t1_note": f"no model: {e}"}
-    counts = list(cfg.threads)
     before = torch.get_num_threads()
     times: dict[int, list[float]] = {n: [] for n in counts}
     try:
@@ -278,6 +281,8 @@ def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
 
 def measure(cfg: Config) -> dict:
     """T1 (when a model is available) and T2 figures (milliseconds, medians per scene)."""
+    if cfg.t1:
+        _thread_counts(cfg)  # a bad --threads is refused before anything is timed
     scenes = load_scenes(cfg)
     out = time_t2(cfg, scenes)
     if cfg.t1:
