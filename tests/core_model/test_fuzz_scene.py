@@ -209,3 +209,18 @@ def test_a_truncated_png_is_one_line_in_every_command_that_reads_it(base: Path, 
         lines = [ln for ln in err.splitlines() if ln.strip() and "%|" not in ln]
         assert code == 2 and len(lines) == 1 and "Traceback" not in err, (cmd, lines)
         assert f"{f}: cameras[" in lines[0] and "cannot decode image" in lines[0], (cmd, lines)
+
+
+def test_a_killed_generate_leaves_no_scene_behind(base: Path, tmp_path: Path, capsys) -> None:
+    """save_scene's temporary folder (scene.json written, images not yet) is no scene to any command."""
+    root = tmp_path / "scenes"  # a folder of scenes: generate writes dataset.json only at its end
+    shutil.copytree(base / SCENE, root / SCENE)
+    half = root / ".scene_000001.k3j2h1"
+    half.mkdir()
+    shutil.copy(base / SCENE / "scene.json", half / "scene.json")
+    code, out, _, _ = _run(["validate", str(root)], capsys)
+    assert code == 0 and out.strip() == f"{root}: valid"
+    code, out, _, _ = _run(["stats", str(root)], capsys)
+    assert code == 0 and out.startswith("1 scenes")
+    code, out, _, _ = _run(["playback", str(root), "--sequence", "truth", "--out", str(tmp_path / "r.json")], capsys)
+    assert code == 0 and json.loads((tmp_path / "r.json").read_text())["summary"]["scenes"] == 1
