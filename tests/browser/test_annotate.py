@@ -3,11 +3,10 @@
 
 from __future__ import annotations
 
-import pytest
-
 import io
 
 import numpy as np
+import pytest
 
 from core_model.scene import load_scene
 from core_model.validate import validate_scene
