@@ -107,11 +107,12 @@ def _check_rigid(chk: _Checker, T: np.ndarray, field_: str) -> bool:
 def parse_scene(data: Any, folder: Path) -> tuple[Scene | None, list[Problem]]:
     """The :class:`Scene` of a parsed ``scene.json`` (None when it is not an object) and all its problems.
 
-    Checks the format and version, the library and the brick names against it, every camera (K,
-    rigid ``world_from_camera``, size, file names inside the folder), every brick's fields (one keypoint
-    and visibility per camera, unit quaternion), the edges (valid indices, no self loop, no cycle:
-    ``core_model.graph.find_cycle``) and the order (``core_model.graph.check_order``).
-    Only well-formed cameras and bricks enter the scene.
+    Every field is checked by type first (a bool is no integer; docs/format.md lists them): the format and
+    version, the library and the brick names against it, every camera (K, rigid ``world_from_camera``,
+    size, file names inside the folder), every brick's fields (keypoints that are the projections of its
+    centre, whole non-negative visible pixels, unit quaternion, ``rotation`` = ``yaw`` in degrees), the free-form
+    parts (no NaN), the edges (valid indices, no self loop, no cycle: ``core_model.graph.find_cycle``) and
+    the order (``core_model.graph.check_order``). Only well-formed cameras and bricks enter the scene.
     """
     chk = _Checker(str(folder / SCENE_FILE))
     scene = _parse(data, folder, chk)
