@@ -180,8 +180,10 @@ def read_json_file(path: str | os.PathLike, *, max_bytes: int | None = None) -> 
     max_bytes = MAX_JSON_BYTES if max_bytes is None else max_bytes
     p = regular_file(path, max_bytes)
     try:
-        with open(p, "rb") as f:
-            raw = f.read(max_bytes + 1)
+        with open(p, "rb") as f:  # read what the file holds, not a max_bytes buffer (64 MiB per read)
+            raw = f.read(min(os.fstat(f.fileno()).st_size, max_bytes) + 1)
+            while len(raw) <= max_bytes and (more := f.read(1 << 20)):  # it grew since the stat
+                raw += more
     except OSError as e:
         raise UnreadableFileError(p, f"cannot read: {e.strerror or e}") from None
     if len(raw) > max_bytes:  # it grew since the stat

@@ -51,9 +51,13 @@ def main(scene: Path = SAMPLES / "lego" / "scene_000000", work: Path = Path("ann
 
     photos = photos_and_cameras(scene, work)
     library = load_scene(scene).library
-    report = import_capture(photos, work / "capture", library=library, cameras=work / "cameras.json")
-    print(f"capture {report.folder}: {len(report.views)} views" + "".join(f"\n  {p}" for p in report.problems))
-    AnnotatorUI(work / "capture", dataset=work / "annotated", host="127.0.0.1", port=port).serve_forever()
+    capture = work / "capture"
+    if (capture / "annotation.json").exists():  # a second run: keep what was annotated (import refuses to
+        print(f"capture {capture}: reopened (already imported)")  # replace an annotated capture)
+    else:
+        report = import_capture(photos, capture, library=library, cameras=work / "cameras.json")
+        print(f"capture {report.folder}: {len(report.views)} views" + "".join(f"\n  {p}" for p in report.problems))
+    AnnotatorUI(capture, dataset=work / "annotated", host="127.0.0.1", port=port).serve_forever()
 
 
 if __name__ == "__main__":

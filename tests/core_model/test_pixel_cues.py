@@ -111,5 +111,5 @@ def test_train_init_from_and_head_weight(tmp_path):
     with pytest.raises(TrainError, match="not both"):
         train(TrainConfig(data=data, config="tiny", out=tmp_path / "x", resume=first / "last.pt",
                           init_from=first / "model.pt", progress=False))
-    with pytest.raises(TrainError, match="head_weight"):
+    with pytest.raises(TrainError, match="head-weight"):
         train(TrainConfig(data=data, config="tiny", out=tmp_path / "y", head_weight=math.nan, progress=False))
