@@ -142,7 +142,11 @@ def test_install_is_idempotent_and_leaves_other_servers_alone():
             port = server.sockets[0].getsockname()[1]
             return await asyncio.to_thread(_recv_foreign, port)
 
-    assert asyncio.run(main()) == "hi"
+    from concurrent.futures import ThreadPoolExecutor
+
+    # a thread of its own: an earlier test (playwright's sync API) may leave an event loop running here
+    with ThreadPoolExecutor(1) as pool:
+        assert pool.submit(asyncio.run, main()).result(timeout=30) == "hi"
 
 
 def _recv_foreign(port: int) -> str:
