@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
+from .io import is_json_int, is_json_number
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -156,12 +158,10 @@ def _check_field(name: str, value) -> None:
         return
     lo, hi = FIELD_BOUNDS.get(name, _WEIGHT_BOUNDS)
     if kind == "int":
-        ok = isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
-        if not ok:
+        if not (is_json_int(value) and lo <= value <= hi):
             raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r:.80}")
         return
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi  # NaN fails
-    if not ok:
+    if not (is_json_number(value) and lo <= value <= hi):
         raise ValueError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {value!r:.80}")
 
 

@@ -31,7 +31,7 @@ from .config import ModelConfig, preset
 from .data import SceneDataset, collate, library_tensors
 from .dataset import load_dataset
 from .errors import InputError
-from .io import atomic_write_json
+from .io import atomic_write_json, is_json_int, is_json_number
 from .prediction import DEFAULT_THRESHOLD
 from .scene import is_scene_dir, load_scene
 
@@ -122,9 +122,8 @@ def check_args(tc: TrainConfig) -> None:
         if v is None and "None" in _TRAIN_TYPES[name]:  # an optional argument left out
             continue
         integer = isinstance(lo, int)
-        ok = (isinstance(v, int) if integer else isinstance(v, (int, float))) and not isinstance(v, bool)
-        ok = ok and (v >= lo if lo_ok else v > lo) and (hi is None or v <= hi) and v == v
-        if not ok or (not integer and abs(v) == float("inf")):
+        ok = is_json_int(v) if integer else is_json_number(v)  # no bools; numbers finite (NaN, inf refused)
+        if not (ok and (v >= lo if lo_ok else v > lo) and (hi is None or v <= hi)):
             kind = "an integer" if integer else "a finite number"
             rng = f"{'>=' if lo_ok else '>'} {lo}" + (f" and <= {hi}" if hi is not None else "")
             raise TrainError(f"--{name.replace('_', '-')}: expected {kind} {rng}, got {v!r}")
