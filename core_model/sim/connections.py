@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from core_model.geometry import quat_from_yaw, quat_to_matrix, wrap_angle, yaw_from_quat
+from core_model.geometry import quat_from_yaw, quat_to_matrix, tilt_angle, wrap_angle, yaw_from_quat
 from core_model.studs import snap_position, snap_yaw
 
 from .world import BrickWorld
@@ -55,7 +55,7 @@ def _top_bottom(world: BrickWorld, i: int, pos: np.ndarray) -> tuple[float, floa
 
 
 def _upright(q: np.ndarray, tol_deg: float) -> bool:
-    return math.degrees(math.acos(max(-1.0, min(1.0, quat_to_matrix(q)[2, 2])))) <= tol_deg
+    return math.degrees(tilt_angle(q)) <= tol_deg
 
 
 def find_seat(world: BrickWorld, i: int, *, z_tol: float = 0.08, xy_tol: float = 0.25,
