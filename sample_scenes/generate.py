@@ -131,12 +131,15 @@ class GenerateResult:
 
 
 def generate_dataset(kind: str, count: int, out: str | os.PathLike, *, seed: int = 0, workers: int = 1,
-                     shard: str | tuple[int, int] | None = None, progress: bool = True, **overrides) -> GenerateResult:
+                     shard: str | tuple[int, int] | None = None, splits: str | None = None, progress: bool = True,
+                     **overrides) -> GenerateResult:
     """Generate scenes ``0..count-1`` (those of the shard) into ``out`` and (re)write ``dataset.json``.
 
     ``overrides`` are generator parameters (``image_size``, ``views``, ``min_bricks``, ``max_bricks``, ...;
     see :class:`ClevrParams`, :class:`LegoParams`). ``workers`` processes share the work; output does not
-    depend on it. Scenes already complete in ``out`` are skipped.
+    depend on it. Scenes already complete in ``out`` are skipped. ``splits`` (e.g. ``"val,test"``) generates only
+    the scenes of those splits of the ``count``-scene dataset (the same scenes, byte for byte, as a full run
+    writes), so a held-out split can be rebuilt without its training scenes; ``None`` or ``"all"``: every scene.
     """
     if count < 1:
         raise ValueError(f"--count must be at least 1, got {count}")
@@ -145,7 +148,8 @@ def generate_dataset(kind: str, count: int, out: str | os.PathLike, *, seed: int
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_settings(out, kind, seed, params)
-    mine = [i for i in range(count) if i % sn == si]
+    wanted = set(range(count)) if splits in (None, "", "all") else _split_indices(count, seed, splits)
+    mine = [i for i in range(count) if i % sn == si and i in wanted]
     todo = [i for i in mine if not (out / scene_name(i) / SCENE_FILE).exists()]
     res = GenerateResult(out, skipped=[i for i in mine if i not in set(todo)])
     bar = None
@@ -173,6 +177,16 @@ def generate_dataset(kind: str, count: int, out: str | os.PathLike, *, seed: int
     res.min_bricks = params.min_bricks
     write_index(out, kind, count, seed, params, (si, sn), bricks=res.bricks, short=res.short)
     return res
+
+
+def _split_indices(count: int, seed: int, splits: str) -> set[int]:
+    """The scene indices of the named splits (comma-separated names among train, val, test)."""
+    table = splits_for(count, seed)
+    names = [n.strip() for n in str(splits).split(",") if n.strip()]
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        raise ValueError(f"--splits must name splits among {', '.join(table)} (comma-separated) or 'all', got {splits!r}")
+    return {i for n in names for i in table[n]}
 
 
 def _account(res: GenerateResult, totals: dict, index: int, t: dict, bar) -> None:

@@ -21,6 +21,9 @@ class Config:
     """Worker processes (0 = all cores); the output does not depend on it."""
     shard: str = "0/1"
     """I/N: generate only the scenes whose index is I modulo N."""
+    splits: str = "all"
+    """Generate only these splits of the COUNT-scene dataset, e.g. "val,test" (the same scenes a full run
+    writes): rebuilds a held-out split without its training scenes."""
     image_size: int = 224
     """Image width and height, pixels."""
     views: int = 4
@@ -41,6 +44,7 @@ def run(cfg: Config) -> int:
     workers = cfg.workers or os.cpu_count() or 1
     try:
         res = generate_dataset(cfg.kind, cfg.count, cfg.out, seed=cfg.seed, workers=workers, shard=cfg.shard,
+                               splits=cfg.splits,
                                image_size=cfg.image_size, views=cfg.views, min_bricks=cfg.min_bricks,
                                max_bricks=cfg.max_bricks)
     except ValueError as e:

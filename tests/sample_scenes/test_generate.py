@@ -120,3 +120,18 @@ def test_cli_generate_prints_one_line_for_short_scenes(tmp_path, capsys, monkeyp
                 "--views", "1", "--min-bricks", "12", "--max-bricks", "12"]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("warning:")]
     assert len(lines) == 1 and "have fewer bricks than --min-bricks 12" in lines[0]
+
+
+def test_only_held_out_splits_are_generated_identically(tmp_path):
+    full = tmp_path / "full"
+    generate_dataset("lego", 25, full, seed=4, progress=False, **SMALL)
+    part = tmp_path / "part"
+    r = generate_dataset("lego", 25, part, seed=4, splits="val,test", progress=False, **SMALL)
+    want = splits_for(25, 4)
+    assert sorted(r.generated) == sorted(want["val"] + want["test"])
+    names = {scene_name(i) for i in r.generated}
+    assert {k: v for k, v in _files(full).items() if k.split("/")[0] in names} == _files(part)
+    ds = load_dataset(part)
+    assert ds.split("test") == [scene_name(i) for i in want["test"]] and ds.split("train") == []
+    with pytest.raises(ValueError, match="--splits"):
+        generate_dataset("lego", 25, tmp_path / "bad", seed=4, splits="tset", progress=False, **SMALL)
