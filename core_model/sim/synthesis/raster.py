@@ -1,0 +1,377 @@
+"""A light renderer of the library's shapes: instance labels, depth and flat colour, numpy only.
+
+Inference by synthesis renders thousands of hypotheses; PyBullet's TinyRenderer costs milliseconds per
+view even for a few bricks. Every library shape is a union of convex parts (a box, a cylinder, a prism;
+a LEGO brick is a box plus one cylinder per stud), and a convex part is the intersection of half-spaces
+``n . x <= e``. The ray through a pixel enters the part at the largest of its lower bounds ``e / (n . r)``
+over the planes facing the camera and leaves at the smallest upper bound, so one (pixels x planes) array
+operation inside the part's projected bounding box gives its exact mask and depth at the pixel centres
+(what TinyRenderer samples). A part that is not convex (a ``mesh`` shape) falls back to ray/triangle
+tests over its triangles. Nothing here imports PyBullet or OpenCV::
+
+    from core_model.sim.synthesis.raster import Rasterizer, View
+    ras = Rasterizer(library)                         # a BrickLibrary (or "clevr" / "lego")
+    views = [View.of(cam, scale=0.5) for cam in scene.cameras]     # working resolution: half
+    out = ras.render(views, bricks)                   # bricks: .shape .texture .position .quaternion
+    out.masks[k]    # (h, w) int32, brick index + 1, 0 = background (visible, modal)
+    out.depth[k]    # (h, w) float32, world units along the optical axis, inf = background
+    out.rgb[k]      # (h, w, 3) uint8: the texture's mean colour, flat shaded (colour=False: None)
+    out.shade[k]    # (h, w) float32 Lambert factor of the face seen (0 on background)
+    ras.render(views, bricks[:3])                     # any subset: labels are positions in the list given
+
+``View.of(cam, scale=s, crop=(x0, y0, x1, y1))`` renders at ``s`` times the camera's resolution, and
+optionally only the box ``[x0, x1) x [y0, y1)`` of that scaled image (pixels; the result is then
+``(y1 - y0, x1 - x0)``). Pixel ``(i, j)`` (column, row) samples the ray through the continuous
+point ``(i + 0.5, j + 0.5)`` of the view: ``K`` maps a world point to continuous pixel coordinates in
+which pixel ``(i, j)`` covers ``[i, i + 1) x [j, j + 1)``, the convention under which
+:func:`core_model.sim.world.gl_matrices` makes TinyRenderer agree with ``K`` (so masks agree with the
+generators' pixel for pixel, except where a face edge passes within float error of a pixel centre).
+
+Re-rendering after a move costs one brick. Each brick's *layer* in a view (its depth and face shade
+inside its bounding box, rendered alone) is cached by (view, shape, position, quaternion); the texture is
+applied at composition, so a texture move re-renders nothing and a pose move renders one layer. Layers
+are composited by minimum depth. ``ground=True`` (default) hides what lies below the ground plane z = 0,
+as the ground of the generators' world does. ``RasterRenderer`` wraps all this in the
+``render(cameras, bricks)`` interface of :mod:`core_model.sim.render` (full resolution by default).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from core_model.geometry import quat_to_matrix
+from core_model.library import BrickLibrary, Shape, load_library
+from core_model.scene import Camera
+
+NEAR = 0.05
+"""Nearest depth rendered, world units (as :data:`core_model.sim.render.NEAR`)."""
+LIGHT_DIRECTION = np.array([-0.4, -0.6, 1.0]) / np.linalg.norm([-0.4, -0.6, 1.0])
+"""Unit direction towards the light, world frame: the brick world's default light."""
+AMBIENT, DIFFUSE = 0.55, 0.55
+"""Shade = min(1, AMBIENT + DIFFUSE * max(0, n . light)): the brick world's TinyRenderer coefficients."""
+_PLANE_DECIMALS = 7
+
+
+# ----------------------------------------------------------------------------- views
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """A camera at a working resolution: ``K`` (3x3, pixels of this view), ``camera_from_world`` (4x4,
+    OpenCV), ``width`` x ``height`` pixels. Build with :meth:`of`; ``key`` identifies it in caches."""
+
+    K: np.ndarray
+    camera_from_world: np.ndarray
+    width: int
+    height: int
+    key: bytes
+
+    @classmethod
+    def of(cls, camera: Camera, scale: float = 1.0, crop: tuple[int, int, int, int] | None = None) -> "View":
+        """``camera`` rendered at ``scale`` times its resolution, optionally cropped to
+        ``crop = (x0, y0, x1, y1)`` (pixels of the scaled image, x1/y1 exclusive)."""
+        if not scale > 0:
+            raise ValueError(f"scale: expected > 0, got {scale}")
+        K = np.asarray(camera.K, dtype=np.float64).copy()
+        K[:2] *= scale
+        w, h = max(1, int(round(camera.width * scale))), max(1, int(round(camera.height * scale)))
+        if crop is not None:
+            x0, y0, x1, y1 = (int(c) for c in crop)
+            if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+                raise ValueError(f"crop: expected 0 <= x0 < x1 <= {w} and 0 <= y0 < y1 <= {h}, got {crop}")
+            K[0, 2] -= x0
+            K[1, 2] -= y0
+            w, h = x1 - x0, y1 - y0
+        cfw = np.linalg.inv(np.asarray(camera.world_from_camera, dtype=np.float64))
+        key = K.tobytes() + cfw.tobytes() + np.array([w, h]).tobytes()
+        return cls(K, cfw, w, h, key)
+
+    @property
+    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(h, w) continuous coordinates (u, v) of the pixel centres."""
+        return np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+
+
+# ----------------------------------------------------------------------------- shape parts
+
+
+@dataclass(frozen=True)
+class _Part:
+    """Convex pieces of a shape with the same numbers of planes and vertices, brick frame, stacked:
+    ``vertices`` (S, V, 3), ``normals`` (S, F, 3) and ``offsets`` (S, F) of the half-spaces
+    ``n . x <= e``; ``triangles`` None. A piece that is not convex: S = 1, ``triangles`` (T, 3, 3)."""
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    triangles: np.ndarray | None
+
+
+def _parts(shape: Shape) -> list[_Part]:
+    """The shape's mesh split into connected pieces; convex ones as their planes (coplanar faces merged),
+    grouped so that a LEGO brick's studs are cast in one array operation."""
+    groups: dict[tuple[int, int], list[tuple[np.ndarray, np.ndarray]]] = {}
+    parts = []
+    for piece in shape.mesh.split(only_watertight=False):
+        verts = np.asarray(piece.vertices, dtype=np.float64)
+        normals = np.asarray(piece.face_normals, dtype=np.float64)
+        offsets = np.einsum("ij,ij->i", normals, verts[piece.faces[:, 0]])
+        planes = np.unique(np.round(np.column_stack([normals, offsets]), _PLANE_DECIMALS), axis=0)
+        if (verts @ planes[:, :3].T - planes[:, 3]).max() <= 1e-6:  # every vertex inside every face plane
+            groups.setdefault((len(verts), len(planes)), []).append((verts, planes))
+        else:
+            parts.append(_Part(verts[None], normals[None], offsets[None], verts[piece.faces]))
+    for members in groups.values():
+        planes = np.stack([m[1] for m in members])
+        parts.append(_Part(np.stack([m[0] for m in members]), planes[..., :3], planes[..., 3], None))
+    return parts
+
+
+# ----------------------------------------------------------------------------- layers
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One brick rendered alone in one view: inside the box rows ``y0:y1``, columns ``x0:x1``,
+    ``depth`` (h, w) float32 (inf = not covered) and ``shade`` (h, w) float32. Empty: y0 == y1."""
+
+    y0: int
+    y1: int
+    x0: int
+    x1: int
+    depth: np.ndarray
+    shade: np.ndarray
+
+    @property
+    def empty(self) -> bool:
+        return self.y1 <= self.y0 or self.x1 <= self.x0
+
+
+_EMPTY = Layer(0, 0, 0, 0, np.zeros((0, 0), np.float32), np.zeros((0, 0), np.float32))
+
+
+def _box(uv: np.ndarray, view: View) -> tuple[int, int, int, int]:
+    """Pixel box (y0, y1, x0, x1) of pixel centres that can fall inside the projected points ``uv`` (N, 2)."""
+    x0 = max(0, int(np.floor(uv[:, 0].min() - 0.5)))
+    x1 = min(view.width, int(np.ceil(uv[:, 0].max() + 0.5)))
+    y0 = max(0, int(np.floor(uv[:, 1].min() - 0.5)))
+    y1 = min(view.height, int(np.ceil(uv[:, 1].max() + 0.5)))
+    return y0, y1, x0, x1
+
+
+def _cast_convex(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Entry depth (S, H, W) (inf = miss) and face shade (S, H, W) of the rays through the pixels of each
+    piece's box ``boxes[s] = (y0, y1, x0, x1)`` (padded to the largest, H x W), the pieces posed by
+    camera_from_brick = (R, t)."""
+    n = part.normals @ R.T  # (S, F, 3) camera frame
+    e = part.offsets + n @ t  # (S, F)
+    coef = n @ np.linalg.inv(view.K)  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
+    H, W = int((boxes[:, 1] - boxes[:, 0]).max()), int((boxes[:, 3] - boxes[:, 2]).max())
+    u = boxes[:, 2:3] + np.arange(W) + 0.5  # (S, W)
+    v = boxes[:, 0:1] + np.arange(H) + 0.5  # (S, H)
+    den = (u[:, None, :, None] * coef[:, None, None, :, 0] + v[:, :, None, None] * coef[:, None, None, :, 1]
+           + coef[:, None, None, :, 2])  # (S, H, W, F)
+    ee = e[:, None, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = ee / den
+    lower = np.where(den < 0, bound, -np.inf)
+    upper = np.where(den > 0, bound, np.where((den == 0) & (ee < 0), -np.inf, np.inf))  # den == 0, e < 0: never
+    face = lower.argmax(axis=-1)
+    t_in = np.maximum(np.take_along_axis(lower, face[..., None], -1)[..., 0], NEAR)
+    depth = np.where(t_in <= upper.min(axis=-1), t_in, np.inf)
+    shade = np.take_along_axis(_shade(n, view.camera_from_world), face.reshape(len(n), -1), 1).reshape(face.shape)
+    return depth, shade
+
+
+def _cast_mesh(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_cast_convex` for a triangle soup (S = 1): nearest ray/triangle hit (Moller-Trumbore)."""
+    y0, y1, x0, x1 = (int(b) for b in boxes[0])
+    vv, uu = np.mgrid[y0:y1, x0:x1]
+    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ np.linalg.inv(view.K).T
+    tri = part.triangles @ R.T + t  # (T, 3, 3) camera frame
+    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    p = np.cross(rays[:, None, :], e2[None])  # (P, T, 3)
+    det = np.einsum("ptk,tk->pt", p, e1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        bu = np.einsum("ptk,tk->pt", p, -a) * inv
+        q = np.cross(-a, e1)  # (T, 3)
+        bv = np.einsum("pk,tk->pt", rays, q) * inv
+        tt = np.einsum("tk,tk->t", e2, q)[None] * inv
+    hit = (np.abs(det) > 1e-12) & (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (tt >= NEAR)
+    tt = np.where(hit, tt, np.inf)
+    face = tt.argmin(axis=1)
+    normals = np.cross(e1, e2)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    shape = (1, y1 - y0, x1 - x0)
+    return tt[np.arange(len(rays)), face].reshape(shape), _shade(normals, view.camera_from_world)[face].reshape(shape)
+
+
+def _shade(normals_cam: np.ndarray, cfw: np.ndarray) -> np.ndarray:
+    """Lambert factor of camera-frame normals (..., 3) under :data:`LIGHT_DIRECTION` (two-sided)."""
+    light = cfw[:3, :3] @ LIGHT_DIRECTION
+    return np.minimum(1.0, AMBIENT + DIFFUSE * np.abs(normals_cam @ light)).astype(np.float32)
+
+
+def render_layer(parts: Sequence[_Part], position: np.ndarray, quaternion: np.ndarray, view: View,
+                 ground: bool = True) -> Layer:
+    """One brick (its shape's parts at ``position`` (3,), ``quaternion`` (4,) wxyz) alone in ``view``."""
+    R_wb = quat_to_matrix(np.asarray(quaternion, dtype=np.float64))
+    R = view.camera_from_world[:3, :3] @ R_wb
+    t = view.camera_from_world[:3, :3] @ np.asarray(position, dtype=np.float64) + view.camera_from_world[:3, 3]
+    todo = []
+    for part in parts:
+        cam = part.vertices @ R.T + t  # (S, V, 3)
+        z = cam[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = cam[..., :2] / z[..., None] @ view.K[:2, :2].T + view.K[:2, 2]
+        lo, hi = np.floor(uv.min(axis=1) - 0.5), np.ceil(uv.max(axis=1) + 0.5)  # (S, 2)
+        crossing = z.min(axis=1) <= NEAR  # the projection of a piece through the near plane is unbounded
+        lo[crossing], hi[crossing] = 0, (view.width, view.height)
+        boxes = np.column_stack([np.clip(lo[:, 1], 0, view.height), np.clip(hi[:, 1], 0, view.height),
+                                 np.clip(lo[:, 0], 0, view.width), np.clip(hi[:, 0], 0, view.width)]).astype(int)
+        keep = (z.max(axis=1) > NEAR) & (boxes[:, 1] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 2])
+        if keep.all():
+            todo.append((part, boxes))
+        elif keep.any():
+            sel = np.flatnonzero(keep)
+            tri = part.triangles
+            todo.append((_Part(part.vertices[sel], part.normals[sel], part.offsets[sel], tri), boxes[sel]))
+    if not todo:
+        return _EMPTY
+    allb = np.concatenate([b for _, b in todo])
+    y0, y1, x0, x1 = int(allb[:, 0].min()), int(allb[:, 1].max()), int(allb[:, 2].min()), int(allb[:, 3].max())
+    depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
+    shade = np.zeros((y1 - y0, x1 - x0), np.float32)
+    for part, boxes in todo:
+        d, s = (_cast_convex if part.triangles is None else _cast_mesh)(part, R, t, view, boxes)
+        for (by0, by1, bx0, bx1), ds, ss in zip(boxes, d, s):
+            h, w = by1 - by0, bx1 - bx0
+            sub_d = depth[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0]
+            closer = ds[:h, :w] < sub_d
+            sub_d[closer] = ds[:h, :w][closer]
+            shade[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0][closer] = ss[:h, :w][closer]
+    if ground:
+        under = _ground_depth(view, np.arange(x0, x1)[None] + 0.5, np.arange(y0, y1)[:, None] + 0.5) < depth
+        depth[under] = np.inf
+        shade[under] = 0.0
+    return Layer(y0, y1, x0, x1, depth, shade)
+
+
+def _ground_depth(view: View, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Depth along the optical axis at which the rays through (u, v) meet the ground z = 0 (inf: never)."""
+    wfc = np.linalg.inv(view.camera_from_world)
+    coef = wfc[2, :3] @ np.linalg.inv(view.K)  # world z of the ray point at depth 1, minus the centre's
+    z_rate = coef[0] * u + coef[1] * v + coef[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = -wfc[2, 3] / z_rate
+    return np.where(d > NEAR, d, np.inf)
+
+
+# ----------------------------------------------------------------------------- the rasterizer
+
+
+@dataclass
+class RasterResult:
+    """Per view k: ``masks[k]`` (h, w) int32 brick index + 1 (0 = background); ``depth[k]`` (h, w) float32
+    world units along the optical axis (inf = background); ``rgb[k]`` (h, w, 3) uint8 mean texture colour
+    times ``shade[k]`` (h, w) float32 (None when rendered with ``colour=False``). Same first three fields
+    as :class:`core_model.sim.render.RenderResult`."""
+
+    masks: list[np.ndarray]
+    depth: list[np.ndarray]
+    rgb: list[np.ndarray | None]
+    shade: list[np.ndarray]
+
+
+class Rasterizer:
+    """Renders placed bricks of one library into :class:`View` s, caching one :class:`Layer` per
+    (view, shape, pose) so that re-rendering a hypothesis after a move renders only the moved brick.
+
+    Args:
+        library: a :class:`BrickLibrary` or a bundled library name.
+        ground: hide what lies below the ground plane z = 0.
+        cache_size: layers kept (least recently used dropped first).
+    """
+
+    def __init__(self, library: BrickLibrary | str, *, ground: bool = True, cache_size: int = 4096):
+        self.library = load_library(library) if isinstance(library, str) else library
+        self.ground = ground
+        self.cache_size = cache_size
+        self._parts: dict[str, list[_Part]] = {}
+        self._cache: OrderedDict[bytes, Layer] = OrderedDict()
+        self._colours = {name: np.asarray(t.color, dtype=np.float32) * 255.0
+                         for name, t in self.library.textures.items()}
+        self.layers_rendered = 0
+        """How many layers were rendered (not found in the cache) since construction."""
+
+    def parts(self, shape: str) -> list[_Part]:
+        if shape not in self._parts:
+            self._parts[shape] = _parts(self.library.shapes[shape])
+        return self._parts[shape]
+
+    def layer(self, view: View, brick) -> Layer:
+        """The layer of ``brick`` (.shape, .position, .quaternion) in ``view``, from the cache if there."""
+        pos = np.asarray(brick.position, dtype=np.float64)
+        quat = np.asarray(brick.quaternion, dtype=np.float64)
+        key = view.key + brick.shape.encode() + pos.tobytes() + quat.tobytes()
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        layer = render_layer(self.parts(brick.shape), pos, quat, view, self.ground)
+        self.layers_rendered += 1
+        self._cache[key] = layer
+        if len(self._cache) > self.cache_size:
+            self._cache.popitem(last=False)
+        return layer
+
+    def render(self, views: Sequence[View], bricks: Sequence, *, colour: bool = True) -> RasterResult:
+        """Labels, depth, shade (and colour) of ``bricks`` in every view; label i + 1 = ``bricks[i]``."""
+        masks, depths, rgbs, shades = [], [], [], []
+        for view in views:
+            depth = np.full((view.height, view.width), np.inf, np.float32)
+            mask = np.zeros((view.height, view.width), np.int32)
+            shade = np.zeros((view.height, view.width), np.float32)
+            for i, brick in enumerate(bricks):
+                lay = self.layer(view, brick)
+                if lay.empty:
+                    continue
+                sl = (slice(lay.y0, lay.y1), slice(lay.x0, lay.x1))
+                closer = lay.depth < depth[sl]
+                depth[sl][closer] = lay.depth[closer]
+                mask[sl][closer] = i + 1
+                shade[sl][closer] = lay.shade[closer]
+            masks.append(mask)
+            depths.append(depth)
+            shades.append(shade)
+            if colour:
+                lut = np.zeros((len(bricks) + 1, 3), np.float32)
+                for i, brick in enumerate(bricks):
+                    lut[i + 1] = self._colours[brick.texture]
+                rgbs.append(np.clip(lut[mask] * shade[..., None] + 0.5, 0, 255).astype(np.uint8))
+            else:
+                rgbs.append(None)
+        return RasterResult(masks, depths, rgbs, shades)
+
+
+class RasterRenderer:
+    """The ``render(cameras, bricks)`` interface of :mod:`core_model.sim.render` on a :class:`Rasterizer`,
+    at ``scale`` times each camera's resolution."""
+
+    def __init__(self, library: BrickLibrary | str, *, scale: float = 1.0, ground: bool = True):
+        self.rasterizer = Rasterizer(library, ground=ground)
+        self.library = self.rasterizer.library
+        self.scale = scale
+
+    def render(self, cameras: Sequence[Camera], bricks: Sequence) -> RasterResult:
+        return self.rasterizer.render([View.of(c, self.scale) for c in cameras], bricks)
+
+    def close(self) -> None:
+        """Nothing to release (the interface of the PyBullet renderers)."""
