@@ -6,6 +6,7 @@ Presets::
     cfg = preset("small")      # compact CNN, 128 px, trains on a laptop CPU (the default)
     cfg = preset("paper")      # ViT-B/16 at 224 px, d_model 256, N = 16 queries (the paper's appendix)
     cfg = preset("tiny")       # for unit tests only
+    cfg = preset("detr3d")     # the paper's DETR3D baseline (core_model/network/detr3d.py), small CNN
 
 Loss weights follow the paper's appendix: L = alpha L_count + beta L_graph + L_pose,
 L_pose = L_kp + L_mask + g1 L_rot + g2 L_shape + g3 L_tex + g4 L_conf (+ w_exist L_exist, ours).
@@ -22,6 +23,8 @@ from .io import is_json_int, is_json_number
 class ModelConfig:
     name: str = "small"
     """Preset the config was built from (informational)."""
+    architecture: str = "assembler"
+    """'assembler' (the Neural Assembler) or 'detr3d' (the paper's DETR3D baseline, docs/model.md)."""
     backbone: str = "small"
     """Image encoder: 'small' (compact CNN trained from scratch) or 'vit-b16' (CLIP ViT-B/16)."""
     image_size: int = 128
@@ -77,6 +80,15 @@ class ModelConfig:
     cost_keypoint: float = 5.0
     cost_mask: float = 1.0
     cost_exist: float = 1.0
+    # DETR3D only (architecture 'detr3d')
+    workspace_half: float = 4.0
+    """DETR3D: reference points span x, y in [-workspace_half, workspace_half] (world units)."""
+    workspace_height: float = 8.0
+    """DETR3D: reference points span z in [0, workspace_height] (world units)."""
+    w_position: float = 5.0
+    """DETR3D: weight of the L1 loss on the centre in workspace-normalised coordinates (DETR's box L1: 5)."""
+    cost_position: float = 5.0
+    """DETR3D: matcher weight of that L1 distance."""
 
     @property
     def feature_stride(self) -> int:
@@ -115,6 +127,8 @@ class ModelConfig:
             _check_field(f.name, getattr(self, f.name))
         if self.backbone not in ("small", "vit-b16"):
             raise ValueError(f"backbone: expected 'small' or 'vit-b16', got {self.backbone!r}")
+        if self.architecture not in ("assembler", "detr3d"):
+            raise ValueError(f"architecture: expected 'assembler' or 'detr3d', got {self.architecture!r}")
         if self.order_head not in ("gcn", "lstm"):
             raise ValueError(f"order_head: expected 'gcn' or 'lstm', got {self.order_head!r}")
         if self.num_views < 1:
@@ -139,7 +153,7 @@ FIELD_BOUNDS: dict[str, tuple[float, float]] = {
     "dec_layers": (1, 24), "nheads": (1, 64), "dim_feedforward": (1, 16384), "dropout": (0.0, 0.99),
     "texture_size": (8, 512), "texture_width": (1, 256), "pointnet_width": (1, 1024), "heatmap_upsample": (1, 16),
     "heatmap_sigma": (1e-3, 100.0), "num_views": (1, 64), "num_shapes": (0, 10000), "num_textures": (0, 10000),
-    "gcn_layers": (1, 24), "focal_alpha": (0.0, 1.0),
+    "gcn_layers": (1, 24), "focal_alpha": (0.0, 1.0), "workspace_half": (1e-3, 1e4), "workspace_height": (1e-3, 1e4),
 }
 _WEIGHT_BOUNDS = (0.0, 1e6)  # loss and matcher weights: alpha, beta, gamma_*, w_exist, cost_*
 _FIELD_TYPES = {f.name: f.type for f in fields(ModelConfig)}  # "int" | "float" | "bool" | "str"
@@ -177,11 +191,18 @@ PRESETS: dict[str, ModelConfig] = {
         dim_feedforward=64, texture_size=32, texture_width=8, pointnet_width=32,
         pixel_cues=True,
     ),
+    # The paper's DETR3D baseline on the small preset's backbone and width: 3 decoder layers of reference-point
+    # feature sampling, no templates, masks, keypoints or consensus; class and rotation heads weighted as DETR's
+    # classification (1), the centre L1 as DETR's box L1 (5).
+    "detr3d": ModelConfig(
+        name="detr3d", architecture="detr3d", dec_layers=3, gamma_rotation=1.0, gamma_shape=1.0,
+        gamma_texture=1.0, use_consensus=False,
+    ),
 }
 
 
 def preset(name: str, **overrides) -> ModelConfig:
-    """A preset ('small', 'paper', 'tiny') with optional field overrides."""
+    """A preset ('small', 'paper', 'tiny', 'detr3d') with optional field overrides."""
     if name not in PRESETS:
         raise ValueError(f"unknown config preset {name!r} (choose from {', '.join(PRESETS)})")
     return PRESETS[name].replace(**overrides) if overrides else PRESETS[name]
