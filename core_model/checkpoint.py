@@ -151,7 +151,7 @@ def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device =
 
 @dataclass
 class LoadedModel:
-    """A model ready for inference. ``run``/``run_batch`` use the first ``config.num_views`` views."""
+    """A model ready for inference. ``run``/``run_batch`` use every view, the first ``num_views`` or ``views``."""
 
     model: torch.nn.Module
     config: ModelConfig
@@ -171,25 +171,29 @@ class LoadedModel:
                 self._templates = self.model.encode_templates(pts.to(self.device), tex.to(self.device))
         return self._templates
 
-    def run(self, scene, num_views: int | None = None) -> RawOutputs:
-        return self.run_batch([scene], num_views)[0]
+    def run(self, scene, num_views: int | None = None, views: list[int] | None = None) -> RawOutputs:
+        return self.run_batch([scene], num_views, views)[0]
 
     @torch.no_grad()
-    def run_batch(self, scenes: list, num_views: int | None = None) -> list[RawOutputs]:
-        """RawOutputs per scene, for views 0..K-1 with K = min(num_views, scene views).
+    def run_batch(self, scenes: list, num_views: int | None = None, views: list[int] | None = None) -> list[RawOutputs]:
+        """RawOutputs per scene, for views 0..K-1 (``num_views`` = K) or for the views ``views``, in that order.
 
-        Without ``num_views`` every view of the scene is used (the network does not depend on the view
-        count: consensus and object features are means/sums over views), so a capture with more views
-        than the model was trained with still gets a prediction for each of its views.
+        Without either, every view of the scene is used (the network does not depend on the view count:
+        consensus and object features are means/sums over views), so a capture with more views than the
+        model was trained with still gets a prediction for each of its views. K larger than a scene's
+        views, or a bad index, raises ``core_model.predict.PredictError`` (``predict.resolve_views``).
+        Pass the outputs to ``predict.predict_scene(raw, scene, library, views=...)``.
         """
-        from .data import scene_images, select_views
+        from .data import scene_images
         from .network.postprocess import to_raw_outputs
+        from .predict import resolve_views
 
         if not scenes:
             return []
-        views = [select_views(s.num_views, num_views or s.num_views) for s in scenes]
-        if len({len(v) for v in views}) != 1:  # scenes with different view counts: run one by one
-            return [r for s in scenes for r in self.run_batch([s], num_views)]
+        chosen = [resolve_views(s.num_views, num_views, views, where=f"scene {s.name}") for s in scenes]
+        if len({len(v) for v in chosen}) != 1:  # scenes with different view counts: run one by one
+            return [r for s in scenes for r in self.run_batch([s], num_views, views)]
+        views = chosen
         for s in scenes:
             if s.library != self.library.name:
                 raise CheckpointError(f"{self.path}: the model was trained on library '{self.library.name}', "
@@ -199,6 +203,25 @@ class LoadedModel:
         out = {k: v.cpu() for k, v in out.items()}
         sizes = [[(s.cameras[k].width, s.cameras[k].height) for k in v] for s, v in zip(scenes, views)]
         return to_raw_outputs(out, sizes)
+
+
+def inference_device(name: str) -> str:
+    """``name`` ("cpu", "cuda", "cuda:1", "mps", ...) checked: CheckpointError (one line) for a name torch does
+    not know or a device this machine lacks."""
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise CheckpointError(f"device: {name!r} is not a torch device (cpu, cuda, cuda:N, mps)") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise CheckpointError(f"device: {name} requested but no CUDA GPU is available (use --device cpu)")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise CheckpointError(f"device: {name}: this machine has {torch.cuda.device_count()} CUDA GPU(s)")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise CheckpointError(f"device: {name} requested but MPS is not available (use --device cpu)")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise CheckpointError(f"device: {name!r}: only cpu, cuda[:N] and mps are supported")
+    return str(dev)
 
 
 def load_model(path: str | os.PathLike | None = None, device: str = "cpu", library: str = "clevr") -> LoadedModel:
@@ -214,6 +237,7 @@ def load_model(path: str | os.PathLike | None = None, device: str = "cpu", libra
         library = load_library(lib_name)
     except (LibraryError, FileNotFoundError, OSError) as e:
         raise CheckpointError(f"{p}: meta.library: cannot load library {lib_name!r} ({e})") from None
+    device = inference_device(str(device))
     model = build_model(obj, p, device)
     meta.setdefault("epoch", obj["epoch"])
     return LoadedModel(model=model, config=obj["config"], meta=meta, library=library, path=p, device=str(device))

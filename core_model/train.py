@@ -210,15 +210,20 @@ def validation_losses(model, criterion, loader, points, textures, device) -> dic
 
 
 def validation_metrics(model, cfg: ModelConfig, library, paths: list[Path], threshold: float, device) -> tuple[dict | None, str]:
-    """The paper's metrics on the validation scenes when core_model.predict/metrics exist; (metrics, note)."""
+    """The paper's metrics on the validation scenes when core_model.predict/metrics exist; (metrics, note).
+
+    Scored on the views the run trains with: the first ``cfg.num_views`` of each scene (as the validation
+    losses), so a 2-view run's metrics are 2-view figures (``predict.scene_views``).
+    """
     try:
         from .metrics import evaluate_predictions
-        from .predict import predict_scene
+        from .predict import predict_scene, resolve_views, scene_views
     except ImportError as e:
         return None, f"metrics skipped: {e}"
     try:
         lm = LoadedModel(model=model, config=cfg, meta={}, library=library, device=str(device))
         scenes = [load_scene(p) for p in paths]
+        scenes = [scene_views(s, resolve_views(s.num_views, cfg.num_views, where=str(s.path))) for s in scenes]
         preds = []
         for i in range(0, len(scenes), 8):
             chunk = scenes[i: i + 8]
