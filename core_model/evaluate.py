@@ -3,10 +3,12 @@
     from core_model.evaluate import evaluate_dataset, format_tables
     result = evaluate_dataset("data/clevr", model=load_model(ckpt), split="test")
     result = evaluate_dataset("data/real", use_predictions=True, threshold=0.7)   # no network
+    result = evaluate_dataset("data/clevr", model=lm, num_views=2)             # the first 2 views only
     print(format_tables(result))
 
 The result dict has the keys of :func:`core_model.metrics.evaluate_predictions` plus ``library``,
-``split``, ``threshold``, ``source`` ("model" or "predictions") and ``per_scene`` (one small dict each).
+``split``, ``threshold``, ``source`` ("model" or "predictions"), ``num_views`` and ``views`` (the views
+scored, None when scenes differ) and ``per_scene`` (one small dict each).
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from typing import Callable, Iterable
 
 from .dataset import is_dataset_dir, load_dataset, scene_dirs
 from .errors import InputError
-from .metrics import Thresholds, aggregate_metrics, per_scene_metrics
-from .predict import PredictError, predict_scene, repose
+from .metrics import MATCHING_RULES, Thresholds, aggregate_metrics, per_scene_metrics
+from .predict import PredictError, predict_scene, repose, resolve_views, restrict_prediction, scene_views
 from .prediction import DEFAULT_THRESHOLD
 from .scene import is_scene_dir, load_scene
 
@@ -53,8 +55,10 @@ PAPER_PER_STEP = {
         ("Ours", 69.2, 79.1, 84.1, 91.5, 93.8, 71.1, 0.78, 0.840),
     ],
 }
-PER_SCENE_COLUMNS = [("Complete Rate", "complete_rate"), ("Per-scene Acc", "per_scene_acc"),
+PER_SCENE_COLUMNS = [("Complete Rate", "complete_rate"), ("CCA Rate", "cca_rate"), ("Per-scene Acc", "per_scene_acc"),
                      ("Count Acc", "count_acc"), ("Order CR", "order_cr")]
+#: Columns this code prints that the paper's tables do not have (its rows show "-" there).
+NOT_IN_PAPER = {"cca_rate"}
 PER_STEP_COLUMNS = [("Per-Step Acc", "per_step_acc"), ("Pos Acc", "pos_acc"), ("Rot Acc", "rot_acc"),
                     ("Shape Acc", "shape_acc"), ("Texture Acc", "texture_acc"), ("mIoU", "miou"),
                     ("Kps Mse", "kps_mse"), ("F1", "edge_f1")]
@@ -78,6 +82,9 @@ def evaluate_dataset(
     threshold: float | None = None,
     use_predictions: bool = False,
     progress: Callable[[Iterable], Iterable] | None = None,
+    num_views: int | None = None,
+    views: list[int] | None = None,
+    matching: str = "position",
 ) -> dict:
     """Score a dataset (or one scene folder).
 
@@ -88,6 +95,12 @@ def evaluate_dataset(
         threshold: view-confidence threshold. With ``use_predictions`` and a threshold, the stored
             predictions are re-posed at it (``predict.repose``); without one they are scored as stored.
         use_predictions: read each scene's ``prediction.json`` instead of running a model.
+        num_views, views: score the first ``num_views`` views, or the views ``views``, of each scene: the
+            network sees those alone, poses are triangulated from them and masks and keypoints are scored
+            in them only (``predict.scene_views``). Stored predictions are scored on the views they were
+            made from (``checkpoint.input_views``, else all) unless a subset of those is given, which
+            re-poses them from that subset.
+        matching: ``"position"`` or ``"best-case"`` (``metrics.match_bricks``).
     """
     from .library import load_library
     from .prediction import load_prediction
@@ -99,8 +112,10 @@ def evaluate_dataset(
         raise EvaluateError(f"{path}: split {split or 'all'!r} holds no scenes")
     if model is None and not use_predictions:
         raise EvaluateError("give a model (--checkpoint) or evaluate stored predictions (--predictions)")
+    if matching not in MATCHING_RULES:
+        raise EvaluateError(f"matching: expected one of {', '.join(MATCHING_RULES)}, got {matching!r}")
     library = model.library if model is not None else None
-    rows, per_scene = [], []
+    rows, per_scene, used = [], [], []
     for d in progress(dirs) if progress else dirs:
         scene = load_scene(d)
         if library is None:
@@ -108,30 +123,54 @@ def evaluate_dataset(
         if scene.library != library.name:
             raise EvaluateError(f"{d / 'scene.json'}: library: '{scene.library}', expected '{library.name}' "
                                 "(one library per evaluation)")
+        where = str(d / "scene.json")
         if use_predictions:
-            pred = load_prediction(d)
-            if threshold is not None:
-                pred = repose(pred, scene, library, threshold)
+            pred, chosen = _stored_prediction(load_prediction(d), scene, num_views, views, d)
+            seen = scene_views(scene, chosen)
+            pred = restrict_prediction(pred, chosen)
+            made_from = pred.checkpoint.get("input_views", list(range(scene.num_views)))
+            if threshold is not None or chosen != made_from:
+                pred = repose(pred, seen, library, pred.threshold if threshold is None else threshold)
         else:
-            pred = predict_scene(model.run(scene), scene, library, DEFAULT_THRESHOLD if threshold is None else threshold)
+            chosen = resolve_views(scene.num_views, num_views, views, where=where)
+            seen = scene_views(scene, chosen)
+            pred = predict_scene(model.run(seen), seen, library, DEFAULT_THRESHOLD if threshold is None else threshold)
         # Streamed: only the scene's metric row is kept; its images, masks and prediction are dropped here.
-        m = per_scene_metrics(pred, scene, library)
+        m = per_scene_metrics(pred, seen, library, matching=matching)
         rows.append(m)
-        per_scene.append(_scene_row(m, scene))
-        del scene, pred
-    result = aggregate_metrics(rows, Thresholds.for_library(library))
+        per_scene.append({**_scene_row(m, scene), "views": chosen})
+        if chosen not in used:
+            used.append(chosen)
+        del scene, seen, pred
+    result = aggregate_metrics(rows, Thresholds.for_library(library), matching)
     result.update(
         library=library.name, split=split or "all", source="predictions" if use_predictions else "model",
         threshold=threshold if threshold is not None else (None if use_predictions else DEFAULT_THRESHOLD),
-        per_scene=per_scene,
+        num_views=len(used[0]) if len({len(u) for u in used}) == 1 else None,
+        views=used[0] if len(used) == 1 else None, per_scene=per_scene,
     )
     return result
+
+
+def _stored_prediction(pred, scene, num_views, views, folder: Path):
+    """(pred, views to score) for a stored prediction: the views it was made from, or a subset of them."""
+    made_from = [int(v) for v in pred.checkpoint.get("input_views", range(scene.num_views))]
+    where = str(folder / "prediction.json")
+    if num_views is None and views is None:
+        return pred, made_from
+    chosen = resolve_views(scene.num_views, num_views, views, where=str(folder / "scene.json"))
+    missing = [v for v in chosen if v not in made_from]
+    if missing:
+        raise EvaluateError(f"{where}: checkpoint.input_views: made from views {made_from}, so view {missing[0]} "
+                            "cannot be scored (predict again with those views)")
+    return pred, chosen
 
 
 def _scene_row(m: dict, scene) -> dict:
     """The small per-scene summary of ``result["per_scene"]`` from a :func:`per_scene_metrics` row (percent)."""
     return {"scene": scene.name, "num_true": m["num_true"], "num_pred": m["num_pred"],
-            "complete_rate": 100 * m["complete_rate"], "per_scene_correct": m["per_scene_correct"],
+            "complete_rate": 100 * m["complete_rate"], "cca_rate": 100 * m["cca_rate"],
+            "per_scene_correct": m["per_scene_correct"],
             "order_cr": 100 * m["order_cr"], "cca": m["cca"], "per_step_acc": 100 * m["per_step"]["correct"]}
 
 
@@ -154,7 +193,8 @@ def _table(title: str, columns, ours_label: str, result: dict, paper: dict) -> l
     for dataset, entries in paper.items():
         rows.append((f"-- {dataset} (paper) --",))
         for entry in entries:
-            rows.append((entry[0],) + tuple(_fmt(v, k) for v, (_, k) in zip(entry[1:], columns)))
+            values = iter(entry[1:])
+            rows.append((entry[0],) + tuple("-" if k in NOT_IN_PAPER else _fmt(next(values), k) for _, k in columns))
     rows.append(("-- this run --",))
     rows.append((ours_label,) + tuple(_fmt(result.get(k), k) for _, k in columns))
     width0 = max(len(names[0]), *(len(r[0]) for r in rows if len(r) > 1))
@@ -171,7 +211,8 @@ def _table(title: str, columns, ours_label: str, result: dict, paper: dict) -> l
 
 def format_tables(result: dict) -> str:
     """The paper's Table 1 (per-scene) and Table 2 (per-step) with this run's row below the paper's rows."""
-    label = f"Ours, this run ({result.get('library', '?')}, {result.get('scenes', 0)} scenes)"
+    views = f", {result['num_views']} views" if result.get("num_views") is not None else ""
+    label = f"Ours, this run ({result.get('library', '?')}, {result.get('scenes', 0)} scenes){views}"
     lines = _table("Per-scene metrics (%)", PER_SCENE_COLUMNS, label, result, PAPER_PER_SCENE)
     lines.append("")
     lines += _table("Per-step metrics (%; Kps Mse in (normalised coordinates x 100)^2, F1 in 0..1)",
@@ -181,11 +222,15 @@ def format_tables(result: dict) -> str:
         lines.append("")
         lines.append("CCA (% of scenes with exactly n bricks placed consecutively right from scratch):")
         lines.append("  " + "  ".join(f"{n}:{v:.1f}" for n, v in enumerate(cca)))
+    if cca and result.get("cca_mean") is not None:
+        lines.append(f"CCA mean {result.get('cca_mean'):.2f} steps; CCA Rate {_fmt(result.get('cca_rate'), 'cca_rate')} % "
+                     "= Complete Rate stopping at the first wrong step (Complete Rate keeps walking after it)")
     thr = result.get("thresholds", {})
     lines.append("")
     lines.append(f"thresholds: position {thr.get('position')} units, rotation {thr.get('rotation_deg')} deg; "
                  f"view confidence {result.get('threshold') or 'as stored'}; split {result.get('split')}; "
-                 f"source {result.get('source')}")
+                 f"source {result.get('source')}; matching {result.get('matching', 'position')}; "
+                 f"views {result.get('views') if result.get('views') is not None else 'per scene'}")
     return "\n".join(lines)
 
 

@@ -4,15 +4,18 @@
     result = evaluate_predictions(preds, scenes, library)   # dict, percentages like the paper
     one = per_scene_metrics(pred, scene, library)           # what the inspector shows for one scene
 
-Matching: predicted bricks are matched one-to-one to true bricks with the Hungarian algorithm
-(scipy ``linear_sum_assignment``) on the cost
+Matching (``matching=``, docs/metrics.md "Matching"): predicted bricks are matched one-to-one to true bricks
+with the Hungarian algorithm (scipy ``linear_sum_assignment``).
 
-    c(p, t) = min(|x_p - x_t| / tau_pos, 10) + [shape wrong] + [texture wrong] + [yaw error > tau_rot],
+* ``"position"`` (default): on centre distance alone, gated: a pair whose distance exceeds the true brick's
+  gate (:func:`match_gates`: the radius of its body's bounding sphere, at least ``tau_pos``) is never matched.
+  The fewest gated-out pairs first, then the least total distance. Independent of the predicted classes
+  and yaws, as 3D detection benchmarks match.
+* ``"best-case"``: an upper bound that looks at the predicted classes: the most correct bricks first, then
+  the fewest wrong attributes, then near pairs (:func:`_best_case_cost`). Not gated.
 
-so a fully correct pair costs < 1 and any wrong pair >= 1: the matching maximises the number of
-correct bricks, then prefers near ones. A brick is *correct* when its shape and texture are right,
-its centre is within ``tau_pos`` of the truth and its yaw within ``tau_rot`` modulo the true shape's
-symmetry (:class:`Thresholds`).
+A brick is *correct* when its shape and texture are right, its centre is within ``tau_pos`` of the truth
+and its yaw within ``tau_rot`` modulo the true shape's symmetry (:class:`Thresholds`).
 """
 
 from __future__ import annotations
@@ -75,18 +78,63 @@ def _pair_flags(pred: Prediction, scene: Scene, library: BrickLibrary, thr: Thre
     return pos, rot, shape_ok, tex_ok
 
 
-def match_bricks(pred: Prediction, scene: Scene, library: BrickLibrary, thresholds: Thresholds | None = None) -> list[int]:
-    """For each predicted brick, the index of its matched true brick, or -1 (see the module docstring)."""
+#: The matching rules of :func:`match_bricks`.
+MATCHING_RULES = ("position", "best-case")
+
+
+def match_gates(scene: Scene, library: BrickLibrary, thresholds: Thresholds) -> np.ndarray:
+    """(T,) world units: how far a predicted centre may lie from each true brick and still be matched to it.
+
+    The radius of the true brick's bounding sphere (half the diagonal of its body ``size``): a centre further
+    off lies outside the brick, so it is not a detection of it. Never below ``thresholds.position``, so a
+    pair close enough to be correct is never gated out. CLEVR: 0.87 (cube) to 1.44 (plate); LEGO: 0.73
+    (plate 1x1) to 2.32 (brick 2x4). A shape unknown to the library gets ``thresholds.position``.
+    """
+    out = np.full(len(scene.bricks), float(thresholds.position))
+    for t, tb in enumerate(scene.bricks):
+        if tb.shape in library.shapes:
+            out[t] = max(out[t], 0.5 * float(np.linalg.norm(library.shapes[tb.shape].size)))
+    return out
+
+
+def _best_case_cost(pos, rot, s_ok, t_ok, thr: Thresholds) -> np.ndarray:
+    """Lexicographic cost: [not correct] outweighs every secondary term, so the number of correct pairs is
+    maximal; the secondary term (wrong attributes + clipped distance / tau_pos, at most 13 per pair) then
+    prefers pairs with fewer wrong attributes and near ones."""
+    wrong = (~s_ok).astype(float) + (~t_ok) + (rot > thr.rotation_deg) + (pos > thr.position)
+    secondary = (~s_ok).astype(float) + (~t_ok) + (rot > thr.rotation_deg) + np.minimum(pos / thr.position, 10.0)
+    weight = 13.0 * min(pos.shape) + 1.0
+    return (wrong > 0) * weight + secondary
+
+
+def match_bricks(pred: Prediction, scene: Scene, library: BrickLibrary, thresholds: Thresholds | None = None,
+                 matching: str = "position") -> list[int]:
+    """For each predicted brick, the index of its matched true brick, or -1 (see the module docstring).
+
+    ``matching``: ``"position"`` (gated centre distance, the default) or ``"best-case"``.
+    """
+    if matching not in MATCHING_RULES:
+        raise MetricsInputError(f"matching: expected one of {', '.join(MATCHING_RULES)}, got {matching!r}")
     thr = thresholds or Thresholds.for_library(library)
     P, T = len(pred.bricks), len(scene.bricks)
     match = [-1] * P
     if P == 0 or T == 0:
         return match
     pos, rot, s_ok, t_ok = _pair_flags(pred, scene, library, thr)
-    cost = np.minimum(pos / thr.position, 10.0) + (~s_ok) + (~t_ok) + (rot > thr.rotation_deg)
+    if matching == "position":
+        gates = match_gates(scene, library, thr)[None, :]
+        outside = pos > gates
+        # Each gated-out pair costs more than any set of min(P, T) allowed pairs, so the assignment keeps
+        # as many allowed pairs as possible, then the least total distance among them.
+        big = float(gates.max()) * (min(P, T) + 1) + 1.0
+        cost = np.where(outside, big, pos)
+    else:
+        outside = np.zeros_like(s_ok)
+        cost = _best_case_cost(pos, rot, s_ok, t_ok, thr)
     rows, cols = linear_sum_assignment(cost)
     for r, c in zip(rows, cols):
-        match[int(r)] = int(c)
+        if not outside[r, c]:
+            match[int(r)] = int(c)
     return match
 
 
@@ -134,20 +182,21 @@ def _mask_ious(pred: Prediction, scene: Scene, match: list[int]) -> list[float] 
 
 
 def per_scene_metrics(pred: Prediction, scene: Scene, library: BrickLibrary,
-                      thresholds: Thresholds | None = None) -> dict:
+                      thresholds: Thresholds | None = None, matching: str = "position") -> dict:
     """Every metric of one scene, plus what a viewer needs to show why (fractions in [0, 1], not percent).
 
     Keys: ``num_true``, ``num_pred``, ``count_correct``, ``match`` (true index per predicted brick or -1),
     ``brick`` (per true brick: matched prediction, pos/rot errors, pos/rot/shape/texture/all flags),
     ``step_correct`` (per predicted build step), ``complete_rate``, ``per_scene_correct``, ``order_cr``,
-    ``cca`` (consecutive correct steps from scratch), ``per_step`` (mean flags over true bricks),
+    ``cca`` (consecutive correct steps from scratch), ``cca_rate`` (``cca`` / max(true, predicted count): the
+    Complete Rate of a walk that stops at the first wrong step), ``matching``, ``per_step`` (mean flags over true bricks),
     ``miou`` (None without masks), ``mask_ious``, ``kps_sq`` (squared keypoint errors, paper units),
     ``kps_mse``, ``edges_tp``/``edges_pred``/``edges_true``, ``edge_f1``, ``thresholds``.
     """
     thr = thresholds or Thresholds.for_library(library)
     _check(pred, scene)
     P, T = len(pred.bricks), len(scene.bricks)
-    match = match_bricks(pred, scene, library, thr)
+    match = match_bricks(pred, scene, library, thr, matching)
     pos, rot, s_ok, t_ok = _pair_flags(pred, scene, library, thr) if P and T else (None,) * 4
     pred_of_true = {t: p for p, t in enumerate(match) if t >= 0}
 
@@ -223,6 +272,7 @@ def per_scene_metrics(pred: Prediction, scene: Scene, library: BrickLibrary,
         "scene": scene.name or pred.scene, "num_true": T, "num_pred": P, "count_correct": P == T, "match": match,
         "brick": bricks, "step_correct": step_correct, "complete_rate": complete_rate,
         "per_scene_correct": P == T and len(placed) == T, "order_cr": order_cr, "cca": cca,
+        "cca_rate": cca / denom if denom else 1.0, "matching": matching,
         "per_step": per_step, "miou": (float(np.mean(ious)) if ious else None) if ious is not None else None,
         "mask_ious": ious, "kps_sq": kps_sq, "kps_mse": float(np.mean(kps_sq)) if kps_sq else None,
         "edges_tp": tp, "edges_pred": n_pred_e, "edges_true": n_true_e, "edge_f1": edge_f1,
@@ -234,7 +284,7 @@ def per_scene_metrics(pred: Prediction, scene: Scene, library: BrickLibrary,
 
 
 def evaluate_predictions(preds: list[Prediction], scenes: list[Scene], library: BrickLibrary,
-                         thresholds: Thresholds | None = None) -> dict:
+                         thresholds: Thresholds | None = None, matching: str = "position") -> dict:
     """The paper's metrics over a set of scenes.
 
     Per-scene metrics are means over scenes; per-step metrics (Per-step, Pos, Rot, Shape, Texture Acc)
@@ -242,15 +292,18 @@ def evaluate_predictions(preds: list[Prediction], scenes: list[Scene], library: 
     pairs of matched visible bricks; edge F1 from the pooled edge counts. All in percent except
     ``kps_mse`` (normalised coordinates x 100, squared) and ``edge_f1`` (0..1), as in the paper.
     ``miou``/``kps_mse``/``edge_f1`` are None when nothing can be measured (e.g. no masks).
-    ``cca`` is the distribution: cca[n] = % of scenes whose first n build steps, and not n + 1, are right.
+    ``cca`` is the distribution: cca[n] = % of scenes whose first n build steps, and not n + 1, are right;
+    ``cca_mean`` its mean (build steps) and ``cca_rate`` the mean of cca / max(true, predicted count) in percent
+    (Complete Rate stopping at the first wrong step). ``matching`` names the rule of :func:`match_bricks`.
     """
     if len(preds) != len(scenes):
         raise MetricsInputError(f"{len(preds)} predictions for {len(scenes)} scenes")
     thr = thresholds or Thresholds.for_library(library)
-    return aggregate_metrics([per_scene_metrics(p, s, library, thr) for p, s in zip(preds, scenes)], thr)
+    return aggregate_metrics([per_scene_metrics(p, s, library, thr, matching) for p, s in zip(preds, scenes)], thr,
+                             matching)
 
 
-def aggregate_metrics(rows: list[dict], thresholds: Thresholds) -> dict:
+def aggregate_metrics(rows: list[dict], thresholds: Thresholds, matching: str = "position") -> dict:
     """:func:`evaluate_predictions` from the :func:`per_scene_metrics` rows alone (scored with ``thresholds``).
 
     The rows hold no images or masks (a few hundred bytes per brick), so a caller that scores scenes one at
@@ -258,6 +311,9 @@ def aggregate_metrics(rows: list[dict], thresholds: Thresholds) -> dict:
     """
     thr = thresholds
     n = len(rows)
+    other = sorted({r["matching"] for r in rows} - {matching})
+    if other:
+        raise MetricsInputError(f"matching: rows scored with {other[0]!r} pooled as {matching!r}")
 
     def mean_pct(key):
         return 100.0 * float(np.mean([r[key] for r in rows])) if n else None
@@ -287,6 +343,9 @@ def aggregate_metrics(rows: list[dict], thresholds: Thresholds) -> dict:
         "kps_mse": float(np.mean(kps)) if kps else None,
         "edge_f1": 2 * tp / denom if denom else None,
         "cca": [100.0 * float(c) / n for c in hist] if n else [],
+        "cca_mean": float(np.mean([r["cca"] for r in rows])) if n else None,
+        "cca_rate": mean_pct("cca_rate"),
+        "matching": matching,
         "scenes": n,
         "steps": len(steps),
         "thresholds": asdict(thr),

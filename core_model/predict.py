@@ -22,6 +22,11 @@ Steps (paper sections 3.4-3.5, choices in docs/metrics.md):
 
 ``repose`` runs steps 3-6 only, from what a :class:`Prediction` stores, so the inspector's threshold
 slider and ``evaluate`` share one code path.
+
+View subsets (``--num-views K`` / ``--views 0,2``): :func:`resolve_views` checks the choice against a scene,
+:func:`scene_views` is the scene seen by those cameras only (its bricks' keypoints and visibility too), and
+a prediction made on it triangulates from those views and is scored on their masks and keypoints.
+:func:`expand_prediction` writes it back over every camera of the scene for ``prediction.json``.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import dataclasses
 import math
 import os
 import time
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -51,11 +56,129 @@ class PredictError(InputError):
     """Inputs to inference do not fit together; the message is one line naming what is wrong."""
 
 
+# ----------------------------------------------------------------------------- view subsets
+
+
+def parse_views(text: str, where: str = "views") -> list[int]:
+    """``"0,2"`` -> ``[0, 2]`` (comma-separated view indices); :class:`PredictError` naming ``where`` otherwise."""
+    parts = [t.strip() for t in str(text).split(",")]
+    if not all(t.lstrip("-").isdigit() for t in parts):
+        raise PredictError(f"{where}: expected comma-separated view indices such as 0,2, got {text!r:.60}")
+    return [int(t) for t in parts]
+
+
+def check_view_choice(num_views: int | None = None, views: Sequence[int] | None = None, where: str = "scene") -> None:
+    """The checks of :func:`resolve_views` that need no scene: not both, K >= 1, a non-empty list of
+    distinct indices >= 0. :class:`PredictError` (one line starting with ``where``)."""
+    if num_views is not None and views is not None:
+        raise PredictError(f"{where}: num_views and views: give one of them, not both")
+    if num_views is not None and int(num_views) < 1:
+        raise PredictError(f"{where}: num_views: expected at least 1 view, got {num_views}")
+    if views is None:
+        return
+    chosen = [int(v) for v in views]
+    if not chosen:
+        raise PredictError(f"{where}: views: expected at least one view index")
+    for i, v in enumerate(chosen):
+        if v < 0:
+            raise PredictError(f"{where}: views: view indices start at 0, got {v}")
+        if v in chosen[:i]:
+            raise PredictError(f"{where}: views: view {v} is named twice in {chosen}")
+
+
+def resolve_views(available: int, num_views: int | None = None, views: Sequence[int] | None = None,
+                  where: str = "scene") -> list[int]:
+    """The view indices to use of a scene with ``available`` cameras: ``views`` as given (in that order),
+    the first ``num_views``, or all of them. :class:`PredictError` (one line, starting with ``where``) for
+    both at once, K < 1, K > ``available``, an empty list, a repeated or an out-of-range index."""
+    check_view_choice(num_views, views, where)
+    if views is not None:
+        chosen = [int(v) for v in views]
+        for v in chosen:
+            if v >= available:
+                raise PredictError(f"{where}: views: view {v} does not exist (the scene has {available} "
+                                   f"views, 0..{available - 1})")
+        return chosen
+    if num_views is None:
+        return list(range(available))
+    if int(num_views) > available:
+        raise PredictError(f"{where}: num_views: {num_views} views asked, the scene has {available}")
+    return list(range(int(num_views)))
+
+
+def scene_views(scene: Scene, views: Sequence[int]) -> Scene:
+    """The scene as seen by the cameras ``views`` only (view k of the result = camera ``views[k]``).
+
+    Cameras keep their image/mask/depth file names, so the images and masks read are those of the chosen
+    views; each true brick keeps only those views' keypoints, visible pixels and visible fractions.
+    The scene itself is returned when ``views`` is every view in order.
+    """
+    views = [int(v) for v in views]
+    if views == list(range(scene.num_views)):
+        return scene
+    bricks = [dataclasses.replace(b, keypoints=np.asarray(b.keypoints)[views],
+                                  visible_pixels=np.asarray(b.visible_pixels)[views],
+                                  visible_fraction=np.asarray(b.visible_fraction)[views]) for b in scene.bricks]
+    return dataclasses.replace(scene, cameras=[scene.cameras[k] for k in views], bricks=bricks)
+
+
+def expand_prediction(pred: Prediction, scene: Scene, views: Sequence[int]) -> Prediction:
+    """A prediction made on ``scene_views(scene, views)`` laid out over every camera of ``scene``.
+
+    The views the network did not see get confidence 0 (so ``repose`` never uses them above any threshold),
+    the projection of the predicted centre as keypoint, the fused yaw as their view yaw and an empty
+    predicted mask; ``views_used`` names the scene's camera indices; ``checkpoint["input_views"]`` records
+    ``views``. Returns ``pred`` itself when ``views`` is every view in order.
+    """
+    views = [int(v) for v in views]
+    if views == list(range(scene.num_views)):
+        return pred
+    k_all = scene.num_views
+    bricks = []
+    for b in pred.bricks:
+        kps = np.array([cam.project(np.asarray(b.position, np.float64)[None])[0, :2] for cam in scene.cameras])
+        conf, vyaw = np.zeros(k_all), np.full(k_all, float(b.yaw))
+        kps[views], conf[views], vyaw[views] = b.keypoints, b.confidence, b.view_yaw
+        miou = None
+        if b.mask_iou_pred is not None:
+            miou = np.zeros(k_all)
+            miou[views] = b.mask_iou_pred
+        bricks.append(dataclasses.replace(b, keypoints=kps, confidence=conf, view_yaw=vyaw, mask_iou_pred=miou,
+                                          views_used=[views[v] for v in b.views_used]))
+    masks = None
+    if pred.masks is not None:
+        masks = [np.zeros((cam.height, cam.width), np.int32) for cam in scene.cameras]
+        for v, m in zip(views, pred.masks):
+            masks[v] = m
+    return dataclasses.replace(pred, bricks=bricks, masks=masks,
+                               checkpoint={**pred.checkpoint, "input_views": views})
+
+
+def restrict_prediction(pred: Prediction, views: Sequence[int]) -> Prediction:
+    """The inverse of :func:`expand_prediction`: ``pred`` (over every camera) kept to the cameras ``views``.
+
+    Per-view arrays and masks are indexed by ``views``; ``views_used`` keeps the used views among them
+    (renumbered). Poses are not recomputed: :func:`repose` them when ``views`` drops a view they used.
+    """
+    views = [int(v) for v in views]
+    where = {v: k for k, v in enumerate(views)}
+    bricks = [dataclasses.replace(
+        b, keypoints=np.asarray(b.keypoints)[views], confidence=np.asarray(b.confidence)[views],
+        view_yaw=np.asarray(b.view_yaw)[views],
+        mask_iou_pred=None if b.mask_iou_pred is None else np.asarray(b.mask_iou_pred)[views],
+        views_used=[where[v] for v in b.views_used if v in where]) for b in pred.bricks]
+    masks = None if pred.masks is None else [pred.masks[v] for v in views]
+    return dataclasses.replace(pred, bricks=bricks, masks=masks)
+
+
 # ----------------------------------------------------------------------------- checks
 
 
 def check_raw(raw: RawOutputs, scene: Scene, library: BrickLibrary) -> None:
-    """Raise :class:`PredictError` when the arrays of ``raw`` do not fit the scene and the library."""
+    """Raise :class:`PredictError` when the arrays of ``raw`` do not fit the scene and the library.
+
+    ``scene`` is the scene the network saw: for a view subset, ``scene_views(scene, views)``.
+    """
     n = int(np.asarray(raw.exist).reshape(-1).shape[0])
     k = scene.num_views
     s, t = len(library.shapes), len(library.textures)
@@ -70,7 +193,7 @@ def check_raw(raw: RawOutputs, scene: Scene, library: BrickLibrary) -> None:
                 f"RawOutputs.{name}: expected shape {list(shape)} (N={n} queries, K={k} views, "
                 f"{s} shapes, {t} textures of library '{library.name}'), got {list(got)}"
             )
-    m = np.shape(raw.masks)
+    m = np.shape(raw.masks) if raw.masks is not None else (n, k, 0, 0)  # None: a network without masks (DETR3D)
     if len(m) != 4 or m[:2] != (n, k):
         raise PredictError(f"RawOutputs.masks: expected shape [{n}, {k}, H, W], got {list(m)}")
     if not np.isfinite(float(raw.count)):
@@ -101,16 +224,26 @@ def label_masks(masks: np.ndarray, threshold: float = MASK_THRESHOLD) -> list[np
 
 def predict_scene(
     raw: RawOutputs, scene: Scene, library: BrickLibrary, threshold: float = DEFAULT_THRESHOLD,
+    views: Sequence[int] | None = None,
 ) -> Prediction:
     """Turn one scene's network outputs into a :class:`Prediction` (bricks, poses, edges, order, masks).
 
     Args:
-        raw: the network outputs of the scene (N queries, K = scene.num_views views).
+        raw: the network outputs of the scene (N queries, K views: those of ``views``).
         scene: the scene (its cameras are used; its bricks, if any, are not).
         library: the brick library the network was trained on.
         threshold: a view is used for a brick when its confidence (predicted mask IoU) exceeds this.
+        views: the scene's views ``raw`` was computed from (``LoadedModel.run(scene, views=...)``). Default:
+            the first K, K = the views of ``raw`` (all of the scene's, or ``LoadedModel.run(scene, num_views=K)``).
+            The prediction then holds those K views (view k = camera ``views[k]``): score it against
+            ``scene_views(scene, views)``; :func:`expand_prediction` lays it out over every camera.
     """
     t0 = time.perf_counter()
+    if views is None:
+        k_raw = np.shape(raw.confidence)[1] if np.ndim(raw.confidence) == 2 else scene.num_views
+        views = list(range(k_raw)) if 1 <= k_raw < scene.num_views else None
+    if views is not None:
+        scene = scene_views(scene, resolve_views(scene.num_views, views=views, where=f"scene {scene.name}"))
     check_raw(raw, scene, library)
     exist = np.asarray(raw.exist, dtype=np.float64).reshape(-1)
     n_sel = int(np.clip(round(float(raw.count)), 0, len(exist)))
@@ -136,7 +269,7 @@ def predict_scene(
     pred = Prediction(
         scene=scene.name, library=library.name, bricks=bricks,
         edge_probs=np.asarray(raw.edge_probs, np.float64)[np.ix_(sel, sel)], edges=[], order=[],
-        count=float(raw.count), threshold=float(threshold), masks=label_masks(np.asarray(raw.masks)[sel]),
+        count=float(raw.count), threshold=float(threshold), masks=None if raw.masks is None else label_masks(np.asarray(raw.masks)[sel]),
         truncated_to_queries=bool(truncated),
     )
     out = repose(pred, scene, library, threshold)
@@ -267,6 +400,8 @@ def predict_path(
     split: str | None = None,
     progress: Callable[[Iterable], Iterable] | None = None,
     warn: Callable[[str], None] | None = None,
+    num_views: int | None = None,
+    views: Sequence[int] | None = None,
 ) -> list[Prediction]:
     """Run ``model`` on a scene folder or every scene of a dataset; write ``prediction.json`` beside each.
 
@@ -276,6 +411,10 @@ def predict_path(
         progress: optional wrapper for the scene iterator (e.g. ``tqdm``).
         warn: called once at the end with one line (:func:`truncation_warning`) when some scenes may hold
             more bricks than the network has queries.
+        num_views, views: feed the network only the first ``num_views`` views, or the views ``views``
+            (:func:`resolve_views`); poses are triangulated from those alone. The file lists every camera
+            (:func:`expand_prediction`: the others get confidence 0 and ``checkpoint.input_views`` names
+            the views used).
     Returns the predictions (their ``.path`` is the scene folder).
     """
     dirs = scene_dirs(path, split)
@@ -287,13 +426,16 @@ def predict_path(
         if scene.library != library.name:
             raise PredictError(f"{d / 'scene.json'}: library: scene uses '{scene.library}', "
                                f"the checkpoint was trained on '{library.name}'")
+        chosen = resolve_views(scene.num_views, num_views, views, where=str(d / "scene.json"))
+        seen = scene_views(scene, chosen)
         t0 = time.perf_counter()
-        raw = model.run(scene)
+        raw = model.run(seen)
         t_forward = time.perf_counter() - t0
         queries = int(np.asarray(raw.exist).reshape(-1).shape[0])
-        pred = predict_scene(raw, scene, library, threshold)
+        pred = predict_scene(raw, seen, library, threshold)
         pred.timing = {"forward_s": t_forward, **pred.timing}
         pred.checkpoint = dict(getattr(model, "meta", {}) or {})
+        pred = expand_prediction(pred, scene, chosen)
         save_prediction(pred, d)
         out.append(pred)
     line = truncation_warning(out, queries)

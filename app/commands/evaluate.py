@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -28,6 +28,14 @@ class Config:
         "at this value)."))] = None
     predictions: bool = False
     """Score each scene's existing prediction.json instead of running a model."""
+    matching: Literal["position", "best-case"] = "position"
+    """Predicted-to-true brick matching (docs/metrics.md): gated centre distance, or the best case for the classes."""
+    num_views: int | None = None
+    """Score the first K views of each scene only: the network sees them alone, masks and keypoints are scored in them."""
+    views: str | None = None
+    """Score only these views, comma-separated (e.g. 0,2); like --num-views for a chosen subset."""
+    device: str = "cpu"
+    """Torch device: cpu, cuda, cuda:N or mps."""
     progress: bool = True
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
@@ -45,11 +53,12 @@ def run(cfg: Config) -> int:
         raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
     if cfg.json is not None and cfg.json.is_dir():
         raise UserError(f"{cfg.json}: --json: is a folder; give the JSON file to write")
+    from app.commands.predict import _load, view_choice
+
+    views = view_choice(cfg.num_views, cfg.views)
     model = None
     if not cfg.predictions:
-        from app.commands.predict import _load
-
-        model = _load(cfg.checkpoint, cfg.data, cfg.split)
+        model = _load(cfg.checkpoint, cfg.data, cfg.split, cfg.device)
     progress = None
     if cfg.progress:
         from tqdm import tqdm
@@ -57,7 +66,8 @@ def run(cfg: Config) -> int:
         progress = lambda it: tqdm(it, desc="evaluate", unit="scene")  # noqa: E731
     try:
         result = evaluate_dataset(cfg.data, model=model, split=cfg.split, threshold=cfg.threshold,
-                                  use_predictions=cfg.predictions, progress=progress)
+                                  use_predictions=cfg.predictions, progress=progress, num_views=cfg.num_views,
+                                  views=views, matching=cfg.matching)
     except (EvaluateError, PredictError, PredictionFormatError, MetricsInputError) as e:
         raise UserError(str(e)) from None
     print(format_tables(result))

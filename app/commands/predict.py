@@ -22,6 +22,12 @@ class Config:
     """A view is used for a brick's pose when its confidence (predicted mask IoU) exceeds this (paper: 0.66)."""
     split: str | None = None
     """Only this split of a dataset (default: every scene)."""
+    num_views: int | None = None
+    """Feed the network only the first K views of each scene (poses from those alone; default: every view)."""
+    views: str | None = None
+    """Feed only these views, comma-separated (e.g. 0,2); the others get confidence 0 in prediction.json."""
+    device: str = "cpu"
+    """Torch device: cpu, cuda, cuda:N or mps."""
     progress: bool = True
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
@@ -33,7 +39,8 @@ def run(cfg: Config) -> int:
 
     if not 0.0 <= cfg.threshold <= 1.0:
         raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
-    model = _load(cfg.checkpoint, cfg.path, cfg.split)
+    views = view_choice(cfg.num_views, cfg.views)
+    model = _load(cfg.checkpoint, cfg.path, cfg.split, cfg.device)
     progress = None
     if cfg.progress:
         from tqdm import tqdm
@@ -42,7 +49,7 @@ def run(cfg: Config) -> int:
     try:
         warnings: list[str] = []
         preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress,
-                             warn=warnings.append)
+                             warn=warnings.append, num_views=cfg.num_views, views=views)
     except PredictError as e:
         raise UserError(str(e)) from None
     bricks = sum(p.num_bricks for p in preds)
@@ -52,7 +59,20 @@ def run(cfg: Config) -> int:
     return 0
 
 
-def _load(checkpoint: Path | None, data: Path, split: str | None = None):
+def view_choice(num_views: int | None, views: str | None) -> list[int] | None:
+    """--views parsed and both options checked before any scene is read (a UserError with one line)."""
+    from app.cli import UserError
+    from core_model.predict import PredictError, check_view_choice, parse_views
+
+    try:
+        chosen = parse_views(views, "--views") if views is not None else None
+        check_view_choice(num_views, chosen, "command line")
+    except PredictError as e:
+        raise UserError(str(e).replace("num_views", "--num-views").replace(" views:", " --views:")) from None
+    return chosen
+
+
+def _load(checkpoint: Path | None, data: Path, split: str | None = None, device: str = "cpu"):
     """The loaded model (default: the bundled one for the data's library), or a UserError with one line."""
     from app.cli import UserError
 
@@ -63,6 +83,6 @@ def _load(checkpoint: Path | None, data: Path, split: str | None = None):
     except ImportError as e:
         raise UserError(f"no model code available ({e})") from None
     try:
-        return load_model_for_data(checkpoint, data, split)
+        return load_model_for_data(checkpoint, data, split, device)
     except CheckpointError as e:
         raise UserError(str(e)) from None
