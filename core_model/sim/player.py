@@ -367,10 +367,7 @@ class Player:
         sym = self.library.shapes[item.shape].symmetry
         v.tilt_deg = math.degrees(tilt_angle(quat[new]))
         intended_tilt = math.degrees(tilt_angle(q))
-        if intended_tilt < 1.0:  # an upright pose: the yaw modulo the shape's symmetry, and the tilt
-            v.rotation_error_deg = max(_yaw_error_deg(quat[new], q, sym), v.tilt_deg)
-        else:
-            v.rotation_error_deg = math.degrees(rotation_angle(quat[new], q))
+        v.rotation_error_deg = rotation_error_deg(quat[new], q, sym)
         v.drop = float(item.position[2] - pos[new, 2])
         v.fell = bool(v.drop > self.thresholds.position or (v.tilt_deg > 45.0 and intended_tilt < 45.0))
         v.in_place = bool(v.position_error <= self.thresholds.position
@@ -425,10 +422,15 @@ class Player:
         return out
 
 
-def _yaw_error_deg(q_settled: np.ndarray, q_intended: np.ndarray, symmetry: int) -> float:
+def rotation_error_deg(q_settled: np.ndarray, q_intended: np.ndarray, symmetry: int) -> float:
+    """Degrees between a settled and an intended wxyz rotation: for an upright intended pose the yaw error
+    modulo the shape's ``symmetry`` or the tilt, whichever is larger; else the full rotation angle."""
     from core_model.geometry import yaw_error
 
-    return math.degrees(yaw_error(yaw_from_quat(q_settled), yaw_from_quat(q_intended), symmetry))
+    if math.degrees(tilt_angle(q_intended)) < 1.0:
+        yaw = math.degrees(yaw_error(yaw_from_quat(q_settled), yaw_from_quat(q_intended), symmetry))
+        return max(yaw, math.degrees(tilt_angle(q_settled)))
+    return math.degrees(rotation_angle(q_settled, q_intended))
 
 
 def settled_prediction(scene: Scene, items: list[Item], positions: np.ndarray, quaternions: np.ndarray,

@@ -1,0 +1,345 @@
+"""The robot cell: a Franka Panda that builds, brick by brick, the model of an instruction sequence.
+
+    from core_model.sim.robot.cell import Cell
+    from core_model.sim.player import truth_sequence
+    cell = Cell(library, truth_sequence(scene), scene=scene)
+    verdict = cell.forward(on_frame=lambda cell, phase: print(cell.frame().arm_joints))  # one instruction
+    cell.goto(0)                           # back to the start (saved PyBullet states, as the step player)
+    end = cell.finish()                    # every step, then the replica against the target
+
+One PyBullet :class:`~core_model.sim.world.BrickWorld` in library units at the physical scale of
+:mod:`.scale` (0.03 m per unit: gravity 327 units/s^2, ABS density), 240 Hz, holding (cell coordinates,
+units, z up, the Panda's base at the origin facing +x):
+
+* the **Detection Area** around :attr:`CellLayout.detection`: the target model (the scene's true bricks at
+  their poses, shifted there; fixed bodies: it is looked at, never touched);
+* the **Brick Library**, a tray of the bricks the target is made of, on the ground from
+  :attr:`CellLayout.tray`, sorted by shape then texture, long side along x, 2 units apart (room for a
+  finger on each side);
+* the **Assembly Area** around :attr:`CellLayout.assembly`, an integer offset (so LEGO bricks keep the
+  ground's stud grid): an instruction's pose p is built at p + assembly.
+
+Step s (:meth:`Cell.forward`) takes a brick of item s's shape and texture from the tray (none left: the
+step fails, ``no_brick``), plans the whole pick and place as Cartesian waypoints (:mod:`.motion`) and solves
+them before moving (``unreachable``: not attempted), then runs it under physics: approach from above, close
+the fingers with 20 N (friction only, no weld), lift, carry at a safe height, lower the brick to its pose,
+open, retreat, and let the world settle. LEGO clutch is the step player's: once the released brick is seated
+on studs, :func:`~core_model.sim.connections.seat_and_connect` locks it with fixed constraints (never while
+it is held). The verdict (:mod:`.verdict`) is taken from the physics. After every step the world is saved
+(PyBullet ``saveState``), so :meth:`Cell.goto` goes back exactly, as the step player does.
+
+Frames: the arm is driven one control tick (``control_every`` physics steps, 60 Hz) at a time; after each
+tick ``on_frame(cell, phase)`` is called, and :meth:`Cell.frame` gives the arm's joints and link poses and
+every brick's pose (what a viewer streams).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pybullet as pb
+
+from core_model.geometry import quat_from_yaw, yaw_from_quat
+from core_model.library import BrickLibrary
+from core_model.metrics import Thresholds
+from core_model.scene import Scene
+
+from ..connections import seat_and_connect
+from ..player import LEGO_SOLVER_ITERATIONS, Item, PlaybackParams
+from ..world import BrickWorld
+from . import scale as units
+from .execute import StepRunner
+from .panda import Panda
+from .verdict import StepVerdict
+
+FrameCallback = Callable[["Cell", str], None]
+
+
+@dataclass
+class CellLayout:
+    """Where the areas lie (cell coordinates, units; the Panda's base at the origin)."""
+
+    detection: tuple[float, float] = (-16.0, 0.0)
+    tray: tuple[float, float] = (8.0, 6.0)
+    """The tray's corner nearest the base; bricks are laid out towards +x (rows of ``tray_length``) and +y."""
+    tray_length: float = 14.0
+    tray_gap: float = 2.0
+    assembly: tuple[int, int] = (15, -9)
+
+
+@dataclass
+class CellParams:
+    """Simulation, motion and verdict settings (units, seconds, newtons)."""
+
+    scale: float = units.METRES_PER_UNIT
+    time_step: float = 1 / 240
+    control_every: int = 4
+    """Physics steps per control tick (and per frame): 240 Hz / 4 = 60 frames per simulated second."""
+    solver_iterations: int | None = None
+    """None: 30, or the step player's 150 with LEGO stud connections."""
+    clearance: float = 2.5
+    """Carry height above everything on the way (units)."""
+    transit_speed: float = 25.0
+    """Units/s of the carry at the safe height (0.75 m/s)."""
+    approach_speed: float = 12.0
+    final_speed: float = 4.0
+    final_approach: float = 0.8
+    """The last ``final_approach`` units of a descent go at ``final_speed``."""
+    release_gap: float = 0.05
+    """The brick is lowered to this far above its pose before the fingers open."""
+    margin: float = 0.25
+    """Units the open fingers keep from the brick on each side."""
+    squeeze: float = 0.4
+    """The closing fingers aim this far inside the brick; their force limit then sets the grip."""
+    finger_force_n: float = 20.0
+    """Newtons per finger while grasping (the URDF's effort; at 40 N the pads sink into the brick and the
+    prism squirts out)."""
+    grip_ticks: int = 15
+    release_ticks: int = 10
+    pick_rise: float = 1.0
+    """A picked brick rose at least this much with the hand (units)."""
+    slip_tol: float = 0.3
+    """A brick that moved more than this in the hand while carried slipped (units)."""
+    settle_steps: int = 360
+    playback: PlaybackParams = field(default_factory=PlaybackParams)
+    """The step player's tolerances (disturbance, settling, ``max_coordinate``, final hold)."""
+    layout: CellLayout = field(default_factory=CellLayout)
+
+
+@dataclass
+class CellFrame:
+    """The cell at one instant: ``arm_joints`` (9,) rad / units, ``link_positions`` (13, 3) and
+    ``link_quaternions`` (13, 4) wxyz (the Panda's base and its 12 links), every brick's ``positions``
+    (N, 3) and ``quaternions`` (N, 4) with its ``roles`` ("target", "tray" or "built")."""
+
+    step: int
+    phase: str
+    sim_time_s: float
+    arm_joints: np.ndarray
+    link_positions: np.ndarray
+    link_quaternions: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    roles: list[str]
+
+
+def tray_layout(library: BrickLibrary, bricks: list[tuple[str, str]], layout: CellLayout) -> list[tuple[str, str, np.ndarray, float]]:
+    """Tray slots (shape, texture, centre (3,), yaw) for ``bricks``, sorted by shape then texture, long side
+    along x, ``tray_gap`` apart, in rows of at most ``tray_length`` (see the module docstring)."""
+    order = sorted(bricks, key=lambda b: (list(library.shapes).index(b[0]), b[1]))
+    x0, y0 = layout.tray
+    out = []
+    x, y, row_depth = x0, y0, 0.0
+    for shape_name, texture in order:
+        shape = library.shapes[shape_name]
+        sx, sy, sz = (float(v) for v in shape.size)
+        yaw = math.pi / 2 if sy > sx and shape.kind != "prism" else 0.0
+        ex, ey = (sy, sx) if yaw else (sx, sy)
+        if x > x0 and x + ex > x0 + layout.tray_length:
+            x, y, row_depth = x0, y + row_depth + layout.tray_gap, 0.0
+        out.append((shape_name, texture, np.array([x + ex / 2, y + ey / 2, sz / 2]), yaw))
+        x += ex + layout.tray_gap
+        row_depth = max(row_depth, ey)
+    return out
+
+
+class Cell:
+    """The robot cell for ``items`` (instructions) of ``library``; ``scene`` (optional) is the target model
+    (Detection Area, tray contents, replica check); without it the tray holds the items' own bricks."""
+
+    def __init__(self, library: BrickLibrary, items: list[Item], params: CellParams | None = None, *,
+                 scene: Scene | None = None):
+        self.library = library
+        self.items = list(items)
+        self.params = p = params or CellParams()
+        self.scene = scene
+        self.connections = p.playback.connections if p.playback.connections is not None else library.kind == "lego"
+        self.thresholds = Thresholds.for_library(library)
+        iters = p.solver_iterations or (LEGO_SOLVER_ITERATIONS if self.connections else 30)
+        self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
+                                time_step=p.time_step, solver_iterations=iters)
+        self.arm = Panda(self.world.client, scale=p.scale)
+        self.assembly = np.array([*p.layout.assembly, 0.0], dtype=np.float64)
+        self.detection = np.array([*p.layout.detection, 0.0], dtype=np.float64)
+        self.roles: dict[int, str] = {}
+        self.target_handles: list[int] = []
+        if scene is not None:
+            for b in scene.bricks:
+                h = self.world.add_brick(library.shapes[b.shape], library.textures[b.texture],
+                                         np.asarray(b.position, float) + self.detection, b.quaternion, fixed=True)
+                self.target_handles.append(h)
+                self.roles[h] = "target"
+            needed = [(b.shape, b.texture) for b in scene.bricks]
+        else:
+            needed = [(it.shape, it.texture) for it in self.items
+                      if it.shape in library.shapes and it.texture in library.textures]
+        self.tray: list[tuple[str, str, int]] = []  # (shape, texture, handle); the handle of a used slot stays
+        for shape, texture, centre, yaw in tray_layout(library, needed, p.layout):
+            h = self.world.add_brick(library.shapes[shape], library.textures[texture], centre, quat_from_yaw(yaw))
+            self.tray.append((shape, texture, h))
+            self.roles[h] = "tray"
+        self.world.step(2)
+        self.used: list[int] = []  # tray slots taken, in step order (None for a skipped step)
+        self.built: list[int] = []  # handles of the bricks placed in the Assembly Area, in step order
+        self.built_steps: list[int] = []
+        self.verdicts: list[StepVerdict] = []
+        self.current = 0
+        self.physics_steps = 0
+        self.sim_time_s = 0.0
+        self.phase = "idle"
+        self._constraints: list[list[int]] = []
+        self._states = [self._save()]
+
+    # -------------------------------------------------------------- lifetime
+
+    def close(self) -> None:
+        self.arm.close()
+        self.world.close()
+
+    def __enter__(self) -> "Cell":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    @property
+    def done(self) -> bool:
+        return self.current >= len(self.items)
+
+    # -------------------------------------------------------------- frames and stepping
+
+    def tick(self, joints: np.ndarray | None, opening: float | None, phase: str, on_frame: FrameCallback | None,
+             squeeze: bool = False) -> None:
+        """One control tick: command ``joints`` (9,) (None: hold) with the finger ``opening``, simulate
+        ``control_every`` physics steps, then call ``on_frame``."""
+        p = self.params
+        if joints is not None:
+            q = np.asarray(joints, dtype=np.float64).copy()
+            if opening is not None:
+                q[7:] = opening / 2
+            self.arm.command(q, p.finger_force_n if squeeze else None)
+            self._target = q
+        self.world.step(p.control_every)
+        self.physics_steps += p.control_every
+        self.sim_time_s += p.control_every * p.time_step
+        self.phase = phase
+        if on_frame is not None:
+            on_frame(self, phase)
+
+    def frame(self) -> CellFrame:
+        """The cell now (see :class:`CellFrame`); brick order and roles follow ``world.handles``."""
+        lp, lq = self.arm.link_poses()
+        pos, quat = self.world.poses()
+        return CellFrame(self.current, self.phase, self.sim_time_s, self.arm.joints(), lp, lq, pos, quat,
+                         [self.roles.get(h, "built") for h in self.world.handles])
+
+    def brick_pose(self, handle: int) -> tuple[np.ndarray, np.ndarray]:
+        """((3,) centre, (4,) wxyz) of one brick, cell coordinates."""
+        pos, quat = self.world.poses()
+        i = self.world.index(handle)
+        return pos[i], quat[i]
+
+    def take_slot(self, shape: str, texture: str) -> int | None:
+        """The first unused tray slot holding ``shape`` / ``texture``, or None."""
+        for k, (s, t, _) in enumerate(self.tray):
+            if s == shape and t == texture and k not in self.used:
+                return k
+        return None
+
+    def seat(self, handle: int) -> list:
+        """LEGO: seat a released brick on studs and lock it (the step player's stud connections)."""
+        if not self.connections or self.library.shapes[self.tray_shape(handle)].kind != "lego":
+            return []
+        return seat_and_connect(self.world, self.world.index(handle))
+
+    def tray_shape(self, handle: int) -> str:
+        return next(s for s, _, h in self.tray if h == handle)
+
+    def forward(self, on_frame: FrameCallback | None = None) -> StepVerdict | None:
+        """Execute the next instruction (step ``current``) and judge it; None at the end."""
+        s = self.current
+        if s >= len(self.items):
+            return None
+        if len(self._states) > s + 1:
+            self._restore(s)
+        runner = StepRunner(self, s, self.items[s], on_frame)
+        v = runner.run()
+        self._constraints.append(runner.constraints)
+        self.verdicts.append(v)
+        self.current = s + 1
+        self.phase = "idle"
+        self._states.append(self._save())
+        return v
+
+    def goto(self, step: int, on_frame: FrameCallback | None = None) -> None:
+        """Show the cell after ``step`` steps: back = restore that saved state, forward = execute."""
+        step = max(0, min(int(step), len(self.items)))
+        if step <= self.current:
+            if step < len(self._states) - 1:
+                self._restore(step)
+            self.current = step
+            return
+        while self.current < step:
+            self.forward(on_frame)
+
+    def back(self) -> None:
+        self.goto(self.current - 1)
+
+    # -------------------------------------------------------------- saved states
+
+    def _save(self) -> dict:
+        return {"world": self.world.save_state(), "used": list(self.used), "built": list(self.built),
+                "built_steps": list(self.built_steps), "physics_steps": self.physics_steps,
+                "sim_time_s": self.sim_time_s, "roles": dict(self.roles), "joints": self.arm.joints()}
+
+    def _restore(self, step: int) -> None:
+        for ids in self._constraints[step:]:
+            for cid in ids:
+                self.world.remove_constraint(cid)
+        del self._constraints[step:]
+        st = self._states[step]
+        self.world.restore_state(st["world"])
+        for later in self._states[step + 1:]:
+            self.world.discard_state(later["world"])
+        del self._states[step + 1:]
+        del self.verdicts[step:]
+        self.used, self.built, self.built_steps = list(st["used"]), list(st["built"]), list(st["built_steps"])
+        self.physics_steps, self.sim_time_s, self.roles = st["physics_steps"], st["sim_time_s"], dict(st["roles"])
+        self.arm.command(st["joints"])
+
+    # -------------------------------------------------------------- the end
+
+    def finish(self) -> dict:
+        """Execute every remaining step, hold the structure ``playback.hold_steps`` and compare the replica
+        with the target (see :func:`.assemble.replica`)."""
+        from .assemble import replica
+
+        self.goto(len(self.items))
+        return replica(self)
+
+    def built_pose_in_scene(self) -> tuple[np.ndarray, np.ndarray]:
+        """((B, 3), (B, 4)) poses of the built bricks in scene coordinates (the Assembly Area offset removed)."""
+        if not self.built:
+            return np.zeros((0, 3)), np.zeros((0, 4))
+        pos, quat = self.world.poses()
+        idx = [self.world.index(h) for h in self.built]
+        return pos[idx] - self.assembly, quat[idx]
+
+    def scene_yaw(self, handle: int) -> float:
+        return yaw_from_quat(self.brick_pose(handle)[1])
+
+    def arm_contacts(self, handles: set[int]) -> set[int]:
+        """Which of ``handles`` touch a link of the arm after the last step."""
+        return {cp[2] for cp in pb.getContactPoints(bodyA=self.arm.body, physicsClientId=self.world.client)
+                if cp[2] in handles}
+
+    def finger_contacts(self, handle: int) -> set[int]:
+        """Finger links (9, 10) touching brick ``handle`` after the last step."""
+        return {cp[3] for cp in pb.getContactPoints(bodyA=self.arm.body, bodyB=handle,
+                                                    physicsClientId=self.world.client) if cp[3] in (9, 10)}

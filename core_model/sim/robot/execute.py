@@ -1,0 +1,334 @@
+"""One step of the robot cell: find the brick, plan, pick, carry, place, release, settle, judge.
+
+:class:`StepRunner` is what :meth:`core_model.sim.robot.cell.Cell.forward` runs (the cell's module
+docstring tells the sequence, :mod:`.verdict` the causes of failure). Distances in units, angles in radians
+unless named ``_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, yaw_from_quat
+
+from ..player import Item, rotation_error_deg
+from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options, hand_boxes,
+                     plan_path)
+from .panda import FINGERTIP_BELOW_M, down_quaternion
+from .verdict import StepVerdict
+
+if TYPE_CHECKING:
+    from .cell import Cell, FrameCallback
+
+
+def _aabb(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return vertices.min(axis=0), vertices.max(axis=0)
+
+
+def _near(angle: float, reference: float, period: float) -> float:
+    """``angle`` plus the multiple of ``period`` that brings it nearest ``reference``."""
+    return angle + period * round((reference - angle) / period)
+
+
+class StepRunner:
+    """Executes and judges step ``s`` (instruction ``item``) in ``cell``; :attr:`constraints` lists the stud
+    constraints it created (the cell removes them when it goes back)."""
+
+    def __init__(self, cell: "Cell", s: int, item: Item, on_frame: "FrameCallback | None"):
+        self.cell, self.s, self.item, self.on_frame = cell, s, item, on_frame
+        self.constraints: list[int] = []
+        self.touched: set[int] = set()
+        self.seated = False
+        self.handle = -1
+
+    # -------------------------------------------------------------- checks before moving
+
+    def _instruction_problem(self, v: StepVerdict) -> bool:
+        lib, item, p = self.cell.library, self.item, self.cell.params.playback
+        if item.shape not in lib.shapes:
+            v.fail("no_brick", f"shape {item.shape!r} is not in the {lib.name} library")
+        elif item.texture not in lib.textures:
+            v.fail("no_brick", f"texture {item.texture!r} is not in the {lib.name} library")
+        else:
+            pos, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
+            if pos.shape != (3,) or q.shape != (4,) or not (np.isfinite(pos).all() and np.isfinite(q).all()):
+                v.fail("bad_pose", "position or rotation is not finite (NaN/inf)")
+            elif np.abs(pos).max() > p.max_coordinate:
+                v.fail("bad_pose", f"position {np.round(pos, 2).tolist()} is beyond ±{p.max_coordinate:g}")
+            elif np.linalg.norm(q) < 1e-6:
+                v.fail("bad_pose", "rotation quaternion is zero")
+        return bool(v.cause)
+
+    def _built_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        w = self.cell.world
+        return [_aabb(w.world_vertices(w.index(h))) for h in self.cell.built]
+
+    def _safe_z(self, shape, gz: float, target_top: float) -> float:
+        """Grasp-frame height at which the held brick clears everything in the cell by ``clearance``."""
+        w = self.cell.world
+        tops = [target_top] + [float(w.world_vertices(w.index(h))[:, 2].max())
+                               for h in self.cell.built + [t[2] for t in self.cell.tray]]
+        return max(tops) + self.cell.params.clearance + gz + body_height(shape) / 2
+
+    def _choices(self, shape, brick_yaw: float, place_yaw: float, target_pos: np.ndarray, options: list[GraspOption]):
+        """(overlap, option, rotation, grasp height) candidates, best first: the grasps whose hand sweeps the
+        least of the built structure at the place pose (:func:`~.motion.hand_boxes`), then the lowest grasp,
+        then the smallest turn of the brick in the hand (any yaw equivalent under the shape's symmetry)."""
+        sym = shape.symmetry
+        period = 2 * math.pi / sym if sym else math.pi / 2
+        base = math.remainder(place_yaw - brick_yaw, 2 * math.pi) if sym else 0.0
+        built = self._built_boxes()
+        tip = FINGERTIP_BELOW_M / self.cell.params.scale
+        out = []
+        for k in range(-2, 3):
+            rot = base + k * period
+            if abs(rot) > math.pi + 1e-9:
+                continue
+            for opt in options:
+                for gz in grasp_heights(shape):
+                    boxes = hand_boxes(target_pos, brick_yaw + rot, opt, opt.width + 2 * self.cell.params.margin,
+                                       target_pos[2] + gz, tip)
+                    out.append((round(boxes_overlap(boxes, built), 3), gz, abs(rot), opt.width, opt, rot))
+        out.sort(key=lambda c: c[:4])
+        return [(c[0], c[4], c[5], c[1]) for c in out]
+
+    # -------------------------------------------------------------- running
+
+    def _follow(self, path, phase: str, squeeze: bool = False, watch: bool = True) -> None:
+        c = self.cell
+        built = set(c.built) - {self.handle}
+        for q, opening in zip(path.joints, path.openings):
+            c.tick(q, opening, phase, self.on_frame, squeeze)
+            if watch and built:
+                self.touched |= c.arm_contacts(built)
+            if phase in ("release", "retreat"):
+                self._seat()
+
+    def _hold(self, ticks: int, opening: float, phase: str, squeeze: bool = False) -> None:
+        c = self.cell
+        q = c.arm.joints() if getattr(c, "_target", None) is None else c._target
+        built = set(c.built) - {self.handle}
+        for _ in range(ticks):
+            c.tick(q, opening, phase, self.on_frame, squeeze)
+            if built:
+                self.touched |= c.arm_contacts(built)
+            if phase == "release":
+                self._seat()
+
+    def _seat(self) -> None:
+        if not self.seated and self.handle >= 0:
+            links = self.cell.seat(self.handle)
+            if links:
+                self.seated = True
+                self.constraints.extend(l.constraint for l in links)
+                self.links = [-1 if l.parent < 0 else self._step_of_index(l.parent) for l in links]
+
+    def _step_of_index(self, i: int) -> int:
+        h = self.cell.world.handles[i]
+        return self.cell.built_steps[self.cell.built.index(h)] if h in self.cell.built else -2
+
+    def _hand_now(self) -> tuple[np.ndarray, float]:
+        p, q = self.cell.arm.grasp_pose()
+        return p, yaw_from_quat(q)
+
+    def _brick_in_hand(self) -> tuple[np.ndarray, float]:
+        """(brick centre in the grasp frame (3,), brick yaw minus hand yaw)."""
+        hp, hq = self.cell.arm.grasp_pose()
+        bp, bq = self.cell.brick_pose(self.handle)
+        return quat_to_matrix(hq).T @ (bp - hp), yaw_from_quat(bq) - yaw_from_quat(hq)
+
+    def run(self) -> StepVerdict:
+        c, item, p = self.cell, self.item, self.cell.params
+        v = StepVerdict(step=self.s, source=item.source, shape=item.shape, texture=item.texture)
+        t0, n0 = c.sim_time_s, c.physics_steps
+        try:
+            self._run(v)
+        finally:
+            v.physics_steps, v.sim_time_s = c.physics_steps - n0, c.sim_time_s - t0
+        return v
+
+    def _run(self, v: StepVerdict) -> None:
+        c, item, p = self.cell, self.item, self.cell.params
+        if self._instruction_problem(v):
+            return
+        slot = c.take_slot(item.shape, item.texture)
+        if slot is None:
+            have = sum(1 for s, t, _ in c.tray if s == item.shape and t == item.texture)
+            v.fail("no_brick", f"no {item.shape} {item.texture} left in the Brick Library ({have} held, "
+                               f"{have} used)" if have else f"the Brick Library holds no {item.shape} {item.texture}")
+            return
+        v.tray_slot = slot
+        self.handle = h = c.tray[slot][2]
+        shape = c.library.shapes[item.shape]
+        q_target = np.asarray(item.quaternion, float) / np.linalg.norm(item.quaternion)
+        target_pos = np.asarray(item.position, float) + c.assembly
+        place_yaw = yaw_from_quat(q_target)
+        options = grasp_options(shape, c.arm.max_opening, p.margin)
+        if not options:
+            v.fail("unreachable", f"{item.shape} is wider than the hand opens ({c.arm.max_opening:.2f} units)")
+            return
+        b_pos, b_quat = c.brick_pose(h)
+        b_yaw = yaw_from_quat(b_quat)
+        h_body = body_height(shape)
+        plan = None
+        why = ""
+        tried = 0
+        for overlap, opt, rot, gz in self._choices(shape, b_yaw, place_yaw, target_pos, options):
+            safe = self._safe_z(shape, gz, target_pos[2] + h_body / 2)
+            plan = self._plan(opt, rot, b_pos, b_yaw, target_pos, gz, safe)
+            tried += 1
+            if plan["ok"] or tried >= 4:
+                break
+            why = plan["why"]
+        if plan is None or not plan["ok"]:
+            v.fail("unreachable", why)
+            return
+        opt = plan["option"]
+        v.grasp_axis, v.grasp_width = opt.axis, opt.width
+        before = {hh: c.brick_pose(hh) for hh in c.built}
+        c.used.append(slot)
+        # pick
+        self._follow(plan["pick"], "approach")
+        self._hold(p.grip_ticks, opt.width - p.squeeze, "grasp", squeeze=True)
+        self._follow(plan["lift"], "lift", squeeze=True)
+        rise = c.brick_pose(h)[0][2] - b_pos[2]
+        if rise < p.pick_rise or len(c.finger_contacts(h)) < 2:
+            v.fail("not_picked", f"the brick rose {rise:.2f} with the hand (fingers touching: {len(c.finger_contacts(h))})")
+            self._hold(p.release_ticks, plan["open"], "release")
+            return
+        v.picked = True
+        # carry, with the place corrected for where the brick sits in the hand
+        offset, rel_yaw = self._brick_in_hand()
+        carry = self._plan_place(plan, offset, rel_yaw, target_pos, safe)
+        if not carry.ok:
+            v.fail("unreachable", f"the place pose, corrected for the grasp, is out of reach at "
+                                  f"{np.round(carry.unreachable - c.assembly, 2).tolist()}")
+            self._hold(p.release_ticks, plan["open"], "release")
+            return
+        n_carry = plan["n_carry"]
+        self._follow(Path(carry.joints[:n_carry], carry.openings[:n_carry]), "carry", squeeze=True)
+        offset2, rel2 = self._brick_in_hand()
+        v.slip = float(np.linalg.norm(offset2 - offset))
+        if v.slip > p.slip_tol or len(c.finger_contacts(h)) < 2:
+            v.fail("slipped", f"the brick moved {v.slip:.2f} in the hand while carried")
+        else:
+            v.carried = True
+            self._follow(Path(carry.joints[n_carry:], carry.openings[n_carry:]), "place", squeeze=True)
+        self._hold(p.release_ticks, plan["open"], "release")
+        c.roles[h] = "built" if v.carried else "dropped"
+        if v.carried:
+            c.built.append(h)
+            c.built_steps.append(self.s)
+        hp, hyaw = self._hand_now()
+        up = plan_path(c.arm, c.arm.joints(), (hp, hyaw),
+                       [Waypoint(np.array([hp[0], hp[1], safe]), hyaw, p.approach_speed, plan["open"])],
+                       p.control_every * p.time_step)
+        self._follow(up, "retreat")
+        taken, _ = c.world.step_until_settled(p.settle_steps, p.playback.lin_tol, p.playback.ang_tol,
+                                              check_every=p.control_every, calm_checks=p.playback.calm_checks,
+                                              on_check=lambda _n: self._settle_tick())
+        c.physics_steps += taken
+        c.sim_time_s += taken * p.time_step
+        if not v.carried:
+            return
+        self._judge(v, before, target_pos, q_target, shape)
+
+    def _settle_tick(self) -> None:
+        self._seat()
+        self.cell.phase = "settle"
+        if self.on_frame is not None:
+            self.on_frame(self.cell, "settle")
+
+    def _judge(self, v: StepVerdict, before: dict, target_pos: np.ndarray, q_target: np.ndarray, shape) -> None:
+        c, p = self.cell, self.cell.params.playback
+        pos, quat = c.brick_pose(self.handle)
+        v.position_error = float(np.linalg.norm(pos - target_pos))
+        v.rotation_error_deg = rotation_error_deg(quat, q_target, shape.symmetry)
+        v.drop = float(target_pos[2] - pos[2])
+        v.connected_to = getattr(self, "links", [])
+        if self.touched:
+            steps = sorted(c.built_steps[c.built.index(t)] for t in self.touched if t in c.built)
+            v.collided_with = steps
+            v.fail("collided", "the arm touched the structure (step " + ", ".join(map(str, steps)) + ")")
+        for hh, (p0, q0) in before.items():
+            p1, q1 = c.brick_pose(hh)
+            if (np.linalg.norm(p1 - p0) > p.disturb_pos
+                    or math.degrees(rotation_angle(q1, q0)) > p.disturb_rot_deg):
+                v.disturbed.append(c.built_steps[c.built.index(hh)])
+        v.standing = not v.disturbed
+        if v.disturbed:
+            v.fail("toppled", "the structure moved: step " + ", ".join(map(str, v.disturbed)))
+        thr = c.thresholds
+        v.placed = bool(v.position_error <= thr.position and v.rotation_error_deg <= thr.rotation_deg)
+        if not v.placed:
+            if v.drop > thr.position:
+                v.fail("fell", f"it ended {v.drop:.2f} below its pose ({v.position_error:.2f} off)")
+            else:
+                v.fail("off_target", f"it rests {v.position_error:.2f} off, {v.rotation_error_deg:.1f}° turned")
+
+    # -------------------------------------------------------------- planning
+
+    def _plan(self, opt: GraspOption, rot: float, b_pos, b_yaw: float, target_pos, gz: float, safe: float) -> dict:
+        """The nominal pick and place (brick centred in the hand): joint paths, or why not."""
+        c, p = self.cell, self.cell.params
+        tick = p.control_every * p.time_step
+        pick_yaw = _near(opt.hand_yaw(b_yaw), math.atan2(b_pos[1], b_pos[0]), math.pi)
+        open_w = opt.width + 2 * p.margin
+        closed = opt.width - p.squeeze
+        pick_pt = b_pos + np.array([0, 0, gz])
+        hp, hyaw = self._hand_now()
+        pick = plan_path(c.arm, c.arm.joints(), (hp, hyaw), [
+            Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.transit_speed, open_w),
+            Waypoint(pick_pt + [0, 0, p.final_approach], pick_yaw, p.approach_speed, open_w),
+            Waypoint(pick_pt, pick_yaw, p.final_speed, open_w)], tick)
+        out = {"ok": False, "why": "", "option": opt, "grasp_z": gz, "open": open_w, "closed": closed, "brick_yaw": b_yaw,
+               "rotation": rot, "pick_yaw": pick_yaw, "safe": safe}
+        if not pick.ok:
+            out["why"] = f"the brick in the Brick Library is out of reach at {np.round(pick.unreachable, 2).tolist()}"
+            return out
+        lift = plan_path(c.arm, pick.joints[-1], (pick_pt, pick_yaw), [
+            Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.approach_speed, closed)], tick)
+        if not lift.ok:
+            out["why"] = f"the lift is out of reach at {np.round(lift.unreachable, 2).tolist()}"
+            return out
+        out.update(pick=pick, lift=lift)
+        top = (lift.joints[-1], (np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw))
+        nominal = self._plan_place(out, np.array([0.0, 0.0, gz]), b_yaw - pick_yaw, target_pos, safe, start=top)
+        if not nominal.ok:
+            where = np.round(nominal.unreachable - c.assembly, 2).tolist()
+            out["why"] = f"the place pose is out of reach: waypoint {where} (Assembly Area coordinates)"
+            return out
+        out["ok"] = True
+        return out
+
+    def _plan_place(self, plan: dict, offset: np.ndarray, rel_yaw: float, target_pos: np.ndarray, safe: float,
+                    start=None):
+        """Carry and place path from ``start`` ((9,) joints, (grasp position, yaw); default: now): the grasp
+        frame such that the brick, sitting at ``offset`` (grasp frame) and turned ``rel_yaw`` from the hand,
+        lands ``release_gap`` above ``target_pos`` turned by the planned rotation from its tray yaw."""
+        c, p = self.cell, self.cell.params
+        tick = p.control_every * p.time_step
+        if start is None:
+            hp, hyaw = self._hand_now()
+            start = (c.arm.joints(), (hp, hyaw))
+        nominal = plan["pick_yaw"] + plan["rotation"]
+        hand_yaw = plan["brick_yaw"] + plan["rotation"] - rel_yaw
+        hand_yaw = nominal + math.remainder(hand_yaw - nominal, 2 * math.pi)
+        R = quat_to_matrix(down_quaternion(hand_yaw))
+        hand_pos = target_pos + np.array([0, 0, p.release_gap]) - R @ offset
+        closed = plan["closed"]
+        above = np.array([hand_pos[0], hand_pos[1], safe])
+        carry = [Waypoint(above, hand_yaw, p.transit_speed, closed)]
+        place = [Waypoint(hand_pos + [0, 0, p.final_approach], hand_yaw, p.approach_speed, closed),
+                 Waypoint(hand_pos, hand_yaw, p.final_speed, closed)]
+        a = plan_path(c.arm, start[0], start[1], carry, tick)
+        if not a.ok:
+            return a
+        b = plan_path(c.arm, a.joints[-1], (above, hand_yaw), place, tick)
+        plan["n_carry"] = len(a)
+        if not b.ok:
+            return b
+        return Path(np.concatenate([a.joints, b.joints]), np.concatenate([a.openings, b.openings]))
