@@ -127,13 +127,20 @@ def _check_types(obj: dict, p: Path) -> None:
             raise CheckpointError(f"{p}: {key}: expected a state dict, got {type(obj[key]).__name__}")
 
 
+#: Tensors older checkpoints hold that the model no longer creates because no loss reached them
+#: (DistributedDataParallel refuses unused parameters): CLIP's joint-embedding projection, and the small
+#: CNN's global head in a no-consensus model. Dropped on load only when the model lacks them.
+RETIRED_KEYS = frozenset({"backbone.vit.proj", "backbone.global_proj.weight", "backbone.global_proj.bias"})
+
+
 def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device = "cpu") -> torch.nn.Module:
-    """A NeuralAssembler with the checkpoint's weights (float32), in eval mode."""
+    """A NeuralAssembler with the checkpoint's weights (float32), in eval mode (RETIRED_KEYS ignored)."""
     from .network import NeuralAssembler
 
     model = NeuralAssembler(obj["config"])
-    state = {k: v.float() if v.is_floating_point() else v for k, v in obj["state_dict"].items()}
     own = model.state_dict()
+    state = {k: v.float() if v.is_floating_point() else v for k, v in obj["state_dict"].items()
+             if k in own or k not in RETIRED_KEYS}
     missing = [k for k in own if k not in state]
     extra = [k for k in state if k not in own]
     bad = [k for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
@@ -147,6 +154,22 @@ def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device =
     except RuntimeError as e:  # e.g. a tensor of another dtype kind that cannot be copied
         raise CheckpointError(f"{path}: state_dict: {(str(e).splitlines() or [''])[0][:120]}") from None
     return model.to(device).eval()
+
+
+def optimizer_state_for(model: torch.nn.Module, obj: dict) -> dict:
+    """The checkpoint's optimizer state dict for ``model``: entries of RETIRED_KEYS parameters the model lacks
+    are removed and the others renumbered (an optimizer numbers parameters in ``model.parameters()`` order,
+    which is the order of the parameters among the state-dict keys)."""
+    opt, saved = obj["optimizer"], obj["state_dict"]
+    own = dict(model.named_parameters())
+    old = [k for k in saved if k in own or k in RETIRED_KEYS]  # the saved model's parameters, in order
+    gone = {i for i, k in enumerate(old) if k not in own}
+    groups = opt.get("param_groups", [])
+    if not gone or sum(len(g.get("params", [])) for g in groups) != len(old):
+        return opt  # nothing retired, or not this layout: load_state_dict judges it
+    new = {i: i - sum(j < i for j in gone) for i in range(len(old)) if i not in gone}
+    return {**opt, "state": {new[i]: v for i, v in opt.get("state", {}).items() if i in new},
+            "param_groups": [{**g, "params": [new[i] for i in g["params"] if i in new]} for g in groups]}
 
 
 @dataclass

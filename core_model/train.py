@@ -16,6 +16,7 @@ ship or predict with), ``log.json`` (config, per-epoch losses, validation losses
 from __future__ import annotations
 
 import os
+import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, field, fields
@@ -26,7 +27,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from .checkpoint import LoadedModel, git_commit, read_checkpoint, save_checkpoint
+from .checkpoint import LoadedModel, git_commit, optimizer_state_for, read_checkpoint, save_checkpoint
 from .config import ModelConfig, preset
 from .data import SceneDataset, collate, library_tensors
 from .dataset import load_dataset
@@ -69,13 +70,18 @@ class TrainConfig:
     val_split: str = "val"
     """Split for validation; skipped when the dataset has no such split."""
     max_val_scenes: int | None = 64
+    """Validate on at most this many scenes of --val-split (0: no validation)."""
     seed: int = 0
     augment: bool = True
     """Random view subsets and colour jitter during training."""
     jitter: float = 0.2
     workers: int = 0
     backbone_weights: Path | None = None
-    """CLIP ViT-B/16 weight file (OpenAI format) for the vit-b16 backbone."""
+    """CLIP ViT-B/16 weight file (OpenAI format) for the vit-b16 backbone (--config paper needs it, or
+    --random-backbone)."""
+    random_backbone: bool = False
+    """--config paper without --backbone-weights: train the ViT-B/16 from random weights, not the paper's
+    CLIP start (warned on stderr and in log.json; the checkpoint's meta says random_backbone: true)."""
     num_views: int | None = None
     """Ablation: K views per scene (2, 3 or 4)."""
     no_consensus: bool = False
@@ -83,7 +89,8 @@ class TrainConfig:
     no_pixel_cues: bool = False
     """Ablation: no PixelCues (the model as it was before them; docs/model.md)."""
     order_head: str | None = None
-    """Ablation: gcn | lstm."""
+    """Ablation: gcn (the paper's relation GCN) | lstm: BiLSTM edge head over query slots (not the paper's
+    sequence LSTM; docs/model.md)."""
     num_queries: int | None = None
     grad_clip: float = 1.0
     threshold: float = DEFAULT_THRESHOLD
@@ -178,6 +185,33 @@ def init_from_weights(model: torch.nn.Module, state: dict) -> list[str]:
     return sorted(k for k in own if k not in fit)
 
 
+RANDOM_BACKBONE_WARNING = ("WARNING: the vit-b16 backbone starts from random weights (--random-backbone), not from the "
+                           "paper's CLIP ViT-B/16: figures from this run are not the paper's setting")
+
+
+def backbone_source(tc: TrainConfig, cfg: ModelConfig, prior: dict | None = None, fresh: list[str] | None = None) -> dict:
+    """Meta entries saying where a vit-b16 backbone's weights come from: ``backbone_weights`` (the CLIP file,
+    or None) and ``random_backbone``; {} for the small CNN (trained from scratch by design).
+
+    ``prior`` is the --resume or --init-from checkpoint and ``fresh`` the tensors it did not fill: a backbone
+    copied from ``prior`` keeps ``prior``'s record. TrainError when a ViT would start from random weights
+    without --random-backbone (or with both --random-backbone and --backbone-weights).
+    """
+    if cfg.backbone != "vit-b16":
+        if tc.random_backbone:
+            raise TrainError("--random-backbone: applies to the vit-b16 backbone (--config paper) only")
+        return {}
+    if tc.random_backbone and tc.backbone_weights is not None:
+        raise TrainError("--random-backbone: give it or --backbone-weights, not both")
+    if prior is not None and not any(k.startswith("backbone.") for k in fresh or []):
+        return {k: prior["meta"][k] for k in ("backbone_weights", "random_backbone") if k in prior["meta"]}
+    if tc.backbone_weights is None and not tc.random_backbone:
+        raise TrainError("--backbone-weights: the vit-b16 backbone (--config paper) starts from a CLIP ViT-B/16 "
+                         "weight file; give one, or --random-backbone to train it from random weights")
+    return {"backbone_weights": None if tc.backbone_weights is None else str(tc.backbone_weights),
+            "random_backbone": tc.random_backbone}
+
+
 def _splits(data: Path, tc: TrainConfig) -> tuple[str, str | None]:
     if is_scene_dir(data):
         return "all", None
@@ -256,6 +290,7 @@ def train(tc: TrainConfig) -> dict:
     resumed = read_checkpoint(tc.resume) if tc.resume is not None else None
     initial = read_checkpoint(tc.init_from) if tc.init_from is not None else None
     cfg = _model_config(tc, resumed)
+    source = backbone_source(tc, cfg, resumed, []) if initial is None else {}  # --init-from: once its copy is known
     train_split, val_split = _splits(data, tc)
     torch.manual_seed(tc.seed)
 
@@ -263,7 +298,7 @@ def train(tc: TrainConfig) -> dict:
                             max_scenes=tc.max_scenes, seed=tc.seed)
     library = train_ds.library
     val_ds = (SceneDataset(data, cfg, split=val_split, library=library, max_scenes=tc.max_val_scenes)
-              if val_split else None)
+              if val_split and tc.max_val_scenes != 0 else None)
     coll = partial(collate, num_queries=cfg.num_queries)
     if distributed:
         sampler = torch.utils.data.DistributedSampler(train_ds, num_replicas=world, rank=rank, shuffle=True, seed=tc.seed)
@@ -285,17 +320,18 @@ def train(tc: TrainConfig) -> dict:
 
         model.load_state_dict(build_model(resumed, tc.resume).state_dict())
         if "optimizer" in resumed:
-            optimizer.load_state_dict(resumed["optimizer"])
+            optimizer.load_state_dict(optimizer_state_for(model, resumed))
         if "scheduler" in resumed:
             scheduler.load_state_dict(resumed["scheduler"])
         start_epoch = int(resumed["epoch"])
         history = list(resumed["meta"].get("history", []))
     init_meta = {"init_from": resumed["meta"]["init_from"]} if resumed is not None and "init_from" in resumed["meta"] else {}
     if initial is not None:
+        fresh = init_from_weights(model, initial["state_dict"])
         init_meta = {"init_from": {"path": str(tc.init_from), "epoch": int(initial["epoch"]),
                                    "git_commit": initial["meta"].get("git_commit"),
-                                   "history": initial["meta"].get("history", []),
-                                   "fresh_tensors": init_from_weights(model, initial["state_dict"])}}
+                                   "history": initial["meta"].get("history", []), "fresh_tensors": fresh}}
+        source = backbone_source(tc, cfg, initial, fresh)
     net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
         if distributed else model
     criterion = build_criterion(cfg)
@@ -305,9 +341,14 @@ def train(tc: TrainConfig) -> dict:
     if main:
         out.mkdir(parents=True, exist_ok=True)
     meta = {"library": library.name, "git_commit": git_commit(), "data": str(data), "data_seed": _data_seed(data),
-            "train_seed": tc.seed, "train_scenes": len(train_ds), "world_size": world, **init_meta, **tc.extra_meta}
+            "train_seed": tc.seed, "train_scenes": len(train_ds), "world_size": world, **source, **init_meta,
+            **tc.extra_meta}
     log = {"train_config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(tc).items()},
            "model_config": cfg.to_dict(), "meta": meta, "epochs": history, "status": "running"}
+    if source.get("random_backbone"):
+        log["warnings"] = [RANDOM_BACKBONE_WARNING]
+        if main:
+            print(RANDOM_BACKBONE_WARNING, file=sys.stderr, flush=True)
     t_start = time.time()
     stop = False
     for epoch in range(start_epoch, tc.epochs):
@@ -331,7 +372,7 @@ def train(tc: TrainConfig) -> dict:
             steps += 1
             for k, v in losses.items():
                 acc.setdefault(k, []).append(float(v.detach()))
-            bar.set_postfix({k: f"{np.mean(acc[k][-20:]):.3f}" for k in ("loss", "keypoint", "mask", "graph")})
+            bar.set_postfix({k: f"{np.mean(acc[k][-20:]):.3f}" for k in ("loss", "keypoint", "mask", "graph") if k in acc})
             if tc.max_minutes is not None:
                 flag = torch.tensor(float(time.time() - t_start > tc.max_minutes * 60), device=device)
                 if distributed:  # all ranks stop at the same step

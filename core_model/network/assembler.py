@@ -80,10 +80,10 @@ class NeuralAssembler(nn.Module):
                 raise ValueError("NeuralAssembler.forward needs templates or points and textures")
             templates = self.encode_templates(points, textures)
         shape_t, texture_t = templates
-        fmap, v = self.backbone(images.flatten(0, 1))  # (BK, d, h, w), (BK, d)
+        fmap, v = self.backbone(images.flatten(0, 1))  # (BK, d, h, w), (BK, d) or None without consensus
         d, h, w = fmap.shape[1:]
-        fmap, v = fmap.view(b, k, d, h, w), v.view(b, k, d)
-        g = self.consensus(v)  # (B, d)
+        fmap = fmap.view(b, k, d, h, w)
+        g = self.consensus(v.view(b, k, d)) if self.consensus.enabled else None  # (B, d)
         fused = self.consensus.disperse(fmap, g, channel_dim=2)  # F^k . g
         f_view, f_global = self.decoder(fused, shape_t, texture_t)  # (B, K, N, d), (B, N, d)
         n = f_view.shape[2]

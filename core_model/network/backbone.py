@@ -6,6 +6,10 @@ Two backbones behind one interface (:func:`build_backbone`):
 * :class:`ViTB16` - the paper's CLIP ViT-B/16 at 224x224: 768 x (196 + 1) tokens projected to d_model
   by one linear layer; the CLS token gives v^k. Weights come from a local OpenAI-CLIP-format file
   (``visual.*`` keys, a plain state dict or the TorchScript archive); nothing is downloaded.
+
+Every parameter a backbone creates takes part in the loss (DistributedDataParallel needs that): CLIP's
+joint-embedding projection ``visual.proj`` is not created (the file's tensor is ignored), and the small
+CNN's global head exists only when the scene consensus uses v^k.
 """
 
 from __future__ import annotations
@@ -46,12 +50,13 @@ class ResBlock(nn.Module):
 class SmallCNN(nn.Module):
     """Compact CNN, stride 8.
 
-    forward(images (B, 3, H, W) in [0, 1]) -> (F (B, d, H/8, W/8), v (B, d)).
+    forward(images (B, 3, H, W) in [0, 1]) -> (F (B, d, H/8, W/8), v (B, d)); v is None when built with
+    ``global_head=False`` (the no-consensus ablation, where nothing reads v).
     """
 
     stride = 8
 
-    def __init__(self, d_model: int, width: int = 32):
+    def __init__(self, d_model: int, width: int = 32, global_head: bool = True):
         super().__init__()
         w = width
 
@@ -61,12 +66,12 @@ class SmallCNN(nn.Module):
         self.body = nn.Sequential(down(3, w), ResBlock(w), down(w, 2 * w), ResBlock(2 * w), down(2 * w, 4 * w),
                                   ResBlock(4 * w), ResBlock(4 * w))
         self.proj = nn.Conv2d(4 * w, d_model, 1)
-        self.global_proj = nn.Linear(4 * w, d_model)
+        self.global_proj = nn.Linear(4 * w, d_model) if global_head else None
         self.register_buffer("mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1), persistent=False)
 
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         x = self.body((images - self.mean) * 2.0)
-        return self.proj(x), self.global_proj(x.mean(dim=(2, 3)))
+        return self.proj(x), (self.global_proj(x.mean(dim=(2, 3))) if self.global_proj is not None else None)
 
 
 # ----------------------------------------------------------------------------- ViT-B/16 (CLIP layout)
@@ -104,13 +109,13 @@ class Transformer(nn.Module):
 
 
 class VisionTransformer(nn.Module):
-    """CLIP's visual transformer with the same parameter names (``conv1``, ``class_embedding``, ...).
+    """CLIP's visual transformer with the same parameter names (``conv1``, ``class_embedding``, ...),
+    without CLIP's output projection ``proj`` (width -> 512 joint embedding): we use the tokens only.
 
     forward(images (B, 3, R, R) normalised) -> tokens (B, 1 + (R/p)^2, width) after ``ln_post``.
     """
 
-    def __init__(self, resolution: int = 224, patch: int = 16, width: int = 768, layers: int = 12, heads: int = 12,
-                 output_dim: int = 512):
+    def __init__(self, resolution: int = 224, patch: int = 16, width: int = 768, layers: int = 12, heads: int = 12):
         super().__init__()
         self.conv1 = nn.Conv2d(3, width, patch, stride=patch, bias=False)
         scale = width ** -0.5
@@ -119,7 +124,6 @@ class VisionTransformer(nn.Module):
         self.ln_pre = nn.LayerNorm(width)
         self.transformer = Transformer(width, layers, heads)
         self.ln_post = nn.LayerNorm(width)
-        self.proj = nn.Parameter(scale * torch.randn(width, output_dim))  # unused by us, kept for loading
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.conv1(x).flatten(2).transpose(1, 2)  # (B, L, width)
@@ -130,7 +134,8 @@ class VisionTransformer(nn.Module):
 
 
 def read_clip_visual_state(path: str | Path) -> dict[str, torch.Tensor]:
-    """The ``visual.*`` tensors of an OpenAI-CLIP file (state dict or TorchScript), prefix stripped."""
+    """The ``visual.*`` tensors of an OpenAI-CLIP file (state dict or TorchScript), prefix stripped
+    (``proj``, the joint-embedding projection, is among them; :func:`load_clip_visual` ignores it)."""
     p = Path(path)
     if not p.is_file():
         raise BackboneWeightsError(f"{p}: backbone weight file not found")
@@ -153,7 +158,8 @@ def read_clip_visual_state(path: str | Path) -> dict[str, torch.Tensor]:
 
 
 def load_clip_visual(vit: VisionTransformer, path: str | Path) -> None:
-    """Copy CLIP visual weights from ``path`` into ``vit``; raise BackboneWeightsError if they do not fit."""
+    """Copy CLIP visual weights from ``path`` into ``vit`` (the tensors ``vit`` has; others such as ``proj``
+    are ignored); raise BackboneWeightsError if they do not fit."""
     state = read_clip_visual_state(path)
     own = vit.state_dict()
     missing = [k for k in own if k not in state]
@@ -192,10 +198,18 @@ class ViTB16(nn.Module):
         return fmap, tok[:, 0]
 
 
+#: Architecture of the ``vit-b16`` backbone (CLIP ViT-B/16: 224 px, 16 px patches, width 768, 12 layers of
+#: 12 heads): the shapes a CLIP weight file must have. Tests swap in a narrow variant to stay cheap.
+VIT_B16 = {"resolution": 224, "patch": 16, "width": 768, "layers": 12, "heads": 12}
+
+
 def build_backbone(cfg, weights: str | Path | None = None) -> nn.Module:
-    """The encoder named by ``cfg.backbone``; ``weights`` (CLIP file) only for vit-b16."""
+    """The encoder named by ``cfg.backbone``; ``weights`` (CLIP file) only for vit-b16.
+
+    The small CNN gets its global head (v^k) only when ``cfg.use_consensus`` (nothing else reads v^k).
+    """
     if cfg.backbone == "small":
         if weights is not None:
             raise BackboneWeightsError(f"{weights}: --backbone-weights applies to the vit-b16 backbone only")
-        return SmallCNN(cfg.d_model, cfg.backbone_width)
-    return ViTB16(cfg.d_model, weights)
+        return SmallCNN(cfg.d_model, cfg.backbone_width, global_head=cfg.use_consensus)
+    return ViTB16(cfg.d_model, weights, **VIT_B16)

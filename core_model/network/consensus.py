@@ -14,7 +14,10 @@ from torch import nn
 
 
 class Consensus(nn.Module):
-    """forward(v (B, K, C)) -> g (B, C); disperse(x (B, K, ..., C, h, w) or (B, ..., C), g) -> same shape."""
+    """forward(v (B, K, C)) -> g (B, C); disperse(x (B, K, ..., C, h, w) or (B, ..., C), g) -> same shape.
+
+    Disabled (the no-consensus ablation), disperse returns its input unchanged and g may be None.
+    """
 
     def __init__(self, enabled: bool = True):
         super().__init__()
@@ -23,7 +26,7 @@ class Consensus(nn.Module):
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         return F.normalize(v, dim=-1).mean(dim=1)
 
-    def disperse(self, feats: torch.Tensor, g: torch.Tensor, channel_dim: int) -> torch.Tensor:
+    def disperse(self, feats: torch.Tensor, g: torch.Tensor | None, channel_dim: int) -> torch.Tensor:
         """feats with its channel axis at ``channel_dim`` (batch first), g (B, C) -> feats * g * sqrt(C)."""
         if not self.enabled:
             return feats

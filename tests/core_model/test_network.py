@@ -30,7 +30,9 @@ D = 32
 def test_backbones_shapes():
     f, v = SmallCNN(D, 8)(torch.rand(3, 3, 64, 48))
     assert f.shape == (3, D, 8, 6) and v.shape == (3, D)
-    vit = ViTB16(D, resolution=32, patch=16, width=16, layers=1, heads=2, output_dim=8)
+    f, v = SmallCNN(D, 8, global_head=False)(torch.rand(3, 3, 64, 48))
+    assert f.shape == (3, D, 8, 6) and v is None  # no consensus: no global head, nothing unused
+    vit = ViTB16(D, resolution=32, patch=16, width=16, layers=1, heads=2)
     f, v = vit(torch.rand(2, 3, 32, 32))
     assert f.shape == (2, D, 2, 2) and v.shape == (2, D)
 
@@ -104,6 +106,24 @@ def test_assembler_output_shapes(over):
               "heatmap": (2, n, k, hm, hm), "mask": (2, n, k, hm, hm), "rotation": (2, n, k, 2),
               "confidence": (2, n, k), "edge_logits": (2, n, n)}
     assert {kk: tuple(v.shape) for kk, v in out.items()} == expect
+
+
+@pytest.mark.parametrize("over", [{}, {"use_consensus": False}, {"order_head": "lstm"}, {"num_views": 2},
+                                  {"pixel_cues": False}])
+def test_every_parameter_gets_a_gradient(tmp_path, over):
+    """DistributedDataParallel fails at its second step on a parameter outside the loss (docs/model.md)."""
+    from core_model.data import SceneDataset, collate, library_tensors
+    from core_model.network.criterion import build_criterion
+
+    cfg = preset("tiny", **over)
+    ds = SceneDataset(make_dataset(tmp_path / "ds", n_scenes=2), cfg, split="all")
+    cfg = cfg.replace(num_shapes=len(ds.library.shapes), num_textures=len(ds.library.textures))
+    model = NeuralAssembler(cfg)
+    batch = collate([ds[0], ds[1]], cfg.num_queries)
+    pts, tex = library_tensors(ds.library, cfg)
+    build_criterion(cfg)(model(batch["images"], points=pts, textures=tex), batch)["loss"].backward()
+    assert [n for n, p in model.named_parameters() if p.grad is None] == []
+    assert ("backbone.global_proj.weight" in model.state_dict()) == cfg.use_consensus
 
 
 def test_soft_argmax_and_subpixel_peak():

@@ -9,11 +9,13 @@ from core_model.config import preset
 from core_model.network import BackboneWeightsError, NeuralAssembler
 from core_model.network.backbone import VisionTransformer, ViTB16, load_clip_visual
 
-TINY = dict(resolution=32, patch=16, width=16, layers=1, heads=2, output_dim=8)
+TINY = dict(resolution=32, patch=16, width=16, layers=1, heads=2)
 
 
 def _clip_file(tmp_path, vit, drop=None, reshape=None):
+    """An OpenAI-CLIP-layout file: the visual tower (with its joint-embedding ``proj``) and a text tensor."""
     state = {f"visual.{k}": v.clone() for k, v in vit.state_dict().items()}
+    state["visual.proj"] = torch.randn(vit.ln_post.normalized_shape[0], 8)  # CLIP's projection, ignored
     state["token_embedding.weight"] = torch.zeros(3, 4)  # a text-tower tensor, ignored
     if drop:
         del state[f"visual.{drop}"]
@@ -30,6 +32,15 @@ def test_clip_visual_weights_load(tmp_path):
     dst = ViTB16(8, weights=p, **TINY)
     for k, v in src.state_dict().items():
         assert torch.equal(dst.vit.state_dict()[k], v), k
+    assert dst.vit.state_dict().keys() == src.state_dict().keys() and "proj" not in dst.vit.state_dict()
+
+
+def test_every_vit_parameter_gets_a_gradient():
+    """DistributedDataParallel needs every parameter in the loss: CLIP's ``proj`` is not created."""
+    vit = ViTB16(8, **TINY)
+    f, v = vit(torch.rand(2, 3, 32, 32))
+    (f.sum() + v.sum()).backward()
+    assert [n for n, p in vit.named_parameters() if p.grad is None] == []
 
 
 def test_missing_file(tmp_path):
