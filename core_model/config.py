@@ -63,7 +63,8 @@ class ModelConfig:
     image resolution, fed to the shape, texture and rotation heads (docs/model.md). False in checkpoints
     from before it existed; on in every preset."""
     order_head: str = "gcn"
-    """'gcn' (the paper's relation GCN) or 'lstm' (the paper's LSTM baseline)."""
+    """'gcn' (the paper's relation GCN) or 'lstm' (a BiLSTM edge head over the query slots, still pairwise
+    edges: not the paper's sequence LSTM baseline; docs/model.md)."""
     gcn_layers: int = 2
     # loss weights (paper appendix) and ours
     alpha: float = 0.2

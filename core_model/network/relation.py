@@ -2,8 +2,10 @@
 
 * :class:`RelationGCN` - the paper's GCN: e_ij^{t+1} = MLP([p_i^t, p_j^t]); p_i^{t+1} = mean over
   u != i of e_{u,i}^{t+1}; two message-passing layers; P_ij = MLP(e_ij^T).
-* :class:`LSTMOrderHead` - the paper's LSTM baseline: a bidirectional LSTM over the query sequence,
-  then an MLP per directed pair of hidden states.
+* :class:`LSTMOrderHead` (``order_head="lstm"``) - a BiLSTM edge head: a bidirectional LSTM read over the
+  N query slots in slot order (the slots themselves are unordered), then an MLP per directed pair of
+  hidden states, so it still predicts pairwise edges. It is not the paper's LSTM baseline, which predicts
+  the assembly order as a sequence.
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ class RelationGCN(nn.Module):
 
 
 class LSTMOrderHead(nn.Module):
-    """forward(f (B, N, d)) -> edge logits (B, N, N)."""
+    """BiLSTM edge head over the query slots (not the paper's sequence LSTM). forward(f (B, N, d)) -> edge
+    logits (B, N, N)."""
 
     def __init__(self, d: int):
         super().__init__()
