@@ -103,6 +103,9 @@ class CellParams:
     """A picked brick rose at least this much with the hand (units)."""
     slip_tol: float = 0.3
     """A brick that moved more than this in the hand while carried slipped (units)."""
+    max_plans: int = 8
+    """Grasp candidates (axis, height, turn) planned per step before the first reachable one is taken
+    even though the twin finds the arm too close to the structure on the way."""
     settle_steps: int = 360
     playback: PlaybackParams = field(default_factory=PlaybackParams)
     """The step player's tolerances (disturbance, settling, ``max_coordinate``, final hold)."""

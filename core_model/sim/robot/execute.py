@@ -62,6 +62,15 @@ class StepRunner:
                 v.fail("bad_pose", "rotation quaternion is zero")
         return bool(v.cause)
 
+    def _obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The built bricks as (size, centre, wxyz) boxes for the twin's collision check."""
+        w = self.cell.world
+        out = []
+        for h in self.cell.built:
+            pos, quat = self.cell.brick_pose(h)
+            out.append((np.asarray(w.shape_of(w.index(h)).size, float), pos, quat))
+        return out
+
     def _built_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
         w = self.cell.world
         return [_aabb(w.world_vertices(w.index(h))) for h in self.cell.built]
@@ -173,19 +182,25 @@ class StepRunner:
         b_pos, b_quat = c.brick_pose(h)
         b_yaw = yaw_from_quat(b_quat)
         h_body = body_height(shape)
-        plan = None
+        c.arm.set_obstacles(self._obstacles())
+        plan = fallback = None
         why = ""
-        tried = 0
-        for overlap, opt, rot, gz in self._choices(shape, b_yaw, place_yaw, target_pos, options):
-            safe = self._safe_z(shape, gz, target_pos[2] + h_body / 2)
-            plan = self._plan(opt, rot, b_pos, b_yaw, target_pos, gz, safe)
-            tried += 1
-            if plan["ok"] or tried >= 4:
+        for tried, (overlap, opt, rot, gz) in enumerate(self._choices(shape, b_yaw, place_yaw, target_pos, options)):
+            if tried >= p.max_plans:
                 break
-            why = plan["why"]
-        if plan is None or not plan["ok"]:
+            safe = self._safe_z(shape, gz, target_pos[2] + h_body / 2)
+            cand = self._plan(opt, rot, b_pos, b_yaw, target_pos, gz, safe)
+            if cand["ok"] and not cand["collisions"]:
+                plan = cand
+                break
+            if cand["ok"] and fallback is None:
+                fallback = cand
+            why = why or cand["why"]
+        plan = plan or fallback
+        if plan is None:
             v.fail("unreachable", why)
             return
+        safe = plan["safe"]
         opt = plan["option"]
         v.grasp_axis, v.grasp_width = opt.axis, opt.width
         before = {hh: c.brick_pose(hh) for hh in c.built}
@@ -202,7 +217,7 @@ class StepRunner:
         v.picked = True
         # carry, with the place corrected for where the brick sits in the hand
         offset, rel_yaw = self._brick_in_hand()
-        carry = self._plan_place(plan, offset, rel_yaw, target_pos, safe)
+        carry = self._plan_place(plan, offset, rel_yaw, target_pos, safe, check=False)
         if not carry.ok:
             v.fail("unreachable", f"the place pose, corrected for the grasp, is out of reach at "
                                   f"{np.round(carry.unreachable - c.assembly, 2).tolist()}")
@@ -284,7 +299,7 @@ class StepRunner:
             Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.transit_speed, open_w),
             Waypoint(pick_pt + [0, 0, p.final_approach], pick_yaw, p.approach_speed, open_w),
             Waypoint(pick_pt, pick_yaw, p.final_speed, open_w)], tick)
-        out = {"ok": False, "why": "", "option": opt, "grasp_z": gz, "open": open_w, "closed": closed, "brick_yaw": b_yaw,
+        out = {"ok": False, "why": "", "collisions": [], "option": opt, "grasp_z": gz, "open": open_w, "closed": closed, "brick_yaw": b_yaw,
                "rotation": rot, "pick_yaw": pick_yaw, "safe": safe}
         if not pick.ok:
             out["why"] = f"the brick in the Brick Library is out of reach at {np.round(pick.unreachable, 2).tolist()}"
@@ -302,10 +317,11 @@ class StepRunner:
             out["why"] = f"the place pose is out of reach: waypoint {where} (Assembly Area coordinates)"
             return out
         out["ok"] = True
+        out["collisions"] = nominal.collisions
         return out
 
     def _plan_place(self, plan: dict, offset: np.ndarray, rel_yaw: float, target_pos: np.ndarray, safe: float,
-                    start=None):
+                    start=None, check: bool = True):
         """Carry and place path from ``start`` ((9,) joints, (grasp position, yaw); default: now): the grasp
         frame such that the brick, sitting at ``offset`` (grasp frame) and turned ``rel_yaw`` from the hand,
         lands ``release_gap`` above ``target_pos`` turned by the planned rotation from its tray yaw."""
@@ -324,11 +340,12 @@ class StepRunner:
         carry = [Waypoint(above, hand_yaw, p.transit_speed, closed)]
         place = [Waypoint(hand_pos + [0, 0, p.final_approach], hand_yaw, p.approach_speed, closed),
                  Waypoint(hand_pos, hand_yaw, p.final_speed, closed)]
-        a = plan_path(c.arm, start[0], start[1], carry, tick)
+        a = plan_path(c.arm, start[0], start[1], carry, tick, check=check)
         if not a.ok:
             return a
-        b = plan_path(c.arm, a.joints[-1], (above, hand_yaw), place, tick)
+        b = plan_path(c.arm, a.joints[-1], (above, hand_yaw), place, tick, check=check)
         plan["n_carry"] = len(a)
         if not b.ok:
             return b
-        return Path(np.concatenate([a.joints, b.joints]), np.concatenate([a.openings, b.openings]))
+        return Path(np.concatenate([a.joints, b.joints]), np.concatenate([a.openings, b.openings]),
+                    collisions=sorted(set(a.collisions) | set(b.collisions)))

@@ -119,7 +119,8 @@ class Path:
     openings: np.ndarray
     unreachable: np.ndarray | None = None
     worst_error: float = 0.0
-    meta: dict = field(default_factory=dict)
+    collisions: list[tuple[int, int]] = field(default_factory=list)
+    """(arm link, obstacle index) pairs the twin found too close along the path (``check`` in :func:`plan_path`)."""
 
     @property
     def ok(self) -> bool:
@@ -130,11 +131,13 @@ class Path:
 
 
 def plan_path(arm: Panda, start: np.ndarray, start_pose: tuple[np.ndarray, float], waypoints: list[Waypoint],
-              tick_s: float, resolution: float = 0.8) -> Path:
+              tick_s: float, resolution: float = 0.8, check: bool = False) -> Path:
     """Joint path through ``waypoints`` from joints ``start`` (9,) at grasp pose ``start_pose`` (position,
     yaw): straight lines in Cartesian space (eased in and out), one joint target per control tick of
     ``tick_s`` seconds. The IK is solved at points at most ``resolution`` units apart along each line (and at
-    its end), the ticks between them interpolated in joint space."""
+    its end), the ticks between them interpolated in joint space. With ``check``, the twin's obstacles
+    (:meth:`~core_model.sim.robot.panda.Panda.set_obstacles`) are checked at every IK point."""
+    hits: set[tuple[int, int]] = set()
     q = np.asarray(start, dtype=np.float64).copy()
     p0, yaw0 = np.asarray(start_pose[0], dtype=np.float64), float(start_pose[1])
     joints, openings = [], []
@@ -157,6 +160,8 @@ def plan_path(arm: Panda, start: np.ndarray, start_pose: tuple[np.ndarray, float
             if not r.reachable:
                 return Path(np.array(joints).reshape(-1, 9), np.array(openings), unreachable=p0 + (p1 - p0) * s[k],
                             worst_error=r.position_error)
+            if check:
+                hits.update(arm.collisions(r.joints))
             s_prev = s[last_k] if last_k >= 0 else 0.0
             for j in range(last_k + 1, k + 1):  # joint-space interpolation between IK points
                 t = 1.0 if k == last_k else (s[j] - s_prev) / max(s[k] - s_prev, 1e-12)
@@ -165,4 +170,4 @@ def plan_path(arm: Panda, start: np.ndarray, start_pose: tuple[np.ndarray, float
             last_k, last_q = k, r.joints.copy()
         q = last_q
         p0, yaw0 = p1, yaw0 + dyaw
-    return Path(np.array(joints).reshape(-1, 9), np.array(openings), worst_error=worst)
+    return Path(np.array(joints).reshape(-1, 9), np.array(openings), worst_error=worst, collisions=sorted(hits))

@@ -206,6 +206,28 @@ class Panda:
                 break
         return best
 
+    def set_obstacles(self, boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> None:
+        """Put the obstacles the twin checks paths against: (size (3,), centre (3,), wxyz (4,)) boxes, units
+        (the structure built so far; the previous obstacles are removed)."""
+        c = self.twin_client
+        for body in getattr(self, "_obstacles", []):
+            pb.removeBody(body, physicsClientId=c)
+        self._obstacles = []
+        for size, centre, quat in boxes:
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[float(x) / 2 for x in size], physicsClientId=c)
+            self._obstacles.append(pb.createMultiBody(0, col, -1, [float(x) for x in centre],
+                                                      quat_xyzw(np.asarray(quat, dtype=np.float64)),
+                                                      physicsClientId=c))
+
+    def collisions(self, joints: np.ndarray, distance: float = 0.08) -> list[tuple[int, int]]:
+        """(link, obstacle index) pairs closer than ``distance`` units with the twin at ``joints`` (9,)."""
+        self._twin_set(joints)
+        out = []
+        for k, body in enumerate(getattr(self, "_obstacles", [])):
+            for cp in pb.getClosestPoints(self.twin, body, distance, physicsClientId=self.twin_client):
+                out.append((int(cp[3]), k))
+        return sorted(set(out))
+
     def finger_axis(self, quaternion) -> np.ndarray:
         """(3,) world direction along which the fingers close for a grasp-frame orientation (its y axis)."""
         return quat_to_matrix(np.asarray(quaternion, dtype=np.float64))[:, 1]

@@ -1,0 +1,52 @@
+"""`neural-assembler assemble SCENE_OR_DATASET`: a simulated Franka Panda builds each scene's model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+HELP = "A simulated Franka Panda builds each scene from its true or predicted instructions; writes report.json."
+
+
+@dataclass
+class Config:
+    path: tyro.conf.Positional[Path]
+    """A scene folder, a dataset folder, or a folder of scene folders."""
+    sequence: Literal["truth", "predicted"] = "truth"
+    """truth: the scene's own instructions; predicted: the bundled model on 4 wrist-camera views of the target."""
+    out: Path = Path("report.json")
+    """Where to write the report (per scene: success, steps_ok, steps, first_failure, replica; summary)."""
+    gif: Path | None = None
+    """Folder for one animated GIF per scene (an overview camera of the cell)."""
+
+
+def run(cfg: Config) -> int:
+    from app.cli import UserError
+    from core_model.io import atomic_write_json
+    from core_model.sim.playback import report_json
+    from core_model.sim.robot.assemble import AssembleInputError, assemble_path
+
+    if not cfg.path.exists():
+        raise UserError(f"{cfg.path}: not found")
+    if cfg.out.is_dir():
+        raise UserError(f"{cfg.out}: --out: is a folder; give the report.json file to write")
+    if cfg.gif is not None and cfg.gif.exists() and not cfg.gif.is_dir():
+        raise UserError(f"{cfg.gif}: --gif: is a file; give the folder to write the GIFs into")
+    try:
+        report = assemble_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True)
+    except AssembleInputError as e:
+        raise UserError(str(e)) from None
+    atomic_write_json(cfg.out, report_json(report))
+    s = report["summary"]
+    steps = "-" if s["step_success_rate"] is None else f"{s['step_success_rate']:.1f}%"
+    causes = ", ".join(f"{k} {v}" for k, v in s["causes"].items()) or "none"
+    print(f"{s['scenes']} scenes, {s['steps']} steps in {s['wall_s']:.1f} s: steps ok {steps}, scenes rebuilt "
+          f"{s['scene_success_rate']:.0f}%; first failures: {causes}; report: {cfg.out}")
+    if s["errors"]:
+        first = next(r for r in report["scenes"] if "error" in r)
+        raise UserError(f"{s['errors']} of {s['scenes']} scene(s) could not be read (first: {first['error']}); "
+                        f"see {cfg.out}")
+    return 0

@@ -1,0 +1,107 @@
+"""The robot cell (issue #14): a Franka Panda builds scenes from instructions, and says why a step fails."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_model.geometry import quat_from_yaw
+from core_model.library import load_library
+from core_model.scene import load_scene
+from core_model.sim.player import Item, truth_sequence
+from core_model.sim.robot.assemble import assemble_scene
+from core_model.sim.robot.cell import Cell
+from core_model.sim.robot.scale import DENSITY, GRAVITY, METRES_PER_UNIT
+
+SAMPLES = Path(__file__).resolve().parents[3] / "sample_scenes" / "data"
+
+
+@pytest.fixture(scope="module")
+def clevr():
+    return load_library("clevr")
+
+
+def _cube(lib, position, yaw=0.3, texture="red") -> Item:
+    return Item(0, "cube", texture, np.asarray(position, float), quat_from_yaw(yaw))
+
+
+def test_physical_scale_is_consistent():
+    assert METRES_PER_UNIT == pytest.approx(0.03)
+    assert GRAVITY == pytest.approx(9.81 / 0.03)
+    assert DENSITY * 1.0 == pytest.approx(1050 * 0.03 ** 3)  # a CLEVR cube of 3 cm weighs 28 g
+
+
+def test_a_bundled_clevr_scene_is_built_from_its_true_sequence(clevr):
+    scene = load_scene(SAMPLES / "clevr" / "scene_000004")
+    report = assemble_scene(scene, clevr, "truth")
+    assert report["first_failure"] is None, report["first_failure"]
+    assert report["steps_ok"] == report["num_steps"] == len(scene.bricks)
+    assert report["replica"]["standing"] and report["replica"]["matching"]
+    assert report["success"]
+    assert all(s["picked"] and s["carried"] and s["placed"] and s["standing"] for s in report["steps"])
+    json.dumps(report, default=float)  # serialisable once numpy values are converted
+
+
+def test_a_wrong_shape_is_reported_as_no_such_brick(clevr):
+    scene = load_scene(SAMPLES / "clevr" / "scene_000004")
+    present = {b.shape for b in scene.bricks}
+    wrong = next(s for s in clevr.shapes if s not in present)
+    item = truth_sequence(scene)[0]
+    item.shape = wrong
+    with Cell(clevr, [item], scene=scene) as cell:
+        tray_before = cell.world.poses()[0].copy()
+        v = cell.forward()
+        assert v.cause == "no_brick" and wrong in v.detail and "Brick Library" in v.detail
+        assert not v.picked and v.physics_steps == 0
+        assert np.array_equal(cell.world.poses()[0], tray_before)
+    item.shape = "no_such_shape"
+    with Cell(clevr, [item], scene=scene) as cell:
+        v = cell.forward()
+        assert v.cause == "no_brick" and "not in the clevr library" in v.detail
+
+
+def test_an_unreachable_pose_is_reported_and_not_attempted(clevr):
+    with Cell(clevr, [_cube(clevr, (60.0, 0.0, 0.5))]) as cell:  # 1.8 m from the Assembly Area
+        joints = cell.arm.joints()
+        bricks = cell.world.poses()[0].copy()
+        v = cell.forward()
+        assert v.cause == "unreachable" and "out of reach" in v.detail
+        assert v.physics_steps == 0 and not v.picked
+        assert np.array_equal(cell.arm.joints(), joints)  # the arm never moved
+        assert np.array_equal(cell.world.poses()[0], bricks)
+
+
+def test_a_brick_released_in_the_air_falls_and_the_verdict_catches_it(clevr):
+    with Cell(clevr, [_cube(clevr, (0.0, 0.0, 3.0))]) as cell:
+        v = cell.forward()
+        assert v.picked and v.carried  # the motion went through ...
+        assert not v.placed and v.cause == "fell"  # ... but nothing holds the brick up there
+        assert v.drop == pytest.approx(2.5, abs=0.2)
+
+
+def test_the_cell_steps_streams_frames_and_goes_back(clevr):
+    items = [_cube(clevr, (0.0, 0.0, 0.5), texture="red"), _cube(clevr, (0.0, 0.0, 1.5), 0.6, texture="blue")]
+    frames = []
+    with Cell(clevr, items) as cell:
+        start = cell.frame()
+        assert start.link_positions.shape == (13, 3) and start.arm_joints.shape == (9,)
+        assert start.roles == ["tray", "tray"]
+        v0 = cell.forward(lambda c, phase: frames.append(c.frame()))
+        assert v0.ok, v0.message()
+        phases = {f.phase for f in frames}
+        assert {"approach", "grasp", "lift", "carry", "place", "release", "retreat", "settle"} <= phases
+        assert len(frames) / frames[-1].sim_time_s >= 20  # frames per simulated second
+        after_one = cell.frame()
+        assert after_one.roles.count("built") == 1
+        v1 = cell.forward()
+        assert v1.ok, v1.message()
+        cell.goto(1)  # back: the saved state after one step, exactly
+        again = cell.frame()
+        assert cell.current == 1 and again.roles == after_one.roles
+        np.testing.assert_allclose(again.positions, after_one.positions, atol=1e-9)
+        cell.goto(0)
+        np.testing.assert_allclose(cell.frame().positions, start.positions, atol=1e-9)
+        assert cell.verdicts == [] and cell.built == []
