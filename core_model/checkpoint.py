@@ -134,10 +134,10 @@ RETIRED_KEYS = frozenset({"backbone.vit.proj", "backbone.global_proj.weight", "b
 
 
 def build_model(obj: dict, path: str | os.PathLike, device: str | torch.device = "cpu") -> torch.nn.Module:
-    """A NeuralAssembler with the checkpoint's weights (float32), in eval mode (RETIRED_KEYS ignored)."""
-    from .network import NeuralAssembler
+    """The checkpoint's network (:func:`build_network`) with its weights (float32), in eval mode (RETIRED_KEYS ignored)."""
+    from .network.architectures import build_network
 
-    model = NeuralAssembler(obj["config"])
+    model = build_network(obj["config"])
     own = model.state_dict()
     state = {k: v.float() if v.is_floating_point() else v for k, v in obj["state_dict"].items()
              if k in own or k not in RETIRED_KEYS}
@@ -222,6 +222,12 @@ class LoadedModel:
                 raise CheckpointError(f"{self.path}: the model was trained on library '{self.library.name}', "
                                       f"scene {s.name} uses '{s.library}'")
         images = torch.stack([scene_images(s, v, self.config.image_size) for s, v in zip(scenes, views)]).to(self.device)
+        if self.config.architecture == "detr3d":  # DETR3D reads the cameras, not the library's templates
+            from .network.detr3d_io import CAMERA_KEYS, camera_tensors, detr3d_raw_outputs
+
+            cams = [camera_tensors([s.cameras[k] for k in v]) for s, v in zip(scenes, views)]
+            out = self.model(images, *(torch.stack([c[key] for c in cams]).to(self.device) for key in CAMERA_KEYS))
+            return detr3d_raw_outputs({k: v.cpu() for k, v in out.items()}, scenes, views, self.library)
         out = self.model(images, self.templates())
         out = {k: v.cpu() for k, v in out.items()}
         sizes = [[(s.cameras[k].width, s.cameras[k].height) for k in v] for s, v in zip(scenes, views)]

@@ -29,7 +29,7 @@ import torch.distributed as dist
 
 from .checkpoint import LoadedModel, git_commit, optimizer_state_for, read_checkpoint, save_checkpoint
 from .config import ModelConfig, preset
-from .data import SceneDataset, collate, library_tensors
+from .data import library_tensors
 from .dataset import load_dataset
 from .errors import InputError
 from .io import atomic_write_json, is_json_int, is_json_number
@@ -42,7 +42,8 @@ class TrainConfig:
     data: Path
     """Dataset folder (dataset.json + scene folders) or a folder of scene folders."""
     config: str = "small"
-    """Model preset: small | paper | tiny (ignored with --resume: the checkpoint's config is used)."""
+    """Model preset: small | paper | tiny | detr3d (the paper's DETR3D baseline) (ignored with --resume: the
+    checkpoint's config is used)."""
     epochs: int = 10
     """Total number of epochs (a resumed run continues up to this number)."""
     batch_size: int = 8
@@ -233,11 +234,13 @@ def _mean(d: dict[str, list[float]]) -> dict[str, float]:
 
 @torch.no_grad()
 def validation_losses(model, criterion, loader, points, textures, device) -> dict[str, float]:
+    from .network.architectures import forward_batch
+
     model.eval()
     acc: dict[str, list[float]] = {}
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
-        out = model(batch["images"], points=points, textures=textures)
+        out = forward_batch(model, batch, points, textures)
         for k, v in criterion(out, batch).items():
             acc.setdefault(k, []).append(float(v))
     return _mean(acc)
@@ -272,8 +275,7 @@ def train(tc: TrainConfig) -> dict:
     """Run training; returns the summary written to ``out/log.json``."""
     from tqdm import tqdm
 
-    from .network import NeuralAssembler
-    from .network.criterion import build_criterion
+    from .network.architectures import architecture_parts, build_network, forward_batch
 
     check_args(tc)
     distributed, rank, world, local_rank = _dist_info()
@@ -294,12 +296,13 @@ def train(tc: TrainConfig) -> dict:
     train_split, val_split = _splits(data, tc)
     torch.manual_seed(tc.seed)
 
-    train_ds = SceneDataset(data, cfg, split=train_split, augment=tc.augment, jitter=tc.jitter,
+    dataset_cls, collate_fn, build_criterion = architecture_parts(cfg)
+    train_ds = dataset_cls(data, cfg, split=train_split, augment=tc.augment, jitter=tc.jitter,
                             max_scenes=tc.max_scenes, seed=tc.seed)
     library = train_ds.library
-    val_ds = (SceneDataset(data, cfg, split=val_split, library=library, max_scenes=tc.max_val_scenes)
+    val_ds = (dataset_cls(data, cfg, split=val_split, library=library, max_scenes=tc.max_val_scenes)
               if val_split and tc.max_val_scenes != 0 else None)
-    coll = partial(collate, num_queries=cfg.num_queries)
+    coll = partial(collate_fn, num_queries=cfg.num_queries)
     if distributed:
         sampler = torch.utils.data.DistributedSampler(train_ds, num_replicas=world, rank=rank, shuffle=True, seed=tc.seed)
     else:
@@ -311,7 +314,7 @@ def train(tc: TrainConfig) -> dict:
 
     if resumed is None:  # size the learned class weights of the shape / texture heads to the library
         cfg = cfg.replace(num_shapes=len(library.shapes), num_textures=len(library.textures))
-    model = NeuralAssembler(cfg, backbone_weights=tc.backbone_weights if resumed is None else None).to(device)
+    model = build_network(cfg, backbone_weights=tc.backbone_weights if resumed is None else None).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=tc.lr_decay)
     start_epoch, history = 0, []
@@ -362,7 +365,7 @@ def train(tc: TrainConfig) -> dict:
         steps = 0
         for batch in bar:
             batch = {k: v.to(device) for k, v in batch.items()}
-            outputs = net(batch["images"], points=points, textures=textures)
+            outputs = forward_batch(net, batch, points, textures)
             losses = criterion(outputs, batch)
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
