@@ -115,6 +115,9 @@ class Prediction:
     #: True when the scene may hold more bricks than the network has queries (its predicted count, or the
     #: scene's own brick list, exceeds them): every query was kept and bricks beyond them are missing.
     truncated_to_queries: bool = False
+    #: The inference-by-synthesis record (``core_model.sim.synthesis``; docs/format.md "refinement"), or
+    #: None for the network's own prediction.
+    refinement: dict | None = None
 
     @property
     def num_bricks(self) -> int:
@@ -152,6 +155,7 @@ def prediction_to_dict(pred: Prediction) -> dict:
         "edges": [[int(i), int(j)] for i, j in pred.edges],
         "order": [int(x) for x in pred.order],
         "masks": [f"pred_mask_{k}.png" for k in range(len(pred.masks))] if pred.masks is not None else None,
+        **({"refinement": pred.refinement} if pred.refinement is not None else {}),
     }
 
 
@@ -390,10 +394,16 @@ def load_prediction(scene_dir: str | os.PathLike, scene=None) -> Prediction:
         bad = first_nonfinite(d.get(key, {}), key)
         if bad:
             raise _field(f, bad, "not a finite number")
+    refinement = d.get("refinement")
+    if refinement is not None and not isinstance(refinement, dict):
+        raise _field(f, "refinement", f"expected an object or null, got {refinement!r:.60}")
+    bad = first_nonfinite(refinement or {}, "refinement")
+    if bad:
+        raise _field(f, bad, "not a finite number")
     return Prediction(
         scene=_text(d.get("scene", folder.name), f, "scene"), library=library, bricks=bricks,
         edge_probs=ep, edges=pairs, order=order, count=_number(d.get("count", n), f, "count", 0.0, 1e6),
         threshold=_number(d.get("threshold", DEFAULT_THRESHOLD), f, "threshold", 0.0, 1.0),
         masks=_load_masks(d, f, n), checkpoint=d.get("checkpoint", {}), timing=d.get("timing", {}), path=folder,
-        truncated_to_queries=d.get("truncated_to_queries") is True,
+        truncated_to_queries=d.get("truncated_to_queries") is True, refinement=refinement,
     )

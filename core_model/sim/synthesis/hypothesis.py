@@ -1,0 +1,167 @@
+"""A hypothesis of the search: a list of placed bricks, and the geometric rule that stacks them.
+
+A :class:`HypBrick` is a library brick standing upright at a yaw (radians about z); its centre is
+``position`` (3,), world units. It satisfies :class:`core_model.sim.render.PlacedBrick`, so any renderer
+of the package draws it. ``source`` says where it came from: ``i >= 0`` the network's brick i of the
+prediction, ``-1 - c`` the c-th extra candidate (a query the network did not keep, or unexplained
+foreground).
+
+:func:`restack` puts every brick's bottom on what lies under it (the top of the highest brick whose
+footprint overlaps its own, by :func:`core_model.graph.overlap_depth`, else the ground): hypotheses are
+generated resting, and whether they *stand* is decided later by the step player (:mod:`.physics`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from core_model.geometry import quat_from_yaw, wrap_angle
+from core_model.graph import MIN_OVERLAP, footprint, overlap_depth
+from core_model.library import BrickLibrary
+
+
+@dataclass(frozen=True)
+class HypBrick:
+    """One brick of a hypothesis (immutable: a move makes a new one)."""
+
+    shape: str
+    texture: str
+    position: np.ndarray  # (3,) world units, body centre
+    yaw: float  # radians about z
+    source: int  # >= 0: prediction brick index; < 0: extra candidate -1 - c
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """(4,) w, x, y, z of the upright brick turned by ``yaw``."""
+        return quat_from_yaw(self.yaw)
+
+    def moved(self, **kw) -> "HypBrick":
+        """A copy with some fields replaced (``position`` copied to a float64 array, ``yaw`` wrapped)."""
+        if "position" in kw:
+            kw["position"] = np.array(kw["position"], dtype=np.float64).reshape(3)
+        if "yaw" in kw:
+            kw["yaw"] = float(wrap_angle(kw["yaw"]))
+        return replace(self, **kw)
+
+
+def _polygon(b: HypBrick, library: BrickLibrary) -> np.ndarray:
+    s = library.shapes[b.shape]
+    return footprint(b.position[:2], s.size[:2], b.yaw, round_=s.kind == "cylinder")
+
+
+def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> np.ndarray:
+    """(N, N) bool: the footprints' circumscribed circles overlap (a cheap test before overlap_depth)."""
+    xy = np.array([b.position[:2] for b in bricks])
+    r = np.array([0.5 * math.hypot(*library.shapes[b.shape].size[:2]) for b in bricks])
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    return d < r[:, None] + r[None]
+
+
+def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = None,
+            min_overlap: float = MIN_OVERLAP) -> list[HypBrick]:
+    """The same bricks with their centre z set by what lies under them.
+
+    Bricks are placed bottom-up by their current bottom height (ties: list order). With ``snap=None``
+    (gravity) each one's bottom goes onto the highest top among the already placed bricks whose footprint
+    overlaps its own by at least ``min_overlap`` (world units), else onto the ground (z = 0). With a
+    ``snap`` distance (world units) a brick only moves onto such a top, or the ground, within ``snap`` of its
+    bottom (the nearest one) and otherwise stays where it is (it floats: see :func:`floating`). x, y and yaw
+    are kept. Returns a new list in the input order (unmoved bricks are the same objects).
+    """
+    n = len(bricks)
+    if n == 0:
+        return []
+    heights = np.array([library.shapes[b.shape].height for b in bricks])
+    bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
+    polys = [_polygon(b, library) for b in bricks]
+    near = _near_pairs(bricks, library)
+    order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
+    tops: dict[int, float] = {}
+    out = list(bricks)
+    for i in order:
+        under = [0.0] + [top for j, top in tops.items() if near[i, j] and overlap_depth(polys[i], polys[j]) >= min_overlap]
+        if snap is None:
+            z0 = max(under)
+        else:
+            close = [t for t in under if abs(t - bottoms[i]) <= snap]
+            z0 = min(close, key=lambda t: abs(t - bottoms[i])) if close else float(max(bottoms[i], 0.0))
+        tops[i] = z0 + heights[i]
+        if not math.isclose(bricks[i].position[2], z0 + heights[i] / 2, abs_tol=1e-9):
+            out[i] = bricks[i].moved(position=[*bricks[i].position[:2], z0 + heights[i] / 2])
+    return out
+
+
+def support_levels(bricks: list[HypBrick], library: BrickLibrary, i: int, candidate: HypBrick,
+                   exclude=()) -> list[float]:
+    """Centre heights at which ``candidate`` (a new pose of brick i) can rest: on the ground, or on the top
+    of each other brick (not i, not in ``exclude``) whose footprint overlaps the candidate's; ascending."""
+    h = library.shapes[candidate.shape].height
+    poly = _polygon(candidate, library)
+    r = 0.5 * math.hypot(*library.shapes[candidate.shape].size[:2])
+    tops = {0.0}
+    for j, b in enumerate(bricks):
+        if j == i or j in exclude:
+            continue
+        s = library.shapes[b.shape]
+        if np.linalg.norm(b.position[:2] - candidate.position[:2]) < r + 0.5 * math.hypot(*s.size[:2]) \
+                and overlap_depth(poly, _polygon(b, library)) >= MIN_OVERLAP:
+            tops.add(round(float(b.position[2] + s.height / 2), 9))
+    return sorted(t + h / 2 for t in tops)
+
+
+def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> float:
+    """Sum over bricks of the gap (world units) between a brick's bottom and the highest top (or the
+    ground) under it, when that gap exceeds ``tol``: 0 for a hypothesis in which every brick rests."""
+    if not bricks:
+        return 0.0
+    heights = np.array([library.shapes[b.shape].height for b in bricks])
+    bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
+    tops = bottoms + heights
+    polys = [_polygon(b, library) for b in bricks]
+    near = _near_pairs(bricks, library)
+    total = 0.0
+    for i in range(len(bricks)):
+        under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i, j] and tops[j] <= bottoms[i] + tol
+                         and overlap_depth(polys[i], polys[j]) >= MIN_OVERLAP]
+        gap = bottoms[i] - max(under)
+        total += gap if gap > tol else 0.0
+    return float(total)
+
+
+def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:
+    """Indices of the bricks that rest, directly or through others, on brick ``i`` (its tower above it):
+    their bottom lies within 0.05 of a top of the tower and their footprints overlap."""
+    polys = [_polygon(b, library) for b in bricks]
+    h = np.array([library.shapes[b.shape].height for b in bricks])
+    z = np.array([b.position[2] for b in bricks])
+    near = _near_pairs(bricks, library)
+    above, todo = set(), [i]
+    while todo:
+        j = todo.pop()
+        for k in range(len(bricks)):
+            if k != i and k not in above and near[j, k] and abs((z[k] - h[k] / 2) - (z[j] + h[j] / 2)) < 0.05 \
+                    and overlap_depth(polys[j], polys[k]) >= MIN_OVERLAP:
+                above.add(k)
+                todo.append(k)
+    return sorted(above)
+
+
+def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
+    """Sum over pairs of bricks that share a height range of their footprints' overlap depth (world units):
+    0 for a hypothesis whose bricks only touch. The search adds it as a penalty."""
+    n = len(bricks)
+    if n < 2:
+        return 0.0
+    polys = [_polygon(b, library) for b in bricks]
+    h = np.array([library.shapes[b.shape].height for b in bricks])
+    z = np.array([b.position[2] for b in bricks])
+    near = _near_pairs(bricks, library)
+    total = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if near[i, j] and min(z[i] + h[i] / 2, z[j] + h[j] / 2) - max(z[i] - h[i] / 2, z[j] - h[j] / 2) > 1e-3:
+                total += max(0.0, overlap_depth(polys[i], polys[j]))
+    return total

@@ -1,0 +1,83 @@
+"""Candidate moves of one brick: other shapes among its top-k, other yaws, position steps, LEGO stud seats.
+
+Every function returns new :class:`~.hypothesis.HypBrick` values (the search renders and scores them).
+Yaws respect the shape's z-symmetry: two yaws that differ by a multiple of ``2 pi / symmetry`` are one
+candidate, and a shape with continuous symmetry (a cylinder) has no yaw moves. LEGO candidates stay on the
+stud grid (:mod:`core_model.studs`): x, y on its lattice, yaw in quarter turns.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core_model import studs
+from core_model.geometry import wrap_angle
+from core_model.library import BrickLibrary
+from core_model.prediction import PredictedBrick
+
+from .hypothesis import HypBrick
+
+
+def top_shapes(probs: np.ndarray, library: BrickLibrary, k: int, min_prob: float) -> list[str]:
+    """Up to ``k`` shape names by falling probability, those with probability >= ``min_prob``."""
+    names = list(library.shapes)
+    order = np.argsort(-np.asarray(probs), kind="stable")[:k]
+    return [names[i] for i in order if probs[i] >= min_prob]
+
+
+def distinct_yaws(yaws, symmetry: int, tol_deg: float = 5.0) -> list[float]:
+    """``yaws`` (radians) with duplicates modulo the symmetry angle removed (first kept), wrapped."""
+    if symmetry == 0:
+        return [float(wrap_angle(yaws[0]))] if len(yaws) else []
+    period = 2 * math.pi / max(symmetry, 1)
+    out: list[float] = []
+    for y in yaws:
+        y = float(wrap_angle(y))
+        if all(abs(wrap_angle((y - o) * 2 * math.pi / period)) > math.radians(tol_deg) * 2 * math.pi / period
+               for o in out):
+            out.append(y)
+    return out
+
+
+def yaw_candidates(b: HypBrick, net: PredictedBrick | None, library: BrickLibrary, lego: bool) -> list[float]:
+    """Yaws worth trying for ``b`` (its own first): each view's reading of the network (``view_yaw``), and
+    steps of 15 and 30 degrees and a quarter turn away (LEGO: the quarter turns), distinct modulo the
+    shape's symmetry."""
+    shape = library.shapes[b.shape]
+    if shape.symmetry == 0:
+        return []
+    if lego:
+        return distinct_yaws([b.yaw + k * studs.QUARTER_TURN for k in range(4)], shape.symmetry)[1:]
+    c = [b.yaw]
+    if net is not None:
+        c += [float(y) for y in net.view_yaw]
+    c += [b.yaw + math.radians(d) for d in (15, -15, 30, -30, 90)]
+    return distinct_yaws(c, shape.symmetry, tol_deg=4.0)[1:]
+
+
+def position_steps(b: HypBrick, step: float) -> list[HypBrick]:
+    """The four moves of ``step`` (world units) along x and y."""
+    return [b.moved(position=b.position + np.array([dx, dy, 0.0]))
+            for dx, dy in ((step, 0), (-step, 0), (0, step), (0, -step))]
+
+
+def lego_seat(b: HypBrick, library: BrickLibrary) -> HypBrick:
+    """``b`` on the stud grid: yaw in quarter turns, x, y on the lattice of its turned footprint (z is left to
+    :func:`~.hypothesis.restack`, whose tops are whole plate layers)."""
+    pos, yaw = studs.snap_pose(library.shapes[b.shape], b.position, b.yaw)
+    return b.moved(position=[pos[0], pos[1], b.position[2]], yaw=yaw)
+
+
+def lego_position_candidates(b: HypBrick, library: BrickLibrary, radius: float) -> list[HypBrick]:
+    """Every stud-grid seat of ``b`` (same shape and yaw) whose centre lies within ``radius`` (world units)
+    of its current x, y: the lattice steps are whole studs (1), the grid of the turned footprint."""
+    base = lego_seat(b, library)
+    r = int(math.floor(radius))
+    out = []
+    for dx in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            if (dx or dy) and dx * dx + dy * dy <= radius * radius + 1e-9:
+                out.append(base.moved(position=base.position + np.array([dx, dy, 0.0])))
+    return out

@@ -1,0 +1,71 @@
+"""The refinement record: what the search changed, brick by brick, and what it cost (docs/format.md).
+
+Stored as the top-level ``"refinement"`` object of the refined ``prediction.json``; plain JSON values only
+(numbers rounded to 6 decimals), so :func:`core_model.prediction.load_prediction` reads it back as is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core_model.geometry import yaw_error
+from core_model.prediction import PredictedBrick, Prediction
+
+from .hypothesis import HypBrick
+
+REFINEMENT_VERSION = 1
+#: A position (world units) or yaw (degrees) change below this is not reported as a change.
+POSITION_EPS, YAW_EPS_DEG = 1e-3, 0.5
+
+
+def _pose(shape: str, texture: str, position, yaw: float) -> dict:
+    return {"shape": shape, "texture": texture, "position": [round(float(x), 6) for x in position],
+            "yaw": round(float(yaw), 6)}
+
+
+def brick_record(b: HypBrick, before: PredictedBrick | None, gain: float, tried: dict) -> dict:
+    """One refined brick: its network ``source`` (index into prediction_network.json's bricks, -1 for an
+    added brick), ``changed`` (the fields that differ), ``before`` (null for an added brick) and ``after``
+    poses, ``gain`` (how much the brick lowers the pixel cost: background cost minus brick cost of the
+    pixels it covers, >= 0 when it explains them), ``moves_tried`` per kind."""
+    after = _pose(b.shape, b.texture, b.position, b.yaw)
+    changed = []
+    if before is None:
+        changed = ["added"]
+        prev = None
+    else:
+        prev = _pose(before.shape, before.texture, before.position, before.yaw)
+        if before.shape != b.shape:
+            changed.append("shape")
+        if before.texture != b.texture:
+            changed.append("texture")
+        if np.linalg.norm(np.asarray(before.position) - b.position) > POSITION_EPS:
+            changed.append("position")
+        if math.degrees(yaw_error(b.yaw, before.yaw, 1)) > YAW_EPS_DEG:
+            changed.append("yaw")
+    return {"source": int(b.source) if b.source >= 0 else -1, "changed": changed, "before": prev, "after": after,
+            "gain": round(-float(gain), 6), "moves_tried": {k: int(v) for k, v in sorted(tried.items())}}
+
+
+def refinement_record(score_before: float, score_after: float, seconds: float, renders: int, bricks: list[dict],
+                      removed: list[HypBrick], network: Prediction, settled) -> dict:
+    """The scene's record: costs before/after (lower is better), seconds, renders, bricks added and removed,
+    the per-brick records, and the step player's verdict on the result (``stands``, ``fell``: refined brick
+    indices that fell at their step)."""
+    return {
+        "version": REFINEMENT_VERSION,
+        "score_before": round(float(score_before), 6),
+        "score_after": round(float(score_after), 6),
+        "seconds": round(float(seconds), 6),
+        "renders": int(renders),
+        "added": [k for k, r in enumerate(bricks) if r["source"] < 0],
+        "removed": [
+            {"source": int(b.source), "before": _pose(network.bricks[b.source].shape, network.bricks[b.source].texture,
+                                                      network.bricks[b.source].position, network.bricks[b.source].yaw)}
+            for b in removed if b.source >= 0],
+        "bricks": bricks,
+        "stands": None if settled is None else bool(settled.stands),
+        "fell": [] if settled is None else [k for k, f in enumerate(settled.fell) if f],
+    }

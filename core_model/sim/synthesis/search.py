@@ -1,0 +1,434 @@
+"""Inference by synthesis: search the network's hypotheses for the assembly that the photos show and that stands.
+
+    from core_model.sim.synthesis import refine_prediction
+    refined = refine_prediction(pred, scene, library)          # a new Prediction; pred is unchanged
+    refined.refinement["score_before"], refined.refinement["score_after"]
+
+The search (docs/synthesis.md) starts from the network's bricks, rests them on what lies under them
+(:func:`.hypothesis.restack`) and lowers the cost of the hypothesis by greedy moves, each one rendered at a
+low working resolution and scored against every view at once (:mod:`.evidence`):
+
+1. per brick, bottom-up: another shape among its top-k, another yaw (the views' own readings, small steps,
+   a quarter turn; distinct modulo the symmetry), x, y steps that halve (CLEVR) or stud-grid seats within a
+   radius (LEGO: every brick sits on studs of the bricks below or on the ground grid);
+2. textures: for every brick, the texture whose colour and pattern explain its visible pixels best with the
+   network's texture probability as a prior (no render needed);
+3. per scene: remove a brick whose removal lowers the cost (no view supports it), add a candidate (a query
+   the network did not keep) where it lowers the cost;
+4. physics: the support graph from the geometry plus the network's edge probabilities gives the order, and
+   the step player plays the result: whether it stands goes into the refinement record.
+
+The cost is the evidence's pixel cost plus priors in the same units (pixels of full disagreement at the
+working resolution): the network's shape and texture probabilities, its keypoints in confident views, a
+cost per brick, and interpenetration. No ground truth is read: the scene's cameras and photos, the
+library and the prediction only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from core_model.library import BrickLibrary
+from core_model.prediction import PredictedBrick, Prediction
+from core_model.scene import Scene
+
+from . import moves
+from .evidence import Evidence, build_evidence
+from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
+from .physics import settle, support_and_order
+from .report import brick_record, refinement_record
+
+
+@dataclass
+class RefineParams:
+    """Settings of the search (world units, radians, cost units = pixels at the working resolution)."""
+
+    scale: float = 0.5
+    """Working resolution as a fraction of the photos'."""
+    rounds: int = 2
+    """Passes of per-brick moves."""
+    shape_topk: int = 3
+    shape_min_prob: float = 0.05
+    steps: tuple[float, ...] = (0.2, 0.1)
+    """CLEVR position steps, coarse to fine."""
+    lego_radius: float = 1.5
+    """LEGO: stud seats within this many studs of the brick's current centre are tried."""
+    w_shape: float = 30.0
+    """Cost of -log(network shape probability)."""
+    w_texture: float = 15.0
+    """Cost of -log(network texture probability)."""
+    w_keypoint: float = 4.0
+    """Cost per confident view of a centre one ``keypoint_sigma`` away from the network's keypoint."""
+    keypoint_sigma: float = 8.0
+    """Pixels (the photos' resolution)."""
+    brick_cost: float = 25.0
+    """Cost of each brick of a hypothesis: a brick must explain more than this to stay."""
+    w_exist: float = 10.0
+    """Cost of log((1 - exist) / exist): a brick the network is sure of costs less to keep."""
+    w_penetration: float = 300.0
+    """Cost per world unit of footprint overlap between bricks that share a height range."""
+    snap: float = 0.35
+    """First phase: a brick snaps onto a support (or the ground) within this distance of its bottom and
+    otherwise keeps the network's height (floating, at ``w_float`` per unit of gap); the second phase
+    rests every brick on what lies under it (gravity)."""
+    w_float: float = 60.0
+    max_added: int = 3
+    candidates: int = 4
+    """Queries the network did not keep, offered as bricks to add (``predict --refine`` builds them)."""
+    physics: bool = True
+    """Play the result with the step player (whether it stands, what fell)."""
+
+
+class _Search:
+    """The state of one scene's search: evidence, renderer, priors, counters."""
+
+    def __init__(self, pred: Prediction, scene: Scene, library: BrickLibrary, params: RefineParams,
+                 candidates: list[PredictedBrick], renderer):
+        self.pred, self.scene, self.library, self.p = pred, scene, library, params
+        self.lego = library.kind == "lego"
+        self.cands = candidates
+        self.renderer = renderer
+        self.ev: Evidence = build_evidence(scene, library, pred.masks, params.scale)
+        self.tex_index = {t: i for i, t in enumerate(library.textures)}
+        self.renders = 0
+        self.label_texture = next(iter(library.textures))
+        self._priors: dict[int, tuple[HypBrick, float]] = {}
+        self._corner_cache: dict[int, tuple[HypBrick, np.ndarray]] = {}
+        self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
+        # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
+        self.P = np.stack([_projection(c) for c in self.ev.cameras])
+        self.P_full = np.stack([_projection(c) for c in scene.cameras])
+        self.cur: list[HypBrick] = []
+        self.cur_labels = self.labels([])
+        self.cur_pix = self.cur_cost = 0.0
+
+    def net(self, b: HypBrick) -> PredictedBrick:
+        return self.pred.bricks[b.source] if b.source >= 0 else self.cands[-1 - b.source]
+
+    # ------------------------------------------------------------------ cost
+
+    def labels(self, bricks: list[HypBrick], cameras=None) -> np.ndarray:
+        """(K, h, w) int64 labels of ``bricks`` in ``cameras`` (default: the working views)."""
+        cams = self.ev.cameras if cameras is None else cameras
+        self.renders += 1
+        if not bricks:
+            return np.zeros((len(cams), cams[0].height, cams[0].width), np.int64)
+        plain = [b.moved(texture=self.label_texture) for b in bricks]  # labels do not depend on the texture
+        return np.stack(self.renderer.render(cams, plain).masks).astype(np.int64)
+
+    def prior(self, b: HypBrick) -> float:
+        """The network's say on one brick, in cost units (cached per brick object)."""
+        hit = self._priors.get(id(b))
+        if hit is not None and hit[0] is b:
+            return hit[1]
+        p, net = self.p, self.net(b)
+        e = min(max(float(net.exist), 0.02), 0.98)
+        c = p.brick_cost + p.w_exist * math.log((1.0 - e) / e)  # presence: what the network believes of it
+        sp, tp = np.asarray(net.shape_probs, float), np.asarray(net.texture_probs, float)
+        c -= p.w_shape * math.log(max(float(sp[self.library.shapes[b.shape].index]), 1e-4) / max(sp.max(), 1e-4))
+        c -= p.w_texture * math.log(max(float(tp[self.tex_index[b.texture]]), 1e-4) / max(tp.max(), 1e-4))
+        conf = np.asarray(net.confidence, float)
+        use = conf > self.pred.threshold
+        if np.any(use):
+            uvw = self.P_full[use] @ np.append(b.position, 1.0)  # (U, 3)
+            uv = uvw[:, :2] / np.maximum(uvw[:, 2:], 1e-9)
+            d2 = (np.linalg.norm(uv - np.asarray(net.keypoints, float)[use], axis=1) / p.keypoint_sigma) ** 2
+            c += p.w_keypoint * float(np.sum(conf[use] * np.minimum(d2, 9.0)))
+        self._priors[id(b)] = (b, c)
+        return c
+
+    def _textures(self, bricks: list[HypBrick]) -> np.ndarray:
+        return np.array([self.tex_index[b.texture] for b in bricks], dtype=np.int64)
+
+    def _rest(self, bricks: list[HypBrick]) -> float:
+        c = sum(self.prior(b) for b in bricks) + self.p.w_penetration * interpenetration(bricks, self.library)
+        return c + (self.p.w_float * floating(bricks, self.library) if self.snap is not None else 0.0)
+
+    def restack(self, bricks: list[HypBrick]) -> list[HypBrick]:
+        return restack(bricks, self.library, self.snap)
+
+    def commit(self, bricks: list[HypBrick]) -> float:
+        """Make ``bricks`` the current hypothesis (one full render); returns its cost."""
+        self.cur = bricks
+        self.cur_labels = self.labels(bricks)
+        self.cur_pix = self.ev.cost(self.cur_labels, self._textures(bricks))
+        self.cur_cost = float(self.cur_pix + self._rest(bricks))
+        return self.cur_cost
+
+    def cost(self, bricks: list[HypBrick]) -> tuple[float, np.ndarray]:
+        """Full cost of any hypothesis (one full render), and its labels."""
+        labels = self.labels(bricks)
+        return float(self.ev.cost(labels, self._textures(bricks)) + self._rest(bricks)), labels
+
+    def _box(self, b: HypBrick, k: int) -> tuple[int, int, int, int] | None:
+        """Pixel box [x0, x1) x [y0, y1) of brick ``b`` in working view k (None: outside the view)."""
+        cam = self.ev.cameras[k]
+        corners = self._corners(b)
+        uvw = corners @ self.P[k, :, :3].T + self.P[k, :, 3]
+        if np.any(uvw[:, 2] <= 0.05):
+            return 0, 0, cam.width, cam.height
+        uvz = uvw / uvw[:, 2:]
+        x0, y0 = np.floor(uvz[:, :2].min(axis=0)).astype(int) - 1
+        x1, y1 = np.ceil(uvz[:, :2].max(axis=0)).astype(int) + 2
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+        return (int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None
+
+    def _corners(self, b: HypBrick) -> np.ndarray:
+        """(8, 3) world corners of the brick's bounding box (cached per brick object)."""
+        hit = self._corner_cache.get(id(b))
+        if hit is not None and hit[0] is b:
+            return hit[1]
+        lo, hi = self.library.shapes[b.shape].mesh.bounds
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        c, s_ = math.cos(b.yaw), math.sin(b.yaw)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        out = corners @ R.T + b.position
+        self._corner_cache[id(b)] = (b, out)
+        return out
+
+    def trial_cost(self, trial: list[HypBrick], mapping: list[int]) -> float:
+        """Cost of ``trial``, rendering only the pixels its changes can touch.
+
+        ``mapping[j]``: the index in the current hypothesis of trial brick j (-1: new). Pixels outside the
+        boxes of the changed bricks (old and new poses) keep the current labels, so their cost is known.
+        """
+        cur = self.cur
+        changed = [b for j, b in enumerate(trial) if mapping[j] < 0 or b is not cur[mapping[j]]]
+        changed += [cur[mapping[j]] for j, b in enumerate(trial) if mapping[j] >= 0 and b is not cur[mapping[j]]]
+        kept = set(m for m in mapping if m >= 0)
+        changed += [b for i, b in enumerate(cur) if i not in kept]
+        cams, boxes = [], []
+        for k, cam in enumerate(self.ev.cameras):
+            bs = [bx for bx in (self._box(b, k) for b in changed) if bx is not None]
+            if not bs:
+                continue
+            x0, y0 = min(b[0] for b in bs), min(b[1] for b in bs)
+            x1, y1 = max(b[2] for b in bs), max(b[3] for b in bs)
+            K = np.array(cam.K, dtype=np.float64)
+            K[0, 2] -= x0
+            K[1, 2] -= y0
+            cams.append(dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0))
+            boxes.append((k, x0, y0, x1, y1))
+        pix = self.cur_pix
+        if boxes:
+            self.renders += 1
+            plain = [b.moved(texture=self.label_texture) for b in trial]
+            crops = self.renderer.render(cams, plain).masks if trial else [np.zeros((c.height, c.width)) for c in cams]
+            lut_new = np.concatenate([[0], self._textures(trial) + 1])
+            lut_cur = np.concatenate([[0], self._textures(cur) + 1])
+            for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
+                table = self.ev.costs[k, :, y0:y1, x0:x1]
+                old = lut_cur[self.cur_labels[k, y0:y1, x0:x1]]
+                new = lut_new[np.asarray(crop, np.int64)]
+                pix += float(np.take_along_axis(table, new[None], 0).sum() - np.take_along_axis(table, old[None], 0).sum())
+        return float(pix + self._rest(trial))
+
+    # ------------------------------------------------------------------ moves
+
+    def try_replace(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> bool:
+        """Try the current hypothesis with brick i replaced by each candidate (the bricks ``carry`` move
+        along by the same x, y shift: the tower on brick i); commit the best if it lowers the cost."""
+        bricks = self.cur
+        best = (self.cur_cost, None)
+        ident = list(range(len(bricks)))
+        for c in cands:
+            trial = bricks[:i] + [c] + bricks[i + 1:]
+            shift = np.array([*(c.position[:2] - bricks[i].position[:2]), 0.0])
+            for j in carry:
+                trial[j] = trial[j].moved(position=trial[j].position + shift)
+            trial = self.restack(trial)
+            cost = self.trial_cost(trial, ident)
+            if cost < best[0] - 1e-6:
+                best = (cost, trial)
+        if best[1] is None:
+            return False
+        self.commit(best[1])
+        return True
+
+    def refine_brick(self, i: int, tried: dict) -> None:
+        """Shape, yaw and position moves of brick i of the current hypothesis (each kind: the best, if any)."""
+        lib, b = self.library, self.cur[i]
+        net = self.net(b)
+
+        def count(kind: str, n: int) -> None:
+            tried[kind] = tried.get(kind, 0) + n
+
+        alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, self.p.shape_topk,
+                                                             self.p.shape_min_prob) if s_ != b.shape]
+        if self.lego:
+            alts = [moves.lego_seat(a, lib) for a in alts]
+        count("shape", len(alts))
+        self.try_replace(i, alts)
+        b = self.cur[i]
+        yaws = moves.yaw_candidates(b, net, lib, self.lego)
+        alts = [moves.lego_seat(b.moved(yaw=y), lib) if self.lego else b.moved(yaw=y) for y in yaws]
+        count("yaw", len(alts))
+        self.try_replace(i, alts)
+        tower = resting_on(self.cur, lib, i)
+        if self.snap is not None:  # heights are free in the first phase: each support level under it, or a step
+            b = self.cur[i]
+            alts = [b.moved(position=b.position + [0.0, 0.0, dz]) for dz in (-0.25, 0.25)]
+            alts += [b.moved(position=[*b.position[:2], z]) for z in support_levels(self.cur, lib, i, b, tower)
+                     if abs(z - b.position[2]) > 1e-6]
+            count("height", len(alts))
+            self.try_replace(i, alts)
+        if self.lego:  # every stud seat within the radius, at every level it can rest on
+            alts = [c.moved(position=[*c.position[:2], z])
+                    for c in moves.lego_position_candidates(self.cur[i], lib, self.p.lego_radius)
+                    for z in support_levels(self.cur, lib, i, c, resting_on(self.cur, lib, i))]
+            count("position", len(alts))
+            self.try_replace(i, alts)
+            return
+        for step in self.p.steps:
+            for _ in range(2):  # walk while it helps: the brick alone, and with the tower on it
+                tower = resting_on(self.cur, lib, i)
+                count("position", 4 * (2 if tower else 1))
+                moved = self.try_replace(i, moves.position_steps(self.cur[i], step))
+                if tower:
+                    moved |= self.try_replace(i, moves.position_steps(self.cur[i], step), tower)
+                if not moved:
+                    break
+
+    def fit_textures(self) -> None:
+        """Every brick's texture: its visible pixels' cost under each texture plus the network's prior."""
+        if not self.cur:
+            return
+        table = self.ev.best_textures(self.cur_labels, len(self.cur))  # (B, T)
+        names = list(self.library.textures)
+        out = []
+        for b, row in zip(self.cur, table):
+            prior = -self.p.w_texture * np.log(np.maximum(np.asarray(self.net(b).texture_probs, float), 1e-4))
+            t = names[int(np.argmin(row + prior))]
+            out.append(b if t == b.texture else b.moved(texture=t))
+        if any(x is not y for x, y in zip(out, self.cur)):
+            self.commit(out)
+
+    def scene_moves(self) -> list[HypBrick]:
+        """Removals while one lowers the cost, then additions of candidates; returns the removed bricks."""
+        removed = []
+        while self.cur:
+            best = (self.cur_cost, None)
+            n = len(self.cur)
+            for i in range(n):
+                trial = self.restack(self.cur[:i] + self.cur[i + 1:])
+                c = self.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
+                if c < best[0] - 1e-6:
+                    best = (c, i)
+            if best[1] is None:
+                break
+            i = best[1]
+            removed.append(self.cur[i])
+            self.commit(self.restack(self.cur[:i] + self.cur[i + 1:]))
+        used = {b.source for b in self.cur}
+        for _ in range(self.p.max_added):
+            best = (self.cur_cost, None)
+            base = self.cur
+            for c, cand in enumerate(self.cands):
+                if -1 - c in used:
+                    continue
+                trial = self.restack(base + [start_brick(cand, -1 - c, self.library)])
+                self.cur = base  # the current hypothesis is the one without a candidate
+                cost = self.trial_cost(trial, list(range(len(base))) + [-1])
+                if cost < best[0] - 1e-6:
+                    best = (cost, trial)
+            if best[1] is None:
+                break
+            self.commit(best[1])
+            self.refine_brick(len(self.cur) - 1, {})
+            used.add(self.cur[-1].source)
+        return removed
+
+
+def _projection(cam) -> np.ndarray:
+    """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
+    return np.asarray(cam.K, float) @ np.linalg.inv(np.asarray(cam.world_from_camera, float))[:3]
+
+
+def start_brick(b: PredictedBrick, source: int, library: BrickLibrary) -> HypBrick:
+    """The hypothesis brick the search starts from for the network's brick ``b``."""
+    h = HypBrick(b.shape, b.texture, np.asarray(b.position, np.float64).copy(), float(b.yaw), source)
+    return moves.lego_seat(h, library) if library.kind == "lego" else h
+
+
+def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, params: RefineParams | None = None,
+                      candidates: list[PredictedBrick] | None = None, renderer=None) -> Prediction:
+    """The refined prediction of ``scene`` (see the module docstring); ``pred`` is left unchanged.
+
+    Args:
+        pred: the network's prediction (``core_model.predict.predict_scene``).
+        scene: its scene: cameras and photos are used, never its bricks, edges or masks.
+        library: the brick library.
+        candidates: bricks the network did not keep (its next queries by existence), offered to add.
+        renderer: anything with ``render(cameras, bricks) -> RenderResult`` (default: a
+            :class:`core_model.sim.render.PyBulletRenderer` of the library, closed at the end).
+    Returns a new :class:`Prediction` whose ``refinement`` holds the record (docs/format.md).
+    """
+    t0 = time.perf_counter()
+    p = params or RefineParams()
+    own = renderer is None
+    if own:
+        from ..render import PyBulletRenderer
+
+        renderer = PyBulletRenderer(library)
+    try:
+        s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], renderer)
+        before = s.commit(s.restack([start_brick(b, i, library) for i, b in enumerate(pred.bricks)]))
+        s.fit_textures()
+        tried: dict[int, dict] = {}  # per source: moves tried, by kind
+        removed: list[HypBrick] = []
+        for phase in (p.snap, None):
+            if phase is None:
+                s.snap = None
+                s.commit(s.restack(s.cur))
+            for _ in range(p.rounds):
+                last = s.cur_cost
+                for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+                    s.refine_brick(i, tried.setdefault(s.cur[i].source, {}))
+                s.fit_textures()
+                if s.cur_cost >= last - 1e-6:
+                    break
+            removed += s.scene_moves()
+            s.fit_textures()
+        bricks = s.cur
+        out = _to_prediction(s, bricks)
+        settled = settle(bricks, out.order, library) if p.physics else None
+        per_brick = s.ev.per_brick(s.cur_labels, s._textures(bricks), len(bricks))
+        seconds = time.perf_counter() - t0
+        records = [brick_record(b, pred.bricks[b.source] if b.source >= 0 else None, float(per_brick[k]),
+                                tried.get(b.source, {})) for k, b in enumerate(bricks)]
+        out.refinement = refinement_record(before, s.cur_cost, seconds, s.renders, records, removed, pred, settled)
+        out.timing = {**pred.timing, "refine_s": seconds}
+        return out
+    finally:
+        if own:
+            renderer.close()
+
+
+def _to_prediction(s: _Search, bricks: list[HypBrick]) -> Prediction:
+    """The hypothesis as a :class:`Prediction`: bricks, support and order, full-resolution masks."""
+    pred, scene = s.pred, s.scene
+    n = len(bricks)
+    net_ep = np.zeros((n, n))
+    for a, ba in enumerate(bricks):
+        for b, bb in enumerate(bricks):
+            if a != b and ba.source >= 0 and bb.source >= 0:
+                net_ep[a, b] = pred.edge_probs[ba.source, bb.source]
+    probs, edges, order = support_and_order(bricks, s.library, net_ep)
+    full = s.renderer.render(scene.cameras, bricks).masks if n else [
+        np.zeros((c.height, c.width), np.int32) for c in scene.cameras]
+    out = []
+    for k, b in enumerate(bricks):
+        net = s.net(b)
+        kps = np.stack([cam.project(b.position)[0, :2] for cam in scene.cameras])
+        seen = [v for v, m in enumerate(full) if np.any(m == k + 1)]
+        out.append(dataclasses.replace(
+            net, shape=b.shape, texture=b.texture, position=np.asarray(b.position, float).copy(), yaw=float(b.yaw),
+            quaternion=b.quaternion, keypoints=kps, views_used=seen, residual=0.0,
+            fallback=net.fallback if b.source >= 0 else "synthesis_added"))
+    return dataclasses.replace(pred, bricks=out, edge_probs=probs, edges=edges, order=order,
+                               masks=[np.asarray(m, np.int32) for m in full], path=None)

@@ -1,0 +1,155 @@
+"""Inference by synthesis: constructed cases with a known right answer, on a bundled CLEVR scene.
+
+The prediction is the scene's truth as a confident network would give it, with five mistakes put in at
+once: a wrong texture, a wrong yaw, a brick that is not there, a missing occluded brick (offered as a
+candidate query, as ``predict --refine`` does), and a brick floating above its support. One refinement
+of that prediction must fix every one of them; stripping the scene of its ground truth must not change
+the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_model.geometry import quat_from_yaw, yaw_error
+from core_model.library import load_library
+from core_model.prediction import PredictedBrick, Prediction
+from core_model.scene import load_scene
+from core_model.sim.synthesis.search import RefineParams, refine_prediction
+
+SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "clevr" / "scene_000001"
+WRONG_TEXTURE, WRONG_YAW, MISSING, FLOATING = 2, 4, 0, 3  # true brick indices (see the scene's bricks)
+EXTRA_AT = np.array([-1.0, -3.5, 0.5])
+
+
+def network_brick(scene, lib, t: int, *, texture=None, yaw=None, position=None, exist=0.95) -> PredictedBrick:
+    """True brick ``t`` as a confident network would predict it (optionally with a mistake)."""
+    b = scene.bricks[t]
+    sp = np.full(len(lib.shapes), 0.02)
+    sp[lib.shapes[b.shape].index] = 0.9
+    tp = np.full(len(lib.textures), 0.01)
+    tp[lib.textures[b.texture].index] = 0.8
+    if texture is not None:  # the network prefers a wrong texture, the right one second
+        tp[lib.textures[texture].index], tp[lib.textures[b.texture].index] = 0.55, 0.35
+    yaw = b.yaw if yaw is None else yaw
+    pos = np.asarray(b.position if position is None else position, float)
+    kps = np.stack([c.project(pos)[0, :2] for c in scene.cameras])
+    return PredictedBrick(
+        shape=b.shape, texture=texture or b.texture, shape_probs=sp / sp.sum(), texture_probs=tp / tp.sum(),
+        keypoints=kps, confidence=np.clip(b.visible_fraction, 0.05, 0.95), view_yaw=np.full(len(kps), yaw),
+        position=pos, yaw=yaw, quaternion=quat_from_yaw(yaw), views_used=list(range(len(kps))), residual=0.0,
+        exist=exist)
+
+
+def constructed(scene, lib) -> tuple[Prediction, list[PredictedBrick], list[int]]:
+    """(prediction with the five mistakes, candidate queries, true index of each predicted brick or -1)."""
+    bricks, truth = [], []
+    for t, b in enumerate(scene.bricks):
+        if t == MISSING:
+            continue
+        kw = {}
+        if t == WRONG_TEXTURE:
+            kw["texture"] = "red"
+        if t == WRONG_YAW:
+            kw["yaw"] = b.yaw + math.radians(40)
+        if t == FLOATING:
+            kw["position"] = b.position + [0.0, 0.0, 0.5]
+        bricks.append(network_brick(scene, lib, t, **kw))
+        truth.append(t)
+    extra = dataclasses.replace(network_brick(scene, lib, 5, position=EXTRA_AT, exist=0.6))
+    bricks.append(extra)
+    truth.append(-1)
+    n = len(bricks)
+    masks = []
+    for k in range(scene.num_views):  # the network's masks: the true ones of the bricks it found
+        m, out = scene.mask(k), np.zeros((scene.cameras[k].height, scene.cameras[k].width), np.int32)
+        for p, t in enumerate(truth):
+            if t >= 0:
+                out[m == t + 1] = p + 1
+        masks.append(out)
+    ep = np.full((n, n), 0.05)
+    np.fill_diagonal(ep, 0.0)
+    pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=ep, edges=[],
+                      order=list(range(n)), count=float(n), threshold=0.5, masks=masks)
+    rng = np.random.default_rng(0)
+    missing = network_brick(scene, lib, MISSING, exist=0.4,
+                            position=scene.bricks[MISSING].position + np.r_[rng.normal(0, 0.1, 2), 0.2])
+    return pred, [missing], truth
+
+
+@pytest.fixture(scope="module")
+def case():
+    scene = load_scene(SCENE)
+    lib = load_library(scene.library)
+    pred, cands, truth = constructed(scene, lib)
+    refined = refine_prediction(pred, scene, lib, candidates=cands)
+    return scene, lib, pred, cands, truth, refined
+
+
+def nearest(refined: Prediction, position) -> PredictedBrick:
+    return min(refined.bricks, key=lambda b: np.linalg.norm(b.position - position))
+
+
+def test_wrong_texture_corrected(case):
+    scene, _, pred, _, truth, refined = case
+    b = nearest(refined, scene.bricks[WRONG_TEXTURE].position)
+    assert pred.bricks[truth.index(WRONG_TEXTURE)].texture == "red"
+    assert b.texture == scene.bricks[WRONG_TEXTURE].texture
+
+
+def test_wrong_yaw_fixed(case):
+    scene, lib, pred, _, truth, refined = case
+    t = scene.bricks[WRONG_YAW]
+    sym = lib.shapes[t.shape].symmetry
+    assert math.degrees(yaw_error(pred.bricks[truth.index(WRONG_YAW)].yaw, t.yaw, sym)) > 30
+    assert math.degrees(yaw_error(nearest(refined, t.position).yaw, t.yaw, sym)) < 15
+
+
+def test_extra_brick_removed(case):
+    _, _, pred, _, truth, refined = case
+    assert min(np.linalg.norm(b.position - EXTRA_AT) for b in refined.bricks) > 1.0
+    assert {r["source"] for r in refined.refinement["removed"]} == {truth.index(-1)}
+
+
+def test_missing_occluded_brick_added(case):
+    scene, _, _, _, _, refined = case
+    t = scene.bricks[MISSING]
+    assert t.visible_fraction.min() < 0.1  # occluded in a view
+    b = nearest(refined, t.position)
+    assert np.linalg.norm(b.position - t.position) < 0.3 and b.shape == t.shape and b.texture == t.texture
+    assert refined.refinement["added"] == [next(k for k, x in enumerate(refined.bricks) if x is b)]
+
+
+def test_floating_brick_settles_onto_its_support(case):
+    scene, _, pred, _, truth, refined = case
+    t = scene.bricks[FLOATING]
+    assert pred.bricks[truth.index(FLOATING)].position[2] - t.position[2] == pytest.approx(0.5)
+    assert abs(nearest(refined, t.position).position[2] - t.position[2]) < 0.05
+
+
+def test_every_brick_right_and_the_result_stands(case):
+    scene, lib, _, _, _, refined = case
+    from core_model.metrics import per_scene_metrics
+
+    m = per_scene_metrics(refined, scene, lib)
+    assert m["per_scene_correct"], [b for b in m["brick"] if not b["correct"]]
+    assert refined.refinement["stands"] is True
+    assert refined.refinement["score_after"] < refined.refinement["score_before"]
+
+
+def test_no_ground_truth_is_read(case):
+    scene, lib, pred, cands, _, refined = case
+    bare = load_scene(SCENE)
+    bare.bricks, bare.edges, bare.order = [], [], []
+    for c in bare.cameras:
+        c.mask = None
+    again = refine_prediction(pred, bare, lib, candidates=cands)
+    assert [(b.shape, b.texture) for b in again.bricks] == [(b.shape, b.texture) for b in refined.bricks]
+    assert np.array_equal(np.stack([b.position for b in again.bricks]), np.stack([b.position for b in refined.bricks]))
+    assert again.order == refined.order and again.edges == refined.edges
+    assert all(np.array_equal(a, b) for a, b in zip(again.masks, refined.masks))
