@@ -31,6 +31,8 @@ from .io import UnreadableFileError, atomic_write_json, first_nonfinite, read_im
 PREDICTION_FORMAT = "neural-assembler-prediction"
 PREDICTION_VERSION = 1
 PREDICTION_FILE = "prediction.json"
+#: Beside a refined ``prediction.json`` (``predict --refine``): the network's own prediction, same format.
+PREDICTION_NETWORK_FILE = "prediction_network.json"
 #: The view-confidence threshold (the paper's 0.66): a view is used for a brick's pose when its
 #: confidence (predicted mask IoU) exceeds it. Inference, evaluation, training's validation metrics and
 #: the inspector's slider start from it; a ``prediction.json`` without a ``threshold`` field reads as it.
@@ -159,36 +161,57 @@ def prediction_to_dict(pred: Prediction) -> dict:
     }
 
 
-#: Mask files this module writes: ``pred_mask_{k}.png`` (before per-write tokens) or ``pred_mask_{k}_{token}.png``.
-_MASK_FILE = re.compile(r"pred_mask_\d+(?:_[0-9a-f]{8})?\.png")
+#: Mask file prefix per prediction file: ``{prefix}_{k}.png`` (before per-write tokens) or
+#: ``{prefix}_{k}_{token}.png``.
+MASK_PREFIX = {PREDICTION_FILE: "pred_mask", PREDICTION_NETWORK_FILE: "pred_network_mask"}
 
 
-def save_prediction(pred: Prediction, scene_dir: str | os.PathLike) -> Path:
-    """Write ``prediction.json`` and its mask files into ``scene_dir`` as one unit.
+def _mask_file(prefix: str) -> re.Pattern:
+    return re.compile(re.escape(prefix) + r"_\d+(?:_[0-9a-f]{8})?\.png")
+
+
+def save_prediction(pred: Prediction, scene_dir: str | os.PathLike, file: str = PREDICTION_FILE) -> Path:
+    """Write ``prediction.json`` (or ``file``, one of :data:`MASK_PREFIX`) and its mask files into
+    ``scene_dir`` as one unit.
 
     The masks get names of their own for this write (``pred_mask_{k}_{token}.png``, ``token`` 8 hex
-    digits), then ``prediction.json`` naming them replaces the old one (atomic rename), and only then are
-    the masks of earlier writes removed. A reader therefore sees the old pair or the new pair, never new
-    masks with an old ``prediction.json``, whenever the process is killed.
+    digits; ``pred_network_mask_...`` for ``prediction_network.json``), then the file naming them replaces
+    the old one (atomic rename), and only then are the masks of its earlier writes removed. A reader
+    therefore sees the old pair or the new pair, never new masks with an old file, whenever the process
+    is killed.
     """
     folder = Path(scene_dir)
-    if (folder / PREDICTION_FILE).is_dir():
-        raise PredictionFormatError(f"{folder / PREDICTION_FILE}: is a folder: cannot write the prediction there")
+    prefix = MASK_PREFIX[file]
+    if (folder / file).is_dir():
+        raise PredictionFormatError(f"{folder / file}: is a folder: cannot write the prediction there")
     d = prediction_to_dict(pred)
     if pred.masks is not None:
         token = secrets.token_hex(4)
-        while any(folder.glob(f"pred_mask_*_{token}.png")):  # never overwrite the masks prediction.json names now
+        while any(folder.glob(f"{prefix}_*_{token}.png")):  # never overwrite the masks the file names now
             token = secrets.token_hex(4)
-        d["masks"] = [f"pred_mask_{k}_{token}.png" for k in range(len(pred.masks))]
+        d["masks"] = [f"{prefix}_{k}_{token}.png" for k in range(len(pred.masks))]
         for name, m in zip(d["masks"], pred.masks):
             write_png(folder / name, np.asarray(m).astype(np.uint8))
-    out = atomic_write_json(folder / PREDICTION_FILE, d)
+    out = atomic_write_json(folder / file, d)
     keep = set(d["masks"] or [])
+    pattern = _mask_file(prefix)
     for old in folder.iterdir():
-        if _MASK_FILE.fullmatch(old.name) and old.name not in keep:
+        if pattern.fullmatch(old.name) and old.name not in keep:
             old.unlink(missing_ok=True)
     pred.path = folder
     return out
+
+
+def remove_network_prediction(scene_dir: str | os.PathLike) -> None:
+    """Remove a ``prediction_network.json`` and its masks from ``scene_dir`` (a ``predict`` without
+    ``--refine`` writes the network's prediction as ``prediction.json``: an older refinement's copy would
+    be stale)."""
+    folder = Path(scene_dir)
+    (folder / PREDICTION_NETWORK_FILE).unlink(missing_ok=True)
+    pattern = _mask_file(MASK_PREFIX[PREDICTION_NETWORK_FILE])
+    for old in folder.iterdir():
+        if pattern.fullmatch(old.name):
+            old.unlink(missing_ok=True)
 
 
 class PredictionFormatError(InputError):

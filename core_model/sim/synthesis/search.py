@@ -344,6 +344,20 @@ class _Search:
         return removed
 
 
+def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction, k: int) -> list[PredictedBrick]:
+    """The network's next ``k`` queries by existence that ``pred`` did not keep, posed the way
+    :func:`core_model.predict.predict_scene` poses every brick (``raw``: the scene's RawOutputs)."""
+    from core_model.predict import predict_scene
+
+    n = int(np.asarray(raw.exist).reshape(-1).shape[0])
+    extra = min(k, n - len(pred.bricks))
+    if extra <= 0:
+        return []
+    more = predict_scene(dataclasses.replace(raw, count=float(len(pred.bricks) + extra)), scene, library, pred.threshold)
+    kept = {b.query for b in pred.bricks}
+    return [b for b in more.bricks if b.query not in kept][:extra]
+
+
 def _projection(cam) -> np.ndarray:
     """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
     return np.asarray(cam.K, float) @ np.linalg.inv(np.asarray(cam.world_from_camera, float))[:3]

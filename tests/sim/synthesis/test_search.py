@@ -153,3 +153,64 @@ def test_no_ground_truth_is_read(case):
     assert np.array_equal(np.stack([b.position for b in again.bricks]), np.stack([b.position for b in refined.bricks]))
     assert again.order == refined.order and again.edges == refined.edges
     assert all(np.array_equal(a, b) for a, b in zip(again.masks, refined.masks))
+
+
+def test_refinement_record_format(case):
+    """The record the viewers' toggle and brick card read (docs/format.md, "refinement")."""
+    _, _, pred, _, _, refined = case
+    r = refined.refinement
+    assert set(r) == {"version", "score_before", "score_after", "seconds", "renders", "added", "removed", "bricks",
+                      "stands", "fell"}
+    assert len(r["bricks"]) == len(refined.bricks) and r["seconds"] > 0 and r["renders"] > 0
+    for rec, b in zip(r["bricks"], refined.bricks):
+        assert set(rec) == {"source", "changed", "before", "after", "gain", "moves_tried"}
+        assert rec["after"] == {"shape": b.shape, "texture": b.texture, "position": [round(float(x), 6) for x in b.position],
+                                "yaw": round(float(b.yaw), 6)}
+        if rec["source"] >= 0:
+            src = pred.bricks[rec["source"]]
+            assert rec["before"]["shape"] == src.shape and rec["before"]["texture"] == src.texture
+            assert ("texture" in rec["changed"]) == (src.texture != b.texture)
+        else:
+            assert rec["before"] is None and rec["changed"] == ["added"]
+    tex = [rec for rec in r["bricks"] if "texture" in rec["changed"]]
+    assert [(x["before"]["texture"], x["after"]["texture"]) for x in tex] == [("red", "purple")]
+
+
+def test_refined_and_network_predictions_saved_side_by_side(case, tmp_path):
+    import shutil
+
+    from core_model.prediction import (PREDICTION_NETWORK_FILE, load_prediction, remove_network_prediction,
+                                       save_prediction)
+
+    scene, _, pred, _, _, refined = case
+    folder = tmp_path / "scene"
+    shutil.copytree(SCENE, folder)
+    save_prediction(pred, folder, PREDICTION_NETWORK_FILE)
+    save_prediction(refined, folder)
+    save_prediction(refined, folder)  # a second write keeps the network file's masks
+    net, ref = load_prediction(folder / PREDICTION_NETWORK_FILE), load_prediction(folder)
+    assert net.refinement is None and ref.refinement == refined.refinement
+    assert [b.texture for b in net.bricks] == [b.texture for b in pred.bricks]
+    assert all(np.array_equal(a, b) for a, b in zip(net.masks, pred.masks))
+    assert all(np.array_equal(a, b) for a, b in zip(ref.masks, refined.masks))
+    assert len(list(folder.glob("pred_mask_*.png"))) == len(list(folder.glob("pred_network_mask_*.png"))) == 4
+    remove_network_prediction(folder)
+    assert not (folder / PREDICTION_NETWORK_FILE).exists() and not list(folder.glob("pred_network_mask_*"))
+    assert load_prediction(folder).refinement == refined.refinement
+
+
+def test_a_malformed_refinement_is_one_line(case, tmp_path):
+    import json
+    import shutil
+
+    from core_model.prediction import PredictionFormatError, load_prediction, save_prediction
+
+    _, _, _, _, _, refined = case
+    folder = tmp_path / "scene"
+    shutil.copytree(SCENE, folder)
+    save_prediction(refined, folder)
+    d = json.loads((folder / "prediction.json").read_text())
+    d["refinement"] = [1, 2]
+    (folder / "prediction.json").write_text(json.dumps(d))
+    with pytest.raises(PredictionFormatError, match=r"prediction.json: refinement: expected an object or null"):
+        load_prediction(folder)
