@@ -92,18 +92,13 @@ def resolve_views(available: int, num_views: int | None = None, views: Sequence[
     the first ``num_views``, or all of them. :class:`PredictError` (one line, starting with ``where``) for
     both at once, K < 1, K > ``available``, an empty list, a repeated or an out-of-range index."""
     check_view_choice(num_views, views, where)
-    if views is not None:
-        chosen = [int(v) for v in views]
-        for v in chosen:
-            if v >= available:
-                raise PredictError(f"{where}: views: view {v} does not exist (the scene has {available} "
-                                   f"views, 0..{available - 1})")
-        return chosen
-    if num_views is None:
-        return list(range(available))
-    if int(num_views) > available:
+    chosen = [int(v) for v in views] if views is not None else list(range(available if num_views is None else int(num_views)))
+    if views is None and len(chosen) > available:
         raise PredictError(f"{where}: num_views: {num_views} views asked, the scene has {available}")
-    return list(range(int(num_views)))
+    for v in chosen:
+        if v >= available:
+            raise PredictError(f"{where}: views: view {v} does not exist (the scene has {available} views, 0..{available - 1})")
+    return chosen
 
 
 def scene_views(scene: Scene, views: Sequence[int]) -> Scene:
@@ -131,17 +126,16 @@ def expand_prediction(pred: Prediction, scene: Scene, views: Sequence[int]) -> P
     ``views``. Returns ``pred`` itself when ``views`` is every view in order.
     """
     views = [int(v) for v in views]
-    if views == list(range(scene.num_views)):
-        return pred
     k_all = scene.num_views
+    if views == list(range(k_all)):
+        return pred
     bricks = []
     for b in pred.bricks:
         kps = np.array([cam.project(np.asarray(b.position, np.float64)[None])[0, :2] for cam in scene.cameras])
         conf, vyaw = np.zeros(k_all), np.full(k_all, float(b.yaw))
         kps[views], conf[views], vyaw[views] = b.keypoints, b.confidence, b.view_yaw
-        miou = None
-        if b.mask_iou_pred is not None:
-            miou = np.zeros(k_all)
+        miou = None if b.mask_iou_pred is None else np.zeros(k_all)
+        if miou is not None:
             miou[views] = b.mask_iou_pred
         bricks.append(dataclasses.replace(b, keypoints=kps, confidence=conf, view_yaw=vyaw, mask_iou_pred=miou,
                                           views_used=[views[v] for v in b.views_used]))
