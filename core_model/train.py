@@ -429,13 +429,20 @@ def train(tc: TrainConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m core_model.train --data DIR ...`` (what torchrun launches)."""
+    """``python -m core_model.train --data DIR ...`` (what torchrun launches); a user's mistake is one line
+    on stderr (from rank 0) and exit code 2, as with ``neural-assembler train``."""
     import tyro
 
     tc = tyro.cli(TrainConfig, args=argv)
-    train(tc)
-    if dist.is_initialized():
-        dist.destroy_process_group()
+    try:
+        train(tc)
+    except InputError as e:
+        if _dist_info()[1] == 0:
+            print(f"core_model.train: error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
     return 0
 
 

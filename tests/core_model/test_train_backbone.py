@@ -26,6 +26,7 @@ from core_model.network import NeuralAssembler, backbone
 from core_model.network.backbone import VisionTransformer
 from core_model.network.criterion import build_criterion
 from core_model.train import RANDOM_BACKBONE_WARNING, TrainConfig, TrainError, backbone_source, train
+from core_model.train import main as train_main
 
 from tests.core_model.test_ddp_train import narrow_paper_preset
 from tests.fixtures.painted import make_dataset
@@ -54,6 +55,18 @@ def test_paper_without_backbone_weights_is_refused(dataset, tmp_path, capsys):
     assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
     assert "--backbone-weights" in err and "--random-backbone" in err
     assert not (tmp_path / "run").exists()  # refused before anything was written
+    # what torchrun launches says the same in one line
+    assert train_main(_train_args(dataset, tmp_path / "run2")[1:]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("core_model.train: error: --backbone-weights:") and len(err.splitlines()) == 1
+
+
+def test_cli_help_names_the_lstm_head_for_what_it_is(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--help"])
+    help_text = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    assert "lstm: BiLSTM edge head over query slots (not the paper's sequence LSTM" in help_text
+    assert "--random-backbone" in help_text
 
 
 def test_random_backbone_trains_warns_and_is_recorded(dataset, tmp_path, capsys, narrow_paper):
