@@ -274,6 +274,20 @@ def _ground_depth(view: View, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where(d > NEAR, d, np.inf)
 
 
+def sees_ground(view: View, u: np.ndarray, v: np.ndarray, extent: float | None) -> np.ndarray:
+    """(h, w) bool: the ray through (u, v) meets the ground z = 0 (within ``extent`` of the origin in x and
+    y when given)."""
+    depth = _ground_depth(view, u, v)
+    ok = np.isfinite(depth)
+    if extent is None:
+        return ok
+    wfc = np.linalg.inv(view.camera_from_world)
+    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(view.K).T  # z = 1
+    with np.errstate(invalid="ignore"):
+        pts = (rays * np.where(ok, depth, 0.0)[..., None]) @ wfc[:3, :3].T + wfc[:3, 3]
+    return ok & (np.abs(pts[..., 0]) <= extent) & (np.abs(pts[..., 1]) <= extent)
+
+
 # ----------------------------------------------------------------------------- the rasterizer
 
 
