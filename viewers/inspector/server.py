@@ -41,6 +41,7 @@ class Inspector:
         selected: the selected predicted brick, or None.
         browser: the Dataset tab (:class:`viewers.inspector.browser.DatasetBrowser`).
         playback: the Playback tab (:class:`viewers.playback_tab.PlaybackTab`).
+        robot: the Robot tab (:class:`viewers.robot_tab.RobotTab`).
         last_timing: ``{"show_s": seconds}`` of the last :meth:`show`.
     """
 
@@ -114,6 +115,7 @@ class Inspector:
                                    on_frustum_click=self._goto_view)
                 self._draw_dynamic()
             self._update_panels()
+            self.robot.source_changed()  # stops the robot's running step; it rebuilds for this scene
             self.last_timing = {"show_s": time.perf_counter() - t0}
 
     def set_threshold(self, threshold: float) -> None:
@@ -222,6 +224,9 @@ class Inspector:
         from ..playback_tab import add_playback_tab  # the Playback tab: viewers/playback_tab.py, docs/playback.md
 
         self.playback = add_playback_tab(self, tabs)
+        from ..robot_tab import add_robot_tab  # the Robot tab: viewers/robot_tab.py, docs/inspector.md
+
+        self.robot = add_robot_tab(self, tabs)
 
     def _set_layer(self, name: str) -> None:
         with self._lock:
