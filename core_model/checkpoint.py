@@ -235,8 +235,10 @@ class LoadedModel:
 
 
 def inference_device(name: str) -> str:
-    """``name`` ("cpu", "cuda", "cuda:1", "mps", ...) checked: CheckpointError (one line) for a name torch does
-    not know or a device this machine lacks."""
+    """``name`` ("cpu", "cuda", "cuda:1", "mps", or "auto" = cuda when available, else cpu, as ``train``)
+    checked: CheckpointError (one line) for a name torch does not know or a device this machine lacks."""
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
     try:
         dev = torch.device(name)
     except (RuntimeError, ValueError):

@@ -35,7 +35,7 @@ class Config:
     views: str | None = None
     """Score only these views, comma-separated (e.g. 0,2); like --num-views for a chosen subset."""
     device: str = "cpu"
-    """Torch device: cpu, cuda, cuda:N or mps."""
+    """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""

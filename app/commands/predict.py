@@ -27,7 +27,7 @@ class Config:
     views: str | None = None
     """Feed only these views, comma-separated (e.g. 0,2); the others get confidence 0 in prediction.json."""
     device: str = "cpu"
-    """Torch device: cpu, cuda, cuda:N or mps."""
+    """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""

@@ -225,6 +225,7 @@ def test_bad_view_and_device_options_give_one_line(tmp_path, capsys, args, messa
 
 def test_inference_device():
     assert inference_device("cpu") == "cpu"
+    assert inference_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")
     if not torch.cuda.is_available():
         with pytest.raises(CheckpointError, match="no CUDA GPU is available"):
             inference_device("cuda")
