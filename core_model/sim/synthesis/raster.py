@@ -62,13 +62,16 @@ _PLANE_DECIMALS = 7
 @dataclass(frozen=True, eq=False)
 class View:
     """A camera at a working resolution: ``K`` (3x3, pixels of this view), ``camera_from_world`` (4x4,
-    OpenCV), ``width`` x ``height`` pixels. Build with :meth:`of`; ``key`` identifies it in caches."""
+    OpenCV), ``width`` x ``height`` pixels. Build with :meth:`of`; ``key`` identifies it in caches;
+    ``Kinv`` and ``world_from_camera`` are the inverses, kept."""
 
     K: np.ndarray
     camera_from_world: np.ndarray
     width: int
     height: int
     key: bytes
+    Kinv: np.ndarray
+    world_from_camera: np.ndarray
 
     @classmethod
     def of(cls, camera: Camera, scale: float = 1.0, crop: tuple[int, int, int, int] | None = None) -> "View":
@@ -86,9 +89,10 @@ class View:
             K[0, 2] -= x0
             K[1, 2] -= y0
             w, h = x1 - x0, y1 - y0
-        cfw = np.linalg.inv(np.asarray(camera.world_from_camera, dtype=np.float64))
+        wfc = np.asarray(camera.world_from_camera, dtype=np.float64)
+        cfw = np.linalg.inv(wfc)
         key = K.tobytes() + cfw.tobytes() + np.array([w, h]).tobytes()
-        return cls(K, cfw, w, h, key)
+        return cls(K, cfw, w, h, key, np.linalg.inv(K), wfc.copy())
 
     @property
     def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -170,7 +174,7 @@ def _cast_convex(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: n
     camera_from_brick = (R, t)."""
     n = part.normals @ R.T  # (S, F, 3) camera frame
     e = part.offsets + n @ t  # (S, F)
-    coef = n @ np.linalg.inv(view.K)  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
+    coef = n @ view.Kinv  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
     H, W = int((boxes[:, 1] - boxes[:, 0]).max()), int((boxes[:, 3] - boxes[:, 2]).max())
     u = boxes[:, 2:3] + np.arange(W) + 0.5  # (S, W)
     v = boxes[:, 0:1] + np.arange(H) + 0.5  # (S, H)
@@ -193,7 +197,7 @@ def _cast_mesh(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.
     """As :func:`_cast_convex` for a triangle soup (S = 1): nearest ray/triangle hit (Moller-Trumbore)."""
     y0, y1, x0, x1 = (int(b) for b in boxes[0])
     vv, uu = np.mgrid[y0:y1, x0:x1]
-    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ np.linalg.inv(view.K).T
+    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ view.Kinv.T
     tri = part.triangles @ R.T + t  # (T, 3, 3) camera frame
     a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     p = np.cross(rays[:, None, :], e2[None])  # (P, T, 3)
@@ -266,8 +270,8 @@ def render_layer(parts: Sequence[_Part], position: np.ndarray, quaternion: np.nd
 
 def _ground_depth(view: View, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Depth along the optical axis at which the rays through (u, v) meet the ground z = 0 (inf: never)."""
-    wfc = np.linalg.inv(view.camera_from_world)
-    coef = wfc[2, :3] @ np.linalg.inv(view.K)  # world z of the ray point at depth 1, minus the centre's
+    wfc = view.world_from_camera
+    coef = wfc[2, :3] @ view.Kinv  # world z of the ray point at depth 1, minus the centre's
     z_rate = coef[0] * u + coef[1] * v + coef[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         d = -wfc[2, 3] / z_rate
@@ -281,8 +285,8 @@ def sees_ground(view: View, u: np.ndarray, v: np.ndarray, extent: float | None) 
     ok = np.isfinite(depth)
     if extent is None:
         return ok
-    wfc = np.linalg.inv(view.camera_from_world)
-    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(view.K).T  # z = 1
+    wfc = view.world_from_camera
+    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ view.Kinv.T  # z = 1
     with np.errstate(invalid="ignore"):
         pts = (rays * np.where(ok, depth, 0.0)[..., None]) @ wfc[:3, :3].T + wfc[:3, 3]
     return ok & (np.abs(pts[..., 0]) <= extent) & (np.abs(pts[..., 1]) <= extent)

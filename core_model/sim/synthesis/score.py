@@ -20,8 +20,9 @@ and the prediction's masks and confidences):
   cancel, the ground being the reference), as two log-chromaticities (log R - log G, log G - log B) and a
   log brightness; a gamma curve scales all three by gamma, which the colour term allows for;
 * the observed **foreground** F in [0, 1]: the photo's distance from its background in noise units
-  (the noise measured on the background pixels), above the horizon none, blended with the network's
-  label masks weighted by the network's confidence in that view.
+  (the noise measured on the background pixels), blended with the network's label masks weighted by
+  the network's confidence in that view; where no ground is behind a pixel (beyond the horizon or the
+  ground's edge) the photo says nothing and only the masks count.
 
 Terms of a hypothesis, in pixels of the working resolution (so priors in pixels add to them):
 
@@ -75,12 +76,12 @@ class ScoreConfig:
         sigma_chroma, sigma_lum: tolerance of the mean log-chromaticity / log-brightness of a region.
         colour_cap: truncation of the colour distance, in tolerances.
         gamma: range of tone-curve exponents the colour term allows.
-        pattern_tolerance: log ratio of texture energies taken as a match (blur, noise, JPEG).
-        pattern_scale: log ratio of energies at which the pattern term saturates.
+        pattern_tolerance, pattern_scale: log ratios of texture energies taken as a match (blur, noise,
+            JPEG) and at which the pattern term saturates beyond it.
         pattern_floor: energy added to both sides of that ratio (what a plain face shows at worst).
         pattern_low: the least fraction of a pattern's area-averaged energy a photo shows (blur, JPEG).
-        ambiguity: colour distance (tolerances) beyond which a brick pixel that looks like background is
-            fully blamed on the brick.
+        ambiguity: colour distance (tolerances) from which a brick pixel that looks like background is
+            blamed in full.
         fg_low, fg_high: photo foreground ramps from 0 to 1 between these distances (noise units).
         ground_colour: the rendered colour (RGB in [0, 1]) of what the photos' background is: the
             generators' ground.
@@ -131,9 +132,10 @@ class Score:
 class ViewEvidence:
     """What one view shows, at the working resolution (h, w): ``features`` (h, w, 3) float32 (log
     chromaticities and log brightness relative to the background), ``brightness`` (h, w) float32 linear
-    brightness over the background's, ``photo`` (h, w) float32 the photo's foreground, ``net`` (h, w)
-    float32 the network's mask coverage (zeros without masks) and ``net_weight`` its weight,
-    ``foreground`` F = (photo + net_weight * net) / (1 + net_weight), ``noise_energy`` the variance of
+    brightness over the background's, ``photo`` (h, w) float32 the photo's foreground and ``net`` the
+    network's mask coverage (zeros without masks), ``photo_share`` and ``net_share`` (h, w) their weights
+    per pixel (summing to 1, or both 0 where neither says anything: no masks, and no ground behind),
+    ``foreground`` F = photo_share * photo + net_share * net, ``noise_energy`` the variance of
     ``brightness`` over the background (the noise floor of the pattern term)."""
 
     view: View
@@ -141,7 +143,8 @@ class ViewEvidence:
     brightness: np.ndarray
     photo: np.ndarray
     net: np.ndarray
-    net_weight: float
+    photo_share: np.ndarray
+    net_share: np.ndarray
     foreground: np.ndarray
     noise_energy: float
 
@@ -218,20 +221,18 @@ def view_evidence(camera: Camera, image: np.ndarray, config: ScoreConfig, net_ma
     if net_mask is not None:
         cov, weight = _net_foreground(net_mask, net_confidence, view.width, view.height)
         wn = config.net_weight * weight
-    fg = (photo + wn * cov) / (1.0 + wn)
+    total = ground + wn
+    photo_share = np.divide(ground.astype(np.float64), total, out=np.zeros(total.shape), where=total > 0)
+    net_share = np.divide(wn, total, out=np.zeros(total.shape), where=total > 0)
+    fg = photo_share * photo + net_share * cov
     bright = (small @ LUMA) / (np.exp(model) @ LUMA)  # 1 on the background
     noise = float(np.var(bright[bg])) if bg.any() else 0.0
-    return ViewEvidence(view, feats.astype(np.float32), bright.astype(np.float32), photo.astype(np.float32),
-                        cov.astype(np.float32), wn, fg.astype(np.float32), noise)
+    f32 = np.float32
+    return ViewEvidence(view, feats.astype(f32), bright.astype(f32), photo.astype(f32), cov.astype(f32),
+                        photo_share.astype(f32), net_share.astype(f32), fg.astype(f32), noise)
 
 
 # ----------------------------------------------------------------------------- textures
-
-
-def _reference_log(config: ScoreConfig) -> np.ndarray:
-    """(3,) log RGB of the rendered background (the ground, lit from above) that features are relative to."""
-    shade_up = min(1.0, AMBIENT + DIFFUSE * abs(float(LIGHT_DIRECTION[2])))
-    return np.log(np.asarray(config.ground_colour, dtype=np.float64) * shade_up)
 
 
 @functools.lru_cache(maxsize=256)
@@ -309,8 +310,9 @@ class SceneScorer:
         self.texture_names = list(self.library.textures)
         self._tex_index = {n: i for i, n in enumerate(self.texture_names)}
         paths = [str(t.image_path) for t in self.library.textures.values()]
-        # (T, 3): features of each template relative to the rendered ground, before shading
-        self._tex_features = np.stack([_template_features(p) for p in paths]) - _features(_reference_log(config))
+        # (T, 3): features of each template relative to the rendered ground (lit from above), before shading
+        ground = np.asarray(config.ground_colour) * min(1.0, AMBIENT + DIFFUSE * float(LIGHT_DIRECTION[2]))
+        self._tex_features = np.stack([_template_features(p) for p in paths]) - _features(np.log(ground))
         self._sigma = np.array([config.sigma_chroma, config.sigma_chroma, config.sigma_lum])
         self._energy_full = np.array([_template_energy(p, 0) for p in paths])  # (T,)
         self._paths = paths
@@ -332,16 +334,13 @@ class SceneScorer:
     def render(self, bricks: Sequence) -> RasterResult:
         return self.rasterizer.render(self.views, bricks, colour=False)
 
-    # ------------------------------------------------------------------ region statistics
-
-    def _regions(self, k: int, labels: np.ndarray, shade: np.ndarray, n: int, box=(slice(None), slice(None))):
+    def _regions(self, k: int, lab: np.ndarray, shade: np.ndarray, n: int, box=(slice(None), slice(None))):
         """Per brick in view k (arrays over bricks 0..n-1): visible pixels; mean features and mean log
         shade of its interior (pixels whose 4 neighbours show the same brick; all its pixels when fewer
         than 4); its texture energy and the noise floor of that energy (see the module docstring), over
         the pixels 2 away from any edge of their rendered face (blur and JPEG ringing spill across edges).
-        ``labels`` and ``shade`` are the render inside ``box`` (a pair of slices) of the view."""
+        ``lab`` and ``shade`` are the render inside ``box`` (a pair of slices) of the view."""
         ev = self.evidence[k]
-        lab = labels
         visible = np.bincount(lab.ravel(), minlength=n + 1)
         inner = _erode(lab, 1)
         n_in = np.bincount(inner.ravel(), minlength=n + 1)
@@ -360,12 +359,10 @@ class SceneScorer:
         y = ev.brightness[box].ravel().astype(np.float64)
         nf = (n + 1) * _SHADES
         fmean = np.bincount(core, weights=y, minlength=nf) / np.maximum(np.bincount(core, minlength=nf), 1)
-        finv = core
         ybar = np.maximum(np.bincount(owner, weights=y, minlength=n + 1) / ccnt, 1e-3)
-        energy = np.bincount(owner, weights=(y - fmean[finv]) ** 2, minlength=n + 1) / ccnt / ybar ** 2
+        energy = np.bincount(owner, weights=(y - fmean[core]) ** 2, minlength=n + 1) / ccnt / ybar ** 2
         floor = ev.noise_energy / ybar ** 2  # the background's variance, relative to this region's brightness
-        visible = visible[1:]
-        return visible, mean[1:], mshade[1:], energy[1:], floor[1:]
+        return visible[1:], mean[1:], mshade[1:], energy[1:], floor[1:]
 
     def _texture_terms(self, k: int, bricks: Sequence, visible, mean, mshade, energy, floor, textures: np.ndarray):
         """(N, T') colour costs, pattern costs and fitted gammas of the regions in view k under the texture
@@ -404,15 +401,13 @@ class SceneScorer:
         ids = lab.ravel()[sel] - 1
         exp = self._tex_features[tex[ids]].copy()
         exp[:, 2] += np.log(np.maximum(shade.ravel()[sel], 1e-3))
-        f = self.evidence[k].features[box].reshape(-1, 3)[sel]
+        ev = self.evidence[k]
+        f = ev.features[box].reshape(-1, 3)[sel]
         d2 = (((f - gamma[ids, None] * exp) / self._sigma) ** 2).sum(axis=1)
         unlike = np.minimum(d2 / self.config.ambiguity ** 2, 1.0)
-        ev = self.evidence[k]
-        w = ((1.0 - ev.photo[box].ravel()[sel]) * unlike + ev.net_weight * (1.0 - ev.net[box].ravel()[sel])) \
-            / (1.0 + ev.net_weight)
+        w = (ev.photo_share[box].ravel()[sel] * (1.0 - ev.photo[box].ravel()[sel]) * unlike
+             + ev.net_share[box].ravel()[sel] * (1.0 - ev.net[box].ravel()[sel]))
         return np.bincount(ids, weights=w, minlength=n)
-
-    # ------------------------------------------------------------------ scores
 
     def score(self, bricks: Sequence, *, keep_render: bool = False) -> Score:
         """The :class:`Score` of ``bricks`` (``.shape .texture .position .quaternion``) against every view."""
