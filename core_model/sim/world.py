@@ -32,33 +32,11 @@ from core_model.geometry import quat_rotate, quat_to_matrix, quat_wxyz, quat_xyz
 from core_model.library import BrickLibrary, Shape, Texture
 from core_model.scene import Camera
 
+from .gl import gl_matrices  # noqa: F401 - the camera conversion (render.py imports it from here)
+
 DEFAULT_SOLVER_ITERATIONS = 20
 """Constraint solver iterations per step of a brick world (PyBullet's own default is 50)."""
 GROUND_COLOR = (0.78, 0.78, 0.76, 1.0)
-# TinyRenderer samples pixel columns at integer u and rows at integer v + 1 (measured); OpenCV pixel
-# (u, v) has its centre at (u + 0.5, v + 0.5). These offsets on the principal point make them agree.
-_CX_OFFSET, _CY_OFFSET = -0.5, 0.5
-
-
-def gl_matrices(K: np.ndarray, world_from_camera: np.ndarray, width: int, height: int,
-                near: float = 0.05, far: float = 100.0) -> tuple[list[float], list[float]]:
-    """PyBullet (view, projection) matrices, 16 floats each, column-major, of an OpenCV camera.
-
-    ``K`` is 3x3 (pixels), ``world_from_camera`` 4x4 (OpenCV: x right, y down, z forward).
-    OpenGL's camera looks down -z with y up, hence ``view = diag(1, -1, -1, 1) @ camera_from_world``.
-    """
-    view = np.diag([1.0, -1.0, -1.0, 1.0]) @ np.linalg.inv(np.asarray(world_from_camera, dtype=np.float64))
-    fx, fy = float(K[0, 0]), float(K[1, 1])
-    cx, cy = float(K[0, 2]) + _CX_OFFSET, float(K[1, 2]) + _CY_OFFSET
-    skew = float(K[0, 1])
-    w, h = float(width), float(height)
-    proj = np.array([
-        [2 * fx / w, -2 * skew / w, 1 - 2 * cx / w, 0.0],
-        [0.0, 2 * fy / h, 2 * cy / h - 1, 0.0],
-        [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
-        [0.0, 0.0, -1.0, 0.0],
-    ])
-    return view.T.flatten().tolist(), proj.T.flatten().tolist()
 
 
 @dataclass
@@ -133,12 +111,15 @@ class BrickWorld:
         light_direction: (3,) direction towards the light for rendering.
         solver_iterations: constraint solver iterations per step (PyBullet's default is 50).
         shadow: TinyRenderer shadows (about 1.6x render time, and acne on the ground: off by default).
+        lego_play: LEGO collision boxes are this much narrower on each side in x and y (the robot cell's
+            brick play, see :mod:`core_model.sim.robot.cell`); 0 = the library's exact size.
     """
 
     def __init__(self, library: BrickLibrary, *, gravity: float = 9.81, time_step: float = 1 / 240,
                  friction: float = 0.8, density: float = 1.0, light_direction=(-0.4, -0.6, 1.0),
-                 shadow: bool = False, ground: bool = True, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS):
-        self.library = library
+                 shadow: bool = False, ground: bool = True, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
+                 lego_play: float = 0.0):
+        self.library, self.lego_play = library, lego_play
         self.time_step = time_step
         self.solver_iterations = solver_iterations
         self.friction = friction
@@ -216,7 +197,9 @@ class BrickWorld:
                 normals=normals.tolist(), physicsClientId=c)
             sx, sy, sz = shape.size
             if shape.kind in ("box", "lego"):  # LEGO: the studs are visual only
-                col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=c)
+                inset = self.lego_play if shape.kind == "lego" else 0.0
+                col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2 - inset, sy / 2 - inset, sz / 2],
+                                              physicsClientId=c)
             elif shape.kind == "cylinder":
                 col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=c)
             else:  # prism and custom meshes: their convex hull

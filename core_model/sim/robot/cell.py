@@ -47,7 +47,7 @@ from core_model.library import BrickLibrary
 from core_model.metrics import Thresholds
 from core_model.scene import Scene
 
-from ..connections import seat_and_connect
+from ..connections import GROUND, connect, seat_and_connect
 from ..player import LEGO_SOLVER_ITERATIONS, Item, PlaybackParams
 from ..world import BrickWorld
 from . import scale as units
@@ -88,8 +88,11 @@ class CellParams:
     final_speed: float = 4.0
     final_approach: float = 0.8
     """The last ``final_approach`` units of a descent go at ``final_speed``."""
-    release_gap: float = 0.05
-    """The brick is lowered to this far above its pose before the fingers open."""
+    release_gap: float = 0.02
+    """The planned place puts the brick this far above its pose (the step player's drop gap) ..."""
+    guard_depth: float = 0.3
+    """... and the descent goes on, slower, up to this far below it until the brick touches something
+    (a guarded move: the structure may have settled lower than its instructions)."""
     margin: float = 0.25
     """Units the open fingers keep from the brick on each side."""
     squeeze: float = 0.4
@@ -103,6 +106,10 @@ class CellParams:
     """A picked brick rose at least this much with the hand (units)."""
     slip_tol: float = 0.3
     """A brick that moved more than this in the hand while carried slipped (units)."""
+    lego_play: float = 0.0125
+    """Units each LEGO body is narrower than its studs' pitch on every side: a real brick is 0.2 mm
+    narrower than 8 mm per stud (0.1 mm a side, 1/80 of the pitch), so bricks placed face to face slide past
+    each other instead of catching on an edge."""
     max_plans: int = 8
     """Grasp candidates (axis, height, turn) planned per step before the first reachable one is taken
     even though the twin finds the arm too close to the structure on the way."""
@@ -163,7 +170,7 @@ class Cell:
         self.thresholds = Thresholds.for_library(library)
         iters = p.solver_iterations or (LEGO_SOLVER_ITERATIONS if self.connections else 30)
         self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
-                                time_step=p.time_step, solver_iterations=iters)
+                                time_step=p.time_step, solver_iterations=iters, lego_play=p.lego_play)
         self.arm = Panda(self.world.client, scale=p.scale)
         self.assembly = np.array([*p.layout.assembly, 0.0], dtype=np.float64)
         self.detection = np.array([*p.layout.detection, 0.0], dtype=np.float64)
@@ -182,12 +189,15 @@ class Cell:
         self.tray: list[tuple[str, str, int]] = []  # (shape, texture, handle); the handle of a used slot stays
         for shape, texture, centre, yaw in tray_layout(library, needed, p.layout):
             h = self.world.add_brick(library.shapes[shape], library.textures[texture], centre, quat_from_yaw(yaw))
+            # friction anchors: without them a resting stack creeps ~1 degree/s at this gravity (measured)
+            pb.changeDynamics(h, -1, frictionAnchor=1, physicsClientId=self.world.client)
             self.tray.append((shape, texture, h))
             self.roles[h] = "tray"
         self.world.step(2)
         self.used: list[int] = []  # tray slots taken, in step order (None for a skipped step)
         self.built: list[int] = []  # handles of the bricks placed in the Assembly Area, in step order
         self.built_steps: list[int] = []
+        self.grounded: set[int] = set()  # LEGO bricks locked to the ground (see :meth:`seat`)
         self.verdicts: list[StepVerdict] = []
         self.current = 0
         self.physics_steps = 0
@@ -256,10 +266,20 @@ class Cell:
         return None
 
     def seat(self, handle: int) -> list:
-        """LEGO: seat a released brick on studs and lock it (the step player's stud connections)."""
+        """LEGO: seat a released brick on studs and lock it (the step player's stud connections).
+
+        The clutch is rigid: a brick seated on the ground's grid or on a brick locked to it is also locked
+        to the ground directly. At this scale (327 units/s^2) a chain of fixed constraints is too soft for
+        PyBullet's iterative solver: a 4-brick staircase sagged 0.2 units at 240 Hz and at 480 Hz, which the
+        step player's tolerance (0.05) calls a moving structure."""
         if not self.connections or self.library.shapes[self.tray_shape(handle)].kind != "lego":
             return []
-        return seat_and_connect(self.world, self.world.index(handle))
+        links = seat_and_connect(self.world, self.world.index(handle))
+        if links and any(l.parent == GROUND or self.world.handles[l.parent] in self.grounded for l in links):
+            self.grounded.add(handle)
+            if all(l.parent != GROUND for l in links):
+                links += connect(self.world, self.world.index(handle), [GROUND])
+        return links
 
     def tray_shape(self, handle: int) -> str:
         return next(s for s, _, h in self.tray if h == handle)
@@ -298,7 +318,7 @@ class Cell:
 
     def _save(self) -> dict:
         return {"world": self.world.save_state(), "used": list(self.used), "built": list(self.built),
-                "built_steps": list(self.built_steps), "physics_steps": self.physics_steps,
+                "built_steps": list(self.built_steps), "grounded": set(self.grounded), "physics_steps": self.physics_steps,
                 "sim_time_s": self.sim_time_s, "roles": dict(self.roles), "joints": self.arm.joints()}
 
     def _restore(self, step: int) -> None:
@@ -313,6 +333,7 @@ class Cell:
         del self._states[step + 1:]
         del self.verdicts[step:]
         self.used, self.built, self.built_steps = list(st["used"]), list(st["built"]), list(st["built_steps"])
+        self.grounded = set(st["grounded"])
         self.physics_steps, self.sim_time_s, self.roles = st["physics_steps"], st["sim_time_s"], dict(st["roles"])
         self.arm.command(st["joints"])
 
@@ -341,6 +362,12 @@ class Cell:
         """Which of ``handles`` touch a link of the arm after the last step."""
         return {cp[2] for cp in pb.getContactPoints(bodyA=self.arm.body, physicsClientId=self.world.client)
                 if cp[2] in handles}
+
+    def touches_world(self, handle: int) -> bool:
+        """Whether brick ``handle`` rests on something (the ground, a brick: a contact other than the arm
+        whose normal points up into it) after the last step; grazing a neighbour's side does not count."""
+        return any(cp[2] != self.arm.body and cp[8] < 0.005 and cp[7][2] > 0.7
+                   for cp in pb.getContactPoints(bodyA=handle, physicsClientId=self.world.client))
 
     def finger_contacts(self, handle: int) -> set[int]:
         """Finger links (9, 10) touching brick ``handle`` after the last step."""

@@ -98,18 +98,27 @@ class StepRunner:
                 continue
             for opt in options:
                 for gz in grasp_heights(shape):
-                    boxes = hand_boxes(target_pos, brick_yaw + rot, opt, opt.width + 2 * self.cell.params.margin,
+                    centre = target_pos + quat_to_matrix(quat_from_yaw(brick_yaw + rot)) @ opt.point(0.0)
+                    boxes = hand_boxes(centre, brick_yaw + rot, opt, opt.width + 2 * self.cell.params.margin,
                                        target_pos[2] + gz, tip)
-                    out.append((round(boxes_overlap(boxes, built), 3), gz, abs(rot), opt.width, opt, rot))
-        out.sort(key=lambda c: c[:4])
-        return [(c[0], c[4], c[5], c[1]) for c in out]
+                    out.append((round(boxes_overlap(boxes, built), 3), abs(opt.offset), gz, abs(rot), opt.width,
+                                opt, rot))
+        out.sort(key=lambda c: c[:5])
+        return [(c[0], c[5], c[6], c[2]) for c in out]
 
     # -------------------------------------------------------------- running
 
-    def _follow(self, path, phase: str, squeeze: bool = False, watch: bool = True) -> None:
+    def _follow(self, path, phase: str, squeeze: bool = False, watch: bool = True, until=None) -> None:
+        """Follow ``path`` tick by tick, noting arm contacts with the structure; stop early (and hold the
+        joints reached) once ``until()`` is true."""
         c = self.cell
         built = set(c.built) - {self.handle}
         for q, opening in zip(path.joints, path.openings):
+            if until is not None and until():
+                held = c.arm.joints()
+                held[7:] = c._target[7:]
+                c.tick(held, None, phase, self.on_frame, squeeze)
+                return
             c.tick(q, opening, phase, self.on_frame, squeeze)
             if watch and built:
                 self.touched |= c.arm_contacts(built)
@@ -223,6 +232,7 @@ class StepRunner:
                                   f"{np.round(carry.unreachable - c.assembly, 2).tolist()}")
             self._hold(p.release_ticks, plan["open"], "release")
             return
+        plan.setdefault("release_open", plan["open"])
         n_carry = plan["n_carry"]
         self._follow(Path(carry.joints[:n_carry], carry.openings[:n_carry]), "carry", squeeze=True)
         offset2, rel2 = self._brick_in_hand()
@@ -231,15 +241,17 @@ class StepRunner:
             v.fail("slipped", f"the brick moved {v.slip:.2f} in the hand while carried")
         else:
             v.carried = True
-            self._follow(Path(carry.joints[n_carry:], carry.openings[n_carry:]), "place", squeeze=True)
-        self._hold(p.release_ticks, plan["open"], "release")
+            self._follow(Path(carry.joints[n_carry:], carry.openings[n_carry:]), "place", squeeze=True,
+                         until=lambda: c.touches_world(h))
+        self._hold(p.release_ticks, plan["release_open"], "release")
         c.roles[h] = "built" if v.carried else "dropped"
         if v.carried:
             c.built.append(h)
             c.built_steps.append(self.s)
         hp, hyaw = self._hand_now()
         up = plan_path(c.arm, c.arm.joints(), (hp, hyaw),
-                       [Waypoint(np.array([hp[0], hp[1], safe]), hyaw, p.approach_speed, plan["open"])],
+                       [Waypoint(np.array([hp[0], hp[1], safe]), hyaw, p.approach_speed,
+                                 plan.get("release_open", plan["open"]))],
                        p.control_every * p.time_step)
         self._follow(up, "retreat")
         taken, _ = c.world.step_until_settled(p.settle_steps, p.playback.lin_tol, p.playback.ang_tol,
@@ -268,14 +280,16 @@ class StepRunner:
             steps = sorted(c.built_steps[c.built.index(t)] for t in self.touched if t in c.built)
             v.collided_with = steps
             v.fail("collided", "the arm touched the structure (step " + ", ".join(map(str, steps)) + ")")
+        moves = []
         for hh, (p0, q0) in before.items():
             p1, q1 = c.brick_pose(hh)
-            if (np.linalg.norm(p1 - p0) > p.disturb_pos
-                    or math.degrees(rotation_angle(q1, q0)) > p.disturb_rot_deg):
+            moved, turned = float(np.linalg.norm(p1 - p0)), math.degrees(rotation_angle(q1, q0))
+            if moved > p.disturb_pos or turned > p.disturb_rot_deg:
                 v.disturbed.append(c.built_steps[c.built.index(hh)])
+                moves.append(f"step {v.disturbed[-1]} moved {moved:.2f}, turned {turned:.1f}°")
         v.standing = not v.disturbed
         if v.disturbed:
-            v.fail("toppled", "the structure moved: step " + ", ".join(map(str, v.disturbed)))
+            v.fail("toppled", "the structure moved: " + "; ".join(moves))
         thr = c.thresholds
         v.placed = bool(v.position_error <= thr.position and v.rotation_error_deg <= thr.rotation_deg)
         if not v.placed:
@@ -293,7 +307,7 @@ class StepRunner:
         pick_yaw = _near(opt.hand_yaw(b_yaw), math.atan2(b_pos[1], b_pos[0]), math.pi)
         open_w = opt.width + 2 * p.margin
         closed = opt.width - p.squeeze
-        pick_pt = b_pos + np.array([0, 0, gz])
+        pick_pt = b_pos + quat_to_matrix(quat_from_yaw(b_yaw)) @ opt.point(gz)
         hp, hyaw = self._hand_now()
         pick = plan_path(c.arm, c.arm.joints(), (hp, hyaw), [
             Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.transit_speed, open_w),
@@ -311,7 +325,8 @@ class StepRunner:
             return out
         out.update(pick=pick, lift=lift)
         top = (lift.joints[-1], (np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw))
-        nominal = self._plan_place(out, np.array([0.0, 0.0, gz]), b_yaw - pick_yaw, target_pos, safe, start=top)
+        in_hand = quat_to_matrix(down_quaternion(pick_yaw)).T @ (b_pos - pick_pt)  # brick centre, grasp frame
+        nominal = self._plan_place(out, in_hand, b_yaw - pick_yaw, target_pos, safe, start=top)
         if not nominal.ok:
             where = np.round(nominal.unreachable - c.assembly, 2).tolist()
             out["why"] = f"the place pose is out of reach: waypoint {where} (Assembly Area coordinates)"
@@ -347,5 +362,21 @@ class StepRunner:
         plan["n_carry"] = len(a)
         if not b.ok:
             return b
-        return Path(np.concatenate([a.joints, b.joints]), np.concatenate([a.openings, b.openings]),
-                    collisions=sorted(set(a.collisions) | set(b.collisions)))
+        hits = set(a.collisions) | set(b.collisions)
+        if check:  # the widest release opening (of three) that keeps the fingers off the structure
+            q = b.joints[-1].copy()
+            width = plan["option"].width
+            for extra in (2 * p.margin, p.margin, 0.4 * p.margin):
+                q[7:] = (width + extra) / 2
+                found = c.arm.collisions(q)
+                plan["release_open"] = width + extra
+                if not found:
+                    break
+            hits |= set(found)
+        # guarded: on below the pose until the brick touches something (the structure may sit lower)
+        g = plan_path(c.arm, b.joints[-1], (hand_pos, hand_yaw),
+                      [Waypoint(hand_pos - [0, 0, p.guard_depth], hand_yaw, p.final_speed / 2, closed)], tick)
+        plan["n_guard"] = len(a) + len(b)
+        parts = [a, b] + ([g] if g.ok else [])
+        return Path(np.concatenate([x.joints for x in parts]), np.concatenate([x.openings for x in parts]),
+                    collisions=sorted(hits))

@@ -34,22 +34,38 @@ FINGERTIP_CLEARANCE = 0.3
 
 @dataclass(frozen=True)
 class GraspOption:
-    """Close the fingers along the brick-frame horizontal ``axis`` (0 = x, 1 = y): ``width`` units across."""
+    """Close the fingers along the brick-frame horizontal ``axis`` (0 = x, 1 = y): ``width`` units across,
+    at ``offset`` units from the centre along the other horizontal axis (a long brick may be held off
+    centre, away from a neighbour)."""
 
     axis: int
     width: float
+    offset: float = 0.0
 
     def hand_yaw(self, brick_yaw: float) -> float:
         """Grasp-frame yaw (radians) whose finger axis is this brick axis for a brick at ``brick_yaw``
         (the finger axis of :func:`~core_model.sim.robot.panda.down_quaternion` is its y axis)."""
         return brick_yaw + (math.pi / 2 if self.axis == 0 else 0.0)
 
+    def point(self, grasp_z: float) -> np.ndarray:
+        """(3,) grasp point in the brick frame at height ``grasp_z`` above the centre."""
+        return np.array([0.0, self.offset, grasp_z]) if self.axis == 0 else np.array([self.offset, 0.0, grasp_z])
 
-def grasp_options(shape: Shape, max_opening: float, margin: float) -> list[GraspOption]:
-    """The axes a top grasp of ``shape`` can close along, narrowest first (see the module docstring)."""
+
+def grasp_options(shape: Shape, max_opening: float, margin: float, end_room: float = 0.6) -> list[GraspOption]:
+    """The axes a top grasp of ``shape`` can close along, narrowest first, each centred and, on a brick
+    long enough, also ``end_room`` units from either end of the other axis (see the module docstring)."""
     sx, sy = float(shape.size[0]), float(shape.size[1])
-    axes = [(0, sx)] if shape.kind == "prism" else [(0, sx), (1, sy)]
-    return sorted((GraspOption(a, w) for a, w in axes if w + 2 * margin <= max_opening), key=lambda g: g.width)
+    axes = [(0, sx, sy)] if shape.kind == "prism" else [(0, sx, sy), (1, sy, sx)]
+    out = []
+    for a, w, length in sorted(axes, key=lambda t: t[1]):
+        if w + 2 * margin > max_opening:
+            continue
+        out.append(GraspOption(a, w))
+        reach = length / 2 - end_room
+        if reach > 0.2 and shape.kind in ("box", "lego"):
+            out += [GraspOption(a, w, reach), GraspOption(a, w, -reach)]
+    return out
 
 
 def body_height(shape: Shape) -> float:
