@@ -6,7 +6,7 @@
     position.py   2D sine positional encoding
     decoder.py    FS-DETR-style decoder over [S, T, O] queries
     heads.py      object conditioning, count, shape/texture, heatmap/mask, rotation, confidence, exist
-    relation.py   relation GCN (and the LSTM baseline) -> edge logits
+    relation.py   relation GCN (or the BiLSTM edge head over query slots) -> edge logits
     assembler.py  NeuralAssembler
     matcher.py    Hungarian matching of queries to true bricks
     criterion.py  SetCriterion: the losses of section 3.6
