@@ -6,12 +6,14 @@ import importlib
 import importlib.util
 import sys
 
-HELP = "Measure speed: 'bench generate' (scene generation), 'bench predict' (T1 forward, T2 triangulation+order)."
+HELP = ("Measure speed: 'bench generate' (scene generation), 'bench predict' (T1 forward, T2 triangulation+order), "
+        "'bench playback', 'bench assemble' (the robot cell).")
 
 TARGETS = {
     "generate": ("sample_scenes.bench", "scenes per second (1 worker, all cores), physics vs rendering share"),
     "predict": ("core_model.bench", "T1 forward pass and T2 triangulation + order per scene, medians"),
     "playback": ("viewers.playback_bench", "physics steps and streamed frames per second during playback"),
+    "assemble": ("core_model.sim.robot_bench", "robot cell, headless: seconds per scene (median), physics steps/s"),
 }
 
 
