@@ -85,6 +85,7 @@ def evaluate_dataset(
     num_views: int | None = None,
     views: list[int] | None = None,
     matching: str = "position",
+    refine=None,
 ) -> dict:
     """Score a dataset (or one scene folder).
 
@@ -101,6 +102,8 @@ def evaluate_dataset(
             made from (``checkpoint.input_views``, else all) unless a subset of those is given, which
             re-poses them from that subset.
         matching: ``"position"`` or ``"best-case"`` (``metrics.match_bricks``).
+        refine: ``RefineParams`` (``core_model.sim.synthesis.search``): score the predictions refined by
+            synthesis (the model's outputs give the candidates); the network alone goes under ``network``.
     """
     from .library import load_library
     from .prediction import load_prediction
@@ -112,10 +115,13 @@ def evaluate_dataset(
         raise EvaluateError(f"{path}: split {split or 'all'!r} holds no scenes")
     if model is None and not use_predictions:
         raise EvaluateError("give a model (--checkpoint) or evaluate stored predictions (--predictions)")
+    if refine is not None and use_predictions:
+        raise EvaluateError("--refine refines the network's outputs, so it runs the model: leave out --predictions "
+                            "(or score the prediction.json files 'predict --refine' wrote with --predictions alone)")
     if matching not in MATCHING_RULES:
         raise EvaluateError(f"matching: expected one of {', '.join(MATCHING_RULES)}, got {matching!r}")
     library = model.library if model is not None else None
-    rows, per_scene, used = [], [], []
+    rows, per_scene, used, net_rows = [], [], [], []
     for d in progress(dirs) if progress else dirs:
         scene = load_scene(d)
         if library is None:
@@ -134,7 +140,13 @@ def evaluate_dataset(
         else:
             chosen = resolve_views(scene.num_views, num_views, views, where=where)
             seen = scene_views(scene, chosen)
-            pred = predict_scene(model.run(seen), seen, library, DEFAULT_THRESHOLD if threshold is None else threshold)
+            raw = model.run(seen)
+            pred = predict_scene(raw, seen, library, DEFAULT_THRESHOLD if threshold is None else threshold)
+            if refine is not None:  # lazily: the simulator imports PyBullet
+                from .sim.synthesis.refiner import refined
+
+                net_rows.append(per_scene_metrics(pred, seen, library, matching=matching))
+                pred = refined(pred, seen, raw, library, refine)
         # Streamed: only the scene's metric row is kept; its images, masks and prediction are dropped here.
         m = per_scene_metrics(pred, seen, library, matching=matching)
         rows.append(m)
@@ -149,6 +161,8 @@ def evaluate_dataset(
         num_views=len(used[0]) if len({len(u) for u in used}) == 1 else None,
         views=used[0] if len(used) == 1 else None, per_scene=per_scene,
     )
+    if refine is not None:  # the same keys for the network alone
+        result["network"] = aggregate_metrics(net_rows, Thresholds.for_library(library), matching)
     return result
 
 
@@ -196,6 +210,9 @@ def _table(title: str, columns, ours_label: str, result: dict, paper: dict) -> l
             values = iter(entry[1:])
             rows.append((entry[0],) + tuple("-" if k in NOT_IN_PAPER else _fmt(next(values), k) for _, k in columns))
     rows.append(("-- this run --",))
+    if result.get("network"):  # evaluate --refine: the network alone, then + synthesis
+        rows.append((ours_label + ", network alone",) + tuple(_fmt(result["network"].get(k), k) for _, k in columns))
+        ours_label += " + synthesis"
     rows.append((ours_label,) + tuple(_fmt(result.get(k), k) for _, k in columns))
     width0 = max(len(names[0]), *(len(r[0]) for r in rows if len(r) > 1))
     widths = [width0] + [max(len(n), 6) for n in names[1:]]

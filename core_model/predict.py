@@ -44,7 +44,7 @@ from .errors import InputError
 from .graph import assembly_order
 from .library import BrickLibrary
 from .dataset import scene_dirs
-from .prediction import DEFAULT_THRESHOLD, PredictedBrick, Prediction, RawOutputs, save_prediction
+from .prediction import DEFAULT_THRESHOLD, PREDICTION_NETWORK_FILE, PredictedBrick, Prediction, RawOutputs, save_prediction
 from .scene import Scene, load_scene
 
 MASK_THRESHOLD = 0.5
@@ -396,6 +396,7 @@ def predict_path(
     warn: Callable[[str], None] | None = None,
     num_views: int | None = None,
     views: Sequence[int] | None = None,
+    refine=None,
 ) -> list[Prediction]:
     """Run ``model`` on a scene folder or every scene of a dataset; write ``prediction.json`` beside each.
 
@@ -409,6 +410,7 @@ def predict_path(
             (:func:`resolve_views`); poses are triangulated from those alone. The file lists every camera
             (:func:`expand_prediction`: the others get confidence 0 and ``checkpoint.input_views`` names
             the views used).
+        refine: ``RefineParams``: refined by synthesis as prediction.json, the network's beside (docs/format.md).
     Returns the predictions (their ``.path`` is the scene folder).
     """
     dirs = scene_dirs(path, split)
@@ -429,9 +431,14 @@ def predict_path(
         pred = predict_scene(raw, seen, library, threshold)
         pred.timing = {"forward_s": t_forward, **pred.timing}
         pred.checkpoint = dict(getattr(model, "meta", {}) or {})
-        pred = expand_prediction(pred, scene, chosen)
-        save_prediction(pred, d)
-        out.append(pred)
+        net = expand_prediction(pred, scene, chosen)
+        if refine is not None:  # lazily: the simulator imports PyBullet
+            from .sim.synthesis.refiner import refined
+
+            save_prediction(net, d, PREDICTION_NETWORK_FILE)
+            net = expand_prediction(refined(pred, seen, raw, library, refine), scene, chosen)
+        save_prediction(net, d)
+        out.append(net)
     line = truncation_warning(out, queries)
     if line and warn is not None:
         warn(line)

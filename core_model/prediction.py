@@ -192,6 +192,8 @@ def save_prediction(pred: Prediction, scene_dir: str | os.PathLike, file: str = 
         d["masks"] = [f"{prefix}_{k}_{token}.png" for k in range(len(pred.masks))]
         for name, m in zip(d["masks"], pred.masks):
             write_png(folder / name, np.asarray(m).astype(np.uint8))
+    if file == PREDICTION_FILE and pred.refinement is None:  # the network's own: a refinement's copy is stale
+        remove_network_prediction(folder)
     out = atomic_write_json(folder / file, d)
     keep = set(d["masks"] or [])
     pattern = _mask_file(prefix)
@@ -203,9 +205,8 @@ def save_prediction(pred: Prediction, scene_dir: str | os.PathLike, file: str = 
 
 
 def remove_network_prediction(scene_dir: str | os.PathLike) -> None:
-    """Remove a ``prediction_network.json`` and its masks from ``scene_dir`` (a ``predict`` without
-    ``--refine`` writes the network's prediction as ``prediction.json``: an older refinement's copy would
-    be stale)."""
+    """Remove a ``prediction_network.json`` and its masks from ``scene_dir`` (:func:`save_prediction` does it
+    before it writes a network's prediction as ``prediction.json``: an older refinement's copy is stale)."""
     folder = Path(scene_dir)
     (folder / PREDICTION_NETWORK_FILE).unlink(missing_ok=True)
     pattern = _mask_file(MASK_PREFIX[PREDICTION_NETWORK_FILE])

@@ -34,6 +34,8 @@ class Config:
     """Score the first K views of each scene only: the network sees them alone, masks and keypoints are scored in them."""
     views: str | None = None
     """Score only these views, comma-separated (e.g. 0,2); like --num-views for a chosen subset."""
+    refine: bool = False
+    """Refine every prediction by synthesis (docs/synthesis.md); print a row for the network alone (JSON key "network") and one for + synthesis."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
@@ -53,7 +55,7 @@ def run(cfg: Config) -> int:
         raise UserError(f"--threshold: expected a value in [0, 1], got {cfg.threshold}")
     if cfg.json is not None and cfg.json.is_dir():
         raise UserError(f"{cfg.json}: --json: is a folder; give the JSON file to write")
-    from app.commands.predict import _load, view_choice
+    from app.commands.predict import _load, _refine_params, view_choice
 
     views = view_choice(cfg.num_views, cfg.views)
     model = None
@@ -67,7 +69,7 @@ def run(cfg: Config) -> int:
     try:
         result = evaluate_dataset(cfg.data, model=model, split=cfg.split, threshold=cfg.threshold,
                                   use_predictions=cfg.predictions, progress=progress, num_views=cfg.num_views,
-                                  views=views, matching=cfg.matching)
+                                  views=views, matching=cfg.matching, refine=_refine_params(cfg.refine))
     except (EvaluateError, PredictError, PredictionFormatError, MetricsInputError) as e:
         raise UserError(str(e)) from None
     print(format_tables(result))

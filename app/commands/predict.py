@@ -26,6 +26,8 @@ class Config:
     """Feed the network only the first K views of each scene (poses from those alone; default: every view)."""
     views: str | None = None
     """Feed only these views, comma-separated (e.g. 0,2); the others get confidence 0 in prediction.json."""
+    refine: bool = False
+    """Refine each prediction by synthesis (docs/synthesis.md): prediction.json is the refined one, prediction_network.json the network's alone (docs/format.md)."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
@@ -49,14 +51,33 @@ def run(cfg: Config) -> int:
     try:
         warnings: list[str] = []
         preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress,
-                             warn=warnings.append, num_views=cfg.num_views, views=views)
+                             warn=warnings.append, num_views=cfg.num_views, views=views,
+                             refine=_refine_params(cfg.refine))
     except PredictError as e:
         raise UserError(str(e)) from None
     bricks = sum(p.num_bricks for p in preds)
     print(f"wrote {len(preds)} prediction.json file(s) under {cfg.path} ({bricks} bricks)")
+    if cfg.refine:
+        print(f"refined by synthesis: median {_median_s(preds):.2f} s per scene; the network's own predictions are in "
+              "prediction_network.json")
     for line in warnings:
         print(line)
     return 0
+
+
+def _refine_params(refine: bool):
+    """The search's settings for --refine (its defaults), or None."""
+    if not refine:
+        return None
+    from core_model.sim.synthesis.search import RefineParams
+
+    return RefineParams()
+
+
+def _median_s(preds) -> float:
+    import statistics
+
+    return statistics.median(p.timing.get("refine_s", 0.0) for p in preds) if preds else 0.0
 
 
 def view_choice(num_views: int | None, views: str | None) -> list[int] | None:

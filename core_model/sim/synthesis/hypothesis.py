@@ -47,9 +47,36 @@ class HypBrick:
         return replace(self, **kw)
 
 
+#: Footprints and pairwise overlaps of brick objects (a search asks for the same pairs thousands of times:
+#: a move changes one brick). Keyed by id, the objects kept alongside so an id is never reused meanwhile.
+_POLYGONS: dict[int, tuple[HypBrick, np.ndarray]] = {}
+_OVERLAPS: dict[tuple[int, int], tuple[HypBrick, HypBrick, float]] = {}
+_CACHE_LIMIT = 200_000
+
+
 def _polygon(b: HypBrick, library: BrickLibrary) -> np.ndarray:
+    hit = _POLYGONS.get(id(b))
+    if hit is not None and hit[0] is b:
+        return hit[1]
     s = library.shapes[b.shape]
-    return footprint(b.position[:2], s.size[:2], b.yaw, round_=s.kind == "cylinder")
+    poly = footprint(b.position[:2], s.size[:2], b.yaw, round_=s.kind == "cylinder")
+    if len(_POLYGONS) > _CACHE_LIMIT:
+        _POLYGONS.clear()
+    _POLYGONS[id(b)] = (b, poly)
+    return poly
+
+
+def _overlap(a: HypBrick, b: HypBrick, library: BrickLibrary) -> float:
+    """:func:`core_model.graph.overlap_depth` of the two bricks' footprints (cached per pair of objects)."""
+    key = (id(a), id(b))
+    hit = _OVERLAPS.get(key)
+    if hit is not None and hit[0] is a and hit[1] is b:
+        return hit[2]
+    d = overlap_depth(_polygon(a, library), _polygon(b, library))
+    if len(_OVERLAPS) > _CACHE_LIMIT:
+        _OVERLAPS.clear()
+    _OVERLAPS[key] = (a, b, d)
+    return d
 
 
 def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> np.ndarray:
@@ -76,13 +103,12 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
         return []
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
-    polys = [_polygon(b, library) for b in bricks]
     near = _near_pairs(bricks, library)
     order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
     tops: dict[int, float] = {}
     out = list(bricks)
     for i in order:
-        under = [0.0] + [top for j, top in tops.items() if near[i, j] and overlap_depth(polys[i], polys[j]) >= min_overlap]
+        under = [0.0] + [top for j, top in tops.items() if near[i, j] and _overlap(bricks[i], bricks[j], library) >= min_overlap]
         if snap is None:
             z0 = max(under)
         else:
@@ -99,7 +125,6 @@ def support_levels(bricks: list[HypBrick], library: BrickLibrary, i: int, candid
     """Centre heights at which ``candidate`` (a new pose of brick i) can rest: on the ground, or on the top
     of each other brick (not i, not in ``exclude``) whose footprint overlaps the candidate's; ascending."""
     h = library.shapes[candidate.shape].height
-    poly = _polygon(candidate, library)
     r = 0.5 * math.hypot(*library.shapes[candidate.shape].size[:2])
     tops = {0.0}
     for j, b in enumerate(bricks):
@@ -107,7 +132,7 @@ def support_levels(bricks: list[HypBrick], library: BrickLibrary, i: int, candid
             continue
         s = library.shapes[b.shape]
         if np.linalg.norm(b.position[:2] - candidate.position[:2]) < r + 0.5 * math.hypot(*s.size[:2]) \
-                and overlap_depth(poly, _polygon(b, library)) >= MIN_OVERLAP:
+                and _overlap(candidate, b, library) >= MIN_OVERLAP:
             tops.add(round(float(b.position[2] + s.height / 2), 9))
     return sorted(t + h / 2 for t in tops)
 
@@ -120,12 +145,11 @@ def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
-    polys = [_polygon(b, library) for b in bricks]
     near = _near_pairs(bricks, library)
     total = 0.0
     for i in range(len(bricks)):
         under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i, j] and tops[j] <= bottoms[i] + tol
-                         and overlap_depth(polys[i], polys[j]) >= MIN_OVERLAP]
+                         and _overlap(bricks[i], bricks[j], library) >= MIN_OVERLAP]
         gap = bottoms[i] - max(under)
         total += gap if gap > tol else 0.0
     return float(total)
@@ -134,7 +158,6 @@ def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -
 def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:
     """Indices of the bricks that rest, directly or through others, on brick ``i`` (its tower above it):
     their bottom lies within 0.05 of a top of the tower and their footprints overlap."""
-    polys = [_polygon(b, library) for b in bricks]
     h = np.array([library.shapes[b.shape].height for b in bricks])
     z = np.array([b.position[2] for b in bricks])
     near = _near_pairs(bricks, library)
@@ -143,7 +166,7 @@ def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[in
         j = todo.pop()
         for k in range(len(bricks)):
             if k != i and k not in above and near[j, k] and abs((z[k] - h[k] / 2) - (z[j] + h[j] / 2)) < 0.05 \
-                    and overlap_depth(polys[j], polys[k]) >= MIN_OVERLAP:
+                    and _overlap(bricks[j], bricks[k], library) >= MIN_OVERLAP:
                 above.add(k)
                 todo.append(k)
     return sorted(above)
@@ -155,7 +178,6 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     n = len(bricks)
     if n < 2:
         return 0.0
-    polys = [_polygon(b, library) for b in bricks]
     h = np.array([library.shapes[b.shape].height for b in bricks])
     z = np.array([b.position[2] for b in bricks])
     near = _near_pairs(bricks, library)
@@ -163,5 +185,5 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     for i in range(n):
         for j in range(i + 1, n):
             if near[i, j] and min(z[i] + h[i] / 2, z[j] + h[j] / 2) - max(z[i] - h[i] / 2, z[j] - h[j] / 2) > 1e-3:
-                total += max(0.0, overlap_depth(polys[i], polys[j]))
+                total += max(0.0, _overlap(bricks[i], bricks[j], library))
     return total

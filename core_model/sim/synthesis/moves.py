@@ -53,8 +53,28 @@ def yaw_candidates(b: HypBrick, net: PredictedBrick | None, library: BrickLibrar
     c = [b.yaw]
     if net is not None:
         c += [float(y) for y in net.view_yaw]
-    c += [b.yaw + math.radians(d) for d in (15, -15, 30, -30, 90)]
+    c += [b.yaw + math.radians(d) for d in (15, -15, 90)]
     return distinct_yaws(c, shape.symmetry, tol_deg=4.0)[1:]
+
+
+def ray_pair_positions(b: HypBrick, net: PredictedBrick | None, cameras, min_separation: float = 0.3) -> list[HypBrick]:
+    """``b`` moved to the point each pair of the network's keypoints triangulates (every pair of views
+    with some confidence), for a brick whose keypoint in one view is wrong: the pairs without that view
+    agree. Points closer than ``min_separation`` (world units) to ``b`` or to one another are dropped."""
+    from core_model.geometry import pixel_rays, triangulate
+
+    if net is None:
+        return []
+    conf = np.asarray(net.confidence, float)
+    views = [k for k in range(len(cameras)) if conf[k] > 0.05]
+    pts: list[np.ndarray] = []
+    for a in range(len(views)):
+        for c in range(a + 1, len(views)):
+            rays = [pixel_rays(cameras[k].K, cameras[k].world_from_camera, net.keypoints[k]) for k in (views[a], views[c])]
+            p, _ = triangulate(np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays]), method="lstsq")
+            if np.linalg.norm(p - b.position) > min_separation and all(np.linalg.norm(p - q) > min_separation for q in pts):
+                pts.append(p)
+    return [b.moved(position=p) for p in pts]
 
 
 def position_steps(b: HypBrick, step: float) -> list[HypBrick]:

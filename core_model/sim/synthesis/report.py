@@ -10,10 +10,15 @@ import math
 
 import numpy as np
 
+import dataclasses
+
 from core_model.geometry import yaw_error
+from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
+from core_model.scene import Scene
 
 from .hypothesis import HypBrick
+from .physics import support_and_order
 
 REFINEMENT_VERSION = 1
 #: A position (world units) or yaw (degrees) change below this is not reported as a change.
@@ -69,3 +74,31 @@ def refinement_record(score_before: float, score_after: float, seconds: float, r
         "stands": None if settled is None else bool(settled.stands),
         "fell": [] if settled is None else [k for k, f in enumerate(settled.fell) if f],
     }
+
+
+def hypothesis_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, bricks: list[HypBrick],
+                          net_of, renderer) -> Prediction:
+    """A hypothesis as a :class:`Prediction`: each brick keeps its network brick's probabilities,
+    confidences and query (``net_of(brick)``), with the hypothesis' shape, texture and pose; ``pixel_coords``
+    the projections of the centres, ``views_used`` the views that see the brick; support and order from
+    :func:`.physics.support_and_order`; masks rendered at the photos' resolution by ``renderer``."""
+    n = len(bricks)
+    net_ep = np.zeros((n, n))
+    for a, ba in enumerate(bricks):
+        for b, bb in enumerate(bricks):
+            if a != b and ba.source >= 0 and bb.source >= 0:
+                net_ep[a, b] = pred.edge_probs[ba.source, bb.source]
+    probs, edges, order = support_and_order(bricks, library, net_ep)
+    full = renderer.render(scene.cameras, bricks).masks if n else [
+        np.zeros((c.height, c.width), np.int32) for c in scene.cameras]
+    out = []
+    for k, b in enumerate(bricks):
+        net = net_of(b)
+        kps = np.stack([cam.project(b.position)[0, :2] for cam in scene.cameras])
+        seen = [v for v, m in enumerate(full) if np.any(m == k + 1)]
+        out.append(dataclasses.replace(
+            net, shape=b.shape, texture=b.texture, position=np.asarray(b.position, float).copy(), yaw=float(b.yaw),
+            quaternion=b.quaternion, keypoints=kps, views_used=seen, residual=0.0,
+            fallback=net.fallback if b.source >= 0 else "synthesis_added"))
+    return dataclasses.replace(pred, bricks=out, edge_probs=probs, edges=edges, order=order,
+                               masks=[np.asarray(m, np.int32) for m in full], path=None)

@@ -40,11 +40,11 @@ from core_model.scene import Scene
 from . import moves
 from .evidence import Evidence, build_evidence
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
-from .physics import settle, support_and_order
-from .report import brick_record, refinement_record
+from .physics import settle
+from .report import brick_record, hypothesis_prediction, refinement_record
 
 
-@dataclass
+@dataclass(frozen=True)
 class RefineParams:
     """Settings of the search (world units, radians, cost units = pixels at the working resolution)."""
 
@@ -80,6 +80,8 @@ class RefineParams:
     max_added: int = 3
     candidates: int = 4
     """Queries the network did not keep, offered as bricks to add (``predict --refine`` builds them)."""
+    ray_pairs: bool = True
+    """First phase: try the point each pair of the network's views triangulates (one wrong keypoint)."""
     physics: bool = True
     """Play the result with the step player (whether it stands, what fell)."""
 
@@ -270,6 +272,12 @@ class _Search:
         count("yaw", len(alts))
         self.try_replace(i, alts)
         tower = resting_on(self.cur, lib, i)
+        if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
+            alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
+            if self.lego:
+                alts = [moves.lego_seat(a, lib) for a in alts]
+            count("position", len(alts))
+            self.try_replace(i, alts)
         if self.snap is not None:  # heights are free in the first phase: each support level under it, or a step
             b = self.cur[i]
             alts = [b.moved(position=b.position + [0.0, 0.0, dz]) for dz in (-0.25, 0.25)]
@@ -344,20 +352,6 @@ class _Search:
         return removed
 
 
-def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction, k: int) -> list[PredictedBrick]:
-    """The network's next ``k`` queries by existence that ``pred`` did not keep, posed the way
-    :func:`core_model.predict.predict_scene` poses every brick (``raw``: the scene's RawOutputs)."""
-    from core_model.predict import predict_scene
-
-    n = int(np.asarray(raw.exist).reshape(-1).shape[0])
-    extra = min(k, n - len(pred.bricks))
-    if extra <= 0:
-        return []
-    more = predict_scene(dataclasses.replace(raw, count=float(len(pred.bricks) + extra)), scene, library, pred.threshold)
-    kept = {b.query for b in pred.bricks}
-    return [b for b in more.bricks if b.query not in kept][:extra]
-
-
 def _projection(cam) -> np.ndarray:
     """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
     return np.asarray(cam.K, float) @ np.linalg.inv(np.asarray(cam.world_from_camera, float))[:3]
@@ -396,20 +390,24 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
         tried: dict[int, dict] = {}  # per source: moves tried, by kind
         removed: list[HypBrick] = []
         for phase in (p.snap, None):
-            if phase is None:
+            todo = None  # every brick
+            if phase is None:  # gravity: only the bricks it moves are refined again
                 s.snap = None
+                was = s.cur
                 s.commit(s.restack(s.cur))
+                todo = {b.source for b, old in zip(s.cur, was) if b is not old}
             for _ in range(p.rounds):
                 last = s.cur_cost
                 for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
-                    s.refine_brick(i, tried.setdefault(s.cur[i].source, {}))
+                    if todo is None or s.cur[i].source in todo:
+                        s.refine_brick(i, tried.setdefault(s.cur[i].source, {}))
                 s.fit_textures()
                 if s.cur_cost >= last - 1e-6:
                     break
             removed += s.scene_moves()
             s.fit_textures()
         bricks = s.cur
-        out = _to_prediction(s, bricks)
+        out = hypothesis_prediction(pred, scene, s.library, bricks, s.net, renderer)
         settled = settle(bricks, out.order, library) if p.physics else None
         per_brick = s.ev.per_brick(s.cur_labels, s._textures(bricks), len(bricks))
         seconds = time.perf_counter() - t0
@@ -421,28 +419,3 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
     finally:
         if own:
             renderer.close()
-
-
-def _to_prediction(s: _Search, bricks: list[HypBrick]) -> Prediction:
-    """The hypothesis as a :class:`Prediction`: bricks, support and order, full-resolution masks."""
-    pred, scene = s.pred, s.scene
-    n = len(bricks)
-    net_ep = np.zeros((n, n))
-    for a, ba in enumerate(bricks):
-        for b, bb in enumerate(bricks):
-            if a != b and ba.source >= 0 and bb.source >= 0:
-                net_ep[a, b] = pred.edge_probs[ba.source, bb.source]
-    probs, edges, order = support_and_order(bricks, s.library, net_ep)
-    full = s.renderer.render(scene.cameras, bricks).masks if n else [
-        np.zeros((c.height, c.width), np.int32) for c in scene.cameras]
-    out = []
-    for k, b in enumerate(bricks):
-        net = s.net(b)
-        kps = np.stack([cam.project(b.position)[0, :2] for cam in scene.cameras])
-        seen = [v for v, m in enumerate(full) if np.any(m == k + 1)]
-        out.append(dataclasses.replace(
-            net, shape=b.shape, texture=b.texture, position=np.asarray(b.position, float).copy(), yaw=float(b.yaw),
-            quaternion=b.quaternion, keypoints=kps, views_used=seen, residual=0.0,
-            fallback=net.fallback if b.source >= 0 else "synthesis_added"))
-    return dataclasses.replace(pred, bricks=out, edge_probs=probs, edges=edges, order=order,
-                               masks=[np.asarray(m, np.int32) for m in full], path=None)

@@ -1,0 +1,82 @@
+"""Inference by synthesis over a dataset: one renderer for many scenes, candidates from the network's outputs.
+
+    from core_model.sim.synthesis.refiner import Refiner
+    with Refiner(library) as refiner:                    # RefineParams() unless given
+        refined = refiner.refine(pred, scene, raw)       # raw: the scene's RawOutputs (candidates), or None
+
+``core_model.predict.predict_path`` (``predict --refine``) and ``core_model.evaluate`` (``evaluate
+--refine``) call it; :func:`~.search.refine_prediction` is the search itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from core_model.library import BrickLibrary
+from core_model.prediction import PredictedBrick, Prediction
+from core_model.scene import Scene
+
+from .search import RefineParams, refine_prediction
+
+
+def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction, k: int) -> list[PredictedBrick]:
+    """The network's next ``k`` queries by existence that ``pred`` did not keep, posed the way
+    :func:`core_model.predict.predict_scene` poses every brick (``raw``: the scene's RawOutputs)."""
+    from core_model.predict import predict_scene
+
+    n = int(np.asarray(raw.exist).reshape(-1).shape[0])
+    extra = min(k, n - len(pred.bricks))
+    if extra <= 0:
+        return []
+    more = predict_scene(dataclasses.replace(raw, count=float(len(pred.bricks) + extra)), scene, library, pred.threshold)
+    kept = {b.query for b in pred.bricks}
+    return [b for b in more.bricks if b.query not in kept][:extra]
+
+
+
+class Refiner:
+    """Refines predictions of one library with one renderer (PyBullet's, in its own DIRECT client)."""
+
+    def __init__(self, library: BrickLibrary, params: RefineParams | None = None):
+        from ..render import PyBulletRenderer
+
+        self.library = library
+        self.params = params or RefineParams()
+        self.renderer = PyBulletRenderer(library)
+
+    def refine(self, pred: Prediction, scene: Scene, raw=None) -> Prediction:
+        """The refined prediction (``raw``, the network's outputs for ``scene``, gives the candidates)."""
+        cands = candidate_bricks(raw, scene, self.library, pred, self.params.candidates) if raw is not None else []
+        return refine_prediction(pred, scene, self.library, params=self.params, candidates=cands,
+                                 renderer=self.renderer)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+    def __enter__(self) -> "Refiner":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+
+_REFINERS: dict[tuple, Refiner] = {}
+
+
+def refined(pred: Prediction, scene: Scene, raw, library: BrickLibrary, params: RefineParams) -> Prediction:
+    """``Refiner(library, params).refine(pred, scene, raw)`` with one refiner kept per library and params
+    for the process (``predict_path`` calls it scene after scene)."""
+    key = (library.name, id(library), params)
+    if key not in _REFINERS:
+        _REFINERS.clear()
+        _REFINERS[key] = Refiner(library, params)
+    return _REFINERS[key].refine(pred, scene, raw)
