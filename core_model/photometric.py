@@ -23,6 +23,11 @@ the same files, JPEG artefacts included); ``scene.json``, masks, depth, ``datase
 file are copied byte for byte, and ``perturbation.json`` at the top of DST lists what each photo got.
 The copy is built in a temporary folder beside DST and renamed into place, so an interrupted run
 leaves no half-perturbed dataset. The same seed gives the same bytes.
+
+What survives these changes (the render-and-compare score, :mod:`core_model.sim.synthesis.score`, compares
+photos in these terms): :func:`invariant_features` of log RGB relative to the background, in which gain and
+white balance cancel and gamma is a common factor, and :func:`background_model`, that background
+estimated from the photo itself.
 """
 
 from __future__ import annotations
@@ -77,17 +82,18 @@ def _log_uniform(rng: np.random.Generator, half_width: float) -> float:
 
 
 def sample_perturbation(rng: np.random.Generator, strength: float = 1.0) -> Perturbation:
-    """A random perturbation. At ``strength`` 1: gamma and gain within a factor 1.25 and 1.35 of 1 (log
-    uniform), white balance within 1.12 per channel, noise 0 to 0.02, blur 0 to 1 pixel, JPEG quality 50
-    to 90. ``strength`` scales the log ranges, noise and blur, and lowers the JPEG quality range's top
-    (0: the identity)."""
+    """A random perturbation. At ``strength`` 1: gamma and gain within a factor 1.25 of 1 (log uniform),
+    white balance within 1.08 per channel, noise 0 to 0.02, blur 0 to 1 pixel, JPEG quality 50 to 90.
+    ``strength`` scales the log ranges, noise and blur, and lowers the JPEG quality range (0: the
+    identity). At strength 1 the generators' ground (0.78 grey) stays below saturation but in the
+    brightest corner of the ranges, as an auto-exposing camera keeps it."""
     if not (math.isfinite(strength) and strength >= 0):
         raise PerturbError(f"strength: expected a finite number >= 0, got {strength}")
     if strength == 0:
         return Perturbation()
     gamma = _log_uniform(rng, math.log(1.25) * strength)
-    gain = _log_uniform(rng, math.log(1.35) * strength)
-    wb = tuple(_log_uniform(rng, math.log(1.12) * strength) for _ in range(3))
+    gain = _log_uniform(rng, math.log(1.25) * strength)
+    wb = tuple(_log_uniform(rng, math.log(1.08) * strength) for _ in range(3))
     noise = float(rng.uniform(0.0, 0.02 * strength))
     blur = float(rng.uniform(0.0, 1.0 * strength))
     top = max(10, round(100 - 10 * strength))
@@ -161,7 +167,8 @@ def perturb_folder(src: str | os.PathLike, dst: str | os.PathLike, seed: int = 0
         raise PerturbError(f"{dst}: {'is a file' if not dst.is_dir() else 'not empty'} (perturb never overwrites)")
     if dst.resolve() == src.resolve() or src.resolve() in dst.resolve().parents:
         raise PerturbError(f"{dst}: inside the source folder {src}")
-    scenes = sorted(p.parent for p in src.rglob("scene.json") if not any(s.startswith(".") for s in p.relative_to(src).parts))
+    scenes = sorted(p.parent for p in src.rglob("scene.json")
+                    if not any(s.startswith(".") for s in p.relative_to(src).parts))
     if not scenes:
         raise PerturbError(f"{src}: holds no scene (no scene.json in it or below it)")
     photos = {d / name for d in scenes for name in _photo_names(d / "scene.json")}
@@ -200,3 +207,35 @@ def _encode_like(path: Path, rgb: np.ndarray) -> bytes:
         Image.fromarray(rgb).save(buf, format="JPEG", quality=95)
         return buf.getvalue()
     return encode_png(rgb)
+
+
+# ----------------------------------------------------------------------------- invariants
+
+
+def invariant_features(log_rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) log RGB -> (..., 3) (log R - log G, log G - log B, mean log). Of a photo's log RGB minus
+    its background's, gain and white balance cancel (:class:`Perturbation` steps 1) and a gamma multiplies
+    all three (step 2)."""
+    return np.stack([log_rgb[..., 0] - log_rgb[..., 1], log_rgb[..., 1] - log_rgb[..., 2],
+                     log_rgb.mean(axis=-1)], axis=-1)
+
+
+def background_model(log_rgb: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The background of a photo, (h, w, 3) log RGB affine in (u, v) per channel, and the (h, w) bool pixels
+    that fit it. Fitted among the ``valid`` pixels to the half nearest their median colour (the ground
+    covers most of a view), then twice to those within 3 robust deviations (plus 0.02) of the fit."""
+    h, w, _ = log_rgb.shape
+    vv, uu = np.mgrid[0:h, 0:w]
+    design = np.stack([np.ones(h * w), (uu.ravel() + 0.5) / w - 0.5, (vv.ravel() + 0.5) / h - 0.5], axis=1)
+    px = log_rgb.reshape(-1, 3)
+    ok = valid.ravel()
+    model = np.median(px[ok], axis=0)[None]
+    d = np.linalg.norm(px - model, axis=1)
+    near = ok & (d <= np.quantile(d[ok], 0.5))
+    for _ in range(2):
+        if near.sum() < 3:
+            break
+        model = design @ np.linalg.lstsq(design[near], px[near], rcond=None)[0]
+        d = np.linalg.norm(px - model, axis=1)
+        near = ok & (d <= 3.0 * 1.4826 * np.median(d[near]) + 0.02)
+    return np.broadcast_to(model, px.shape).reshape(h, w, 3), near.reshape(h, w)

@@ -12,7 +12,8 @@ from PIL import Image
 
 from app.cli import main
 from core_model.io import read_image
-from core_model.photometric import PerturbError, Perturbation, perturb_folder, perturb_image, sample_perturbation
+from core_model.photometric import (PerturbError, Perturbation, background_model, invariant_features, perturb_folder,
+                                    perturb_image, sample_perturbation)
 from core_model.scene import load_scene
 from tests.fixtures.scenes import SAMPLES
 
@@ -36,8 +37,8 @@ def test_identity_and_seeded_determinism():
 def test_sampled_ranges_scale_with_strength():
     rng = np.random.default_rng(0)
     draws = [sample_perturbation(rng) for _ in range(300)]
-    assert all(1 / 1.25 <= d.gamma <= 1.25 and 1 / 1.35 <= d.gain <= 1.35 for d in draws)
-    assert all(1 / 1.12 <= w <= 1.12 for d in draws for w in d.white_balance)
+    assert all(1 / 1.25 <= d.gamma <= 1.25 and 1 / 1.25 <= d.gain <= 1.25 for d in draws)
+    assert all(1 / 1.08 <= w <= 1.08 for d in draws for w in d.white_balance)
     assert all(0 <= d.noise <= 0.02 and 0 <= d.blur <= 1 and 50 <= d.jpeg <= 90 for d in draws)
     weak = [sample_perturbation(rng, 0.25) for _ in range(300)]
     assert max(abs(math.log(d.gamma)) for d in weak) <= math.log(1.25) * 0.25 + 1e-12
@@ -134,3 +135,22 @@ def test_cli_one_line_errors(tmp_path, capsys):
             continue
         assert code == 2 and what in err and len(err.strip().splitlines()) == 1, (args, err)
     assert not (tmp_path / "b").exists() and not (tmp_path / "d").exists()
+
+
+def test_invariants_survive_gain_white_balance_and_gamma():
+    """Features relative to the photo's own background: gain and white balance cancel, gamma scales them."""
+    photo = read_image(SAMPLES / "clevr" / "scene_000002" / "view_1.png")
+
+    def feats(img):
+        log_rgb = np.log(np.maximum(img.astype(np.float64) / 255.0, 1 / 255))
+        model, bg = background_model(log_rgb, np.ones(img.shape[:2], bool))
+        return invariant_features(log_rgb - model), bg
+
+    f0, bg0 = feats(photo)
+    assert bg0.mean() > 0.5 and np.abs(f0[bg0]).max() < 0.1  # the ground is most of the view, flat
+    bright = ((photo.astype(float) / 255).max(axis=2) > 0.08) & ~bg0  # bricks away from the 1/255 floor
+    f1, _ = feats(perturb_image(photo, Perturbation(gain=0.8, white_balance=(1.05, 0.95, 1.0)), _rng()))
+    assert np.median(np.abs(f1 - f0)[bright]) < 0.02
+    f2, _ = feats(perturb_image(photo, Perturbation(gamma=1.2), _rng()))
+    ratio = np.linalg.norm(f2[bright], axis=1) / np.maximum(np.linalg.norm(f0[bright], axis=1), 1e-6)
+    assert abs(np.median(ratio[np.linalg.norm(f0[bright], axis=1) > 0.3]) - 1.2) < 0.05

@@ -54,6 +54,7 @@ from typing import Sequence
 import numpy as np
 
 from core_model.library import BrickLibrary, load_library
+from core_model.photometric import background_model, invariant_features
 from core_model.scene import Camera, Scene
 
 from ..world import GROUND_COLOR
@@ -152,6 +153,12 @@ class ViewEvidence:
     def foreground_total(self) -> float:
         return float(self.foreground.sum(dtype=np.float64))
 
+    @functools.cached_property
+    def stacked(self) -> np.ndarray:
+        """(h, w, 9) float64: features, brightness, foreground, photo, net, photo_share, net_share."""
+        planes = [self.brightness, self.foreground, self.photo, self.net, self.photo_share, self.net_share]
+        return np.concatenate([self.features, np.stack(planes, axis=-1)], axis=-1).astype(np.float64)
+
 
 # ----------------------------------------------------------------------------- evidence
 
@@ -160,32 +167,6 @@ def _resize(img: np.ndarray, w: int, h: int) -> np.ndarray:
     import cv2
 
     return cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
-
-
-def _features(log_rgb: np.ndarray) -> np.ndarray:
-    """(..., 3) log RGB -> (..., 3) (log R - log G, log G - log B, mean log)."""
-    return np.stack([log_rgb[..., 0] - log_rgb[..., 1], log_rgb[..., 1] - log_rgb[..., 2],
-                     log_rgb.mean(axis=-1)], axis=-1)
-
-
-def _background(log_rgb: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The background model of a view: (h, w, 3) log RGB, affine in (u, v) per channel, fitted to the
-    pixels nearest the current model (at first the median), and the pixels that fit it (``valid`` among)."""
-    h, w, _ = log_rgb.shape
-    vv, uu = np.mgrid[0:h, 0:w]
-    design = np.stack([np.ones(h * w), (uu.ravel() + 0.5) / w - 0.5, (vv.ravel() + 0.5) / h - 0.5], axis=1)
-    px = log_rgb.reshape(-1, 3)
-    ok = valid.ravel()
-    model = np.median(px[ok], axis=0)[None]
-    d = np.linalg.norm(px - model, axis=1)
-    near = ok & (d <= np.quantile(d[ok], 0.5))
-    for _ in range(2):
-        if near.sum() < 3:
-            break
-        model = design @ np.linalg.lstsq(design[near], px[near], rcond=None)[0]
-        d = np.linalg.norm(px - model, axis=1)
-        near = ok & (d <= 3.0 * 1.4826 * np.median(d[near]) + 0.02)
-    return np.broadcast_to(model, px.shape).reshape(h, w, 3), near.reshape(h, w)
 
 
 def _net_foreground(masks: np.ndarray, conf: np.ndarray | None, w: int, h: int) -> tuple[np.ndarray, float]:
@@ -211,8 +192,8 @@ def view_evidence(camera: Camera, image: np.ndarray, config: ScoreConfig, net_ma
     log_rgb = np.log(np.maximum(small, _FLOOR)).astype(np.float64)
     u, v = np.meshgrid(np.arange(view.width) + 0.5, np.arange(view.height) + 0.5)
     ground = sees_ground(view, u, v, config.ground_extent)  # elsewhere: sky, walls (no photo evidence)
-    model, bg = _background(log_rgb, ground if ground.sum() > 0.2 * ground.size else np.ones_like(ground))
-    feats = _features(log_rgb - model)
+    model, bg = background_model(log_rgb, ground if ground.sum() > 0.2 * ground.size else np.ones_like(ground))
+    feats = invariant_features(log_rgb - model)
     resid = feats[bg]
     sigma = np.maximum(1.4826 * np.median(np.abs(resid - np.median(resid, axis=0)), axis=0), [0.02, 0.02, 0.03])
     z = np.sqrt(((feats / sigma) ** 2).sum(axis=2))
@@ -237,11 +218,11 @@ def view_evidence(camera: Camera, image: np.ndarray, config: ScoreConfig, net_ma
 
 @functools.lru_cache(maxsize=256)
 def _template_features(image_path: str) -> np.ndarray:
-    """(3,) mean over a texture template's pixels of :func:`_features` of its log RGB."""
+    """(3,) mean over a texture template's pixels of the invariant features of its log RGB."""
     from core_model.library import _read_texture
 
     img = _read_texture(image_path).astype(np.float64) / 255.0
-    return _features(np.log(np.maximum(img, _FLOOR))).reshape(-1, 3).mean(axis=0)
+    return invariant_features(np.log(np.maximum(img, _FLOOR))).reshape(-1, 3).mean(axis=0)
 
 
 @functools.lru_cache(maxsize=4096)
@@ -312,7 +293,7 @@ class SceneScorer:
         paths = [str(t.image_path) for t in self.library.textures.values()]
         # (T, 3): features of each template relative to the rendered ground (lit from above), before shading
         ground = np.asarray(config.ground_colour) * min(1.0, AMBIENT + DIFFUSE * float(LIGHT_DIRECTION[2]))
-        self._tex_features = np.stack([_template_features(p) for p in paths]) - _features(np.log(ground))
+        self._tex_features = np.stack([_template_features(p) for p in paths]) - invariant_features(np.log(ground))
         self._sigma = np.array([config.sigma_chroma, config.sigma_chroma, config.sigma_lum])
         self._energy_full = np.array([_template_energy(p, 0) for p in paths])  # (T,)
         self._paths = paths
@@ -334,80 +315,113 @@ class SceneScorer:
     def render(self, bricks: Sequence) -> RasterResult:
         return self.rasterizer.render(self.views, bricks, colour=False)
 
-    def _regions(self, k: int, lab: np.ndarray, shade: np.ndarray, n: int, box=(slice(None), slice(None))):
-        """Per brick in view k (arrays over bricks 0..n-1): visible pixels; mean features and mean log
-        shade of its interior (pixels whose 4 neighbours show the same brick; all its pixels when fewer
-        than 4); its texture energy and the noise floor of that energy (see the module docstring), over
-        the pixels 2 away from any edge of their rendered face (blur and JPEG ringing spill across edges).
-        ``lab`` and ``shade`` are the render inside ``box`` (a pair of slices) of the view."""
-        ev = self.evidence[k]
-        visible = np.bincount(lab.ravel(), minlength=n + 1)
-        inner = _erode(lab, 1)
-        n_in = np.bincount(inner.ravel(), minlength=n + 1)
-        use = np.where((n_in >= 4)[lab] & (lab > 0), inner, lab).ravel()  # small: all pixels
-        cnt = np.maximum(np.bincount(use, minlength=n + 1), 1)
-        f = ev.features[box].reshape(-1, 3).astype(np.float64)
-        mean = np.stack([np.bincount(use, weights=f[:, c], minlength=n + 1) for c in range(3)], axis=1) / cnt[:, None]
-        mshade = np.bincount(use, weights=np.log(np.maximum(shade.ravel(), 1e-3)), minlength=n + 1) / cnt
-        # texture energy: variance of the relative brightness within each rendered face, face interiors
-        face = np.where(lab > 0, lab.astype(np.int64) * _SHADES + np.rint(shade * (_SHADES - 1)).astype(np.int64), 0)
-        core = _erode(face, 2).ravel()
-        n_core = np.bincount(core // _SHADES, minlength=n + 1)
-        core = np.where((n_core >= 6)[use], core, np.where(use > 0, face.ravel(), 0))
-        owner = core // _SHADES
-        ccnt = np.maximum(np.bincount(owner, minlength=n + 1), 1)
-        y = ev.brightness[box].ravel().astype(np.float64)
-        nf = (n + 1) * _SHADES
-        fmean = np.bincount(core, weights=y, minlength=nf) / np.maximum(np.bincount(core, minlength=nf), 1)
-        ybar = np.maximum(np.bincount(owner, weights=y, minlength=n + 1) / ccnt, 1e-3)
-        energy = np.bincount(owner, weights=(y - fmean[core]) ** 2, minlength=n + 1) / ccnt / ybar ** 2
-        floor = ev.noise_energy / ybar ** 2  # the background's variance, relative to this region's brightness
-        return visible[1:], mean[1:], mshade[1:], energy[1:], floor[1:]
+    def _pixels(self, res: RasterResult, n: int) -> dict | None:
+        """The render and the evidence on the bricks of every view, flattened over the views: per pixel
+        its view ``k``, brick ``lab`` (index + 1, 0 = none), slot ``gid = k * (n + 1) + lab`` and the slots
+        of its brick interior (``use``: pixels whose 4 neighbours show the same brick, all of the brick's
+        pixels when fewer than 4) and face interior (``core``: 2 pixels from any edge of its rendered face,
+        where blur and JPEG ringing do not reach; the brick's interior when fewer than 6). None: no brick
+        in any view."""
+        cols = {key: [] for key in ("k", "lab", "inner", "face", "core", "shade", "ev")}
+        for k, ev in enumerate(self.evidence):
+            box = _box(res.masks[k])
+            if box is None:
+                continue
+            lab, shade = res.masks[k][box], res.shade[k][box]
+            level = np.rint(shade * (_SHADES - 1)).astype(np.int64)
+            face = np.where(lab > 0, lab.astype(np.int64) * _SHADES + level, 0)
+            sel = np.flatnonzero(lab.ravel())  # the erosions saw the neighbours; only brick pixels count
+            for key, a in (("lab", lab), ("inner", _erode(lab, 1)), ("face", face), ("core", _erode(face, 2)),
+                           ("shade", shade)):
+                cols[key].append(a.ravel()[sel])
+            cols["ev"].append(ev.stacked[box].reshape(-1, 9)[sel])
+            cols["k"].append(np.full(len(sel), k, np.int64))
+        if not cols["k"]:
+            return None
+        px = {key: np.concatenate(v) for key, v in cols.items()}
+        ev = px.pop("ev")
+        px["feat"] = ev[:, :3]
+        for c, key in enumerate(("y", "fg", "photo", "net", "ps", "ns"), start=3):
+            px[key] = ev[:, c]
+        off = px["k"] * (n + 1)
+        slots = len(self.views) * (n + 1)
+        px["gid"] = off + px["lab"]
+        n_in = np.bincount(off + px["inner"], minlength=slots)
+        use = np.where((n_in[px["gid"]] >= 4) & (px["lab"] > 0), px["inner"], px["lab"])
+        n_core = np.bincount(off + px["core"] // _SHADES, minlength=slots)
+        core = np.where(n_core[off + use] >= 6, px["core"], np.where(use > 0, px["face"], 0))
+        px["use"], px["core"] = off + use, off * _SHADES + core
+        return px
 
-    def _texture_terms(self, k: int, bricks: Sequence, visible, mean, mshade, energy, floor, textures: np.ndarray):
-        """(N, T') colour costs, pattern costs and fitted gammas of the regions in view k under the texture
-        indices ``textures`` (N, T') (row i: the candidates of brick i)."""
+    def _regions(self, px: dict, n: int):
+        """Per brick and view, (n, K) arrays: visible pixels; mean features (n, K, 3) and mean log shade of
+        its interior; its texture energy and that energy's noise floor (see the module docstring)."""
+        kv = len(self.views)
+        slots = kv * (n + 1)
+
+        def per(ids, w=None, m=slots):
+            return np.bincount(ids, weights=w, minlength=m)
+
+        def brick_view(a):  # (K * (n + 1), ...) slots -> (n, K, ...) without the background slots
+            return np.swapaxes(a.reshape(kv, n + 1, *a.shape[1:])[:, 1:], 0, 1)
+
+        use, core = px["use"], px["core"]
+        cnt = np.maximum(per(use), 1)
+        f = px["feat"]
+        mean = np.stack([per(use, f[:, c]) for c in range(3)], axis=1) / cnt[:, None]
+        mshade = per(use, np.log(np.maximum(px["shade"], 1e-3))) / cnt
+        owner = core // _SHADES
+        ccnt = np.maximum(per(owner), 1)
+        y = px["y"]
+        fmean = per(core, y, slots * _SHADES) / np.maximum(per(core, None, slots * _SHADES), 1)
+        ybar = np.maximum(per(owner, y) / ccnt, 1e-3)
+        energy = per(owner, (y - fmean[core]) ** 2) / ccnt / ybar ** 2
+        noise = np.repeat([e.noise_energy for e in self.evidence], n + 1)
+        return (brick_view(per(px["gid"])), brick_view(mean), brick_view(mshade), brick_view(energy),
+                brick_view(noise / ybar ** 2))
+
+    def _texture_terms(self, bricks: Sequence, visible, mean, mshade, energy, floor, textures: np.ndarray):
+        """(n, K, T') colour costs, pattern costs and fitted gammas of the regions (the (n, K) statistics
+        of :meth:`_regions`) under the texture indices ``textures`` (n, T') (row i: brick i's candidates)."""
         cfg = self.config
-        exp = self._tex_features[textures].copy()  # (N, T', 3)
-        exp[..., 2] += mshade[:, None]
-        obs = mean[:, None, :] / self._sigma
+        exp = self._tex_features[textures][:, None].repeat(len(self.views), 1)  # (n, K, T', 3)
+        exp[..., 2] += mshade[..., None]
+        obs = mean[:, :, None, :] / self._sigma
         exp = exp / self._sigma
         g = np.clip((obs * exp).sum(-1) / np.maximum((exp * exp).sum(-1), 1e-9), *cfg.gamma)
         d2 = ((obs - g[..., None] * exp) ** 2).sum(-1)
-        colour = cfg.colour_weight * visible[:, None] * np.minimum(d2, cfg.colour_cap ** 2) / cfg.colour_cap ** 2
-        view = self.views[k]
+        vis = visible[..., None]
+        colour = cfg.colour_weight * vis * np.minimum(d2, cfg.colour_cap ** 2) / cfg.colour_cap ** 2
         pos = np.array([np.asarray(b.position, dtype=np.float64) for b in bricks]).reshape(-1, 3)
-        depth = pos @ view.camera_from_world[2, :3] + view.camera_from_world[2, 3]
-        size = 2.0 * view.K[0, 0] / np.maximum(depth, 1e-3)  # pixels spanned by 2 units at its depth
+        cfw = np.stack([v.camera_from_world[2] for v in self.views])  # (K, 4) depth rows
+        depth = pos @ cfw[:, :3].T + cfw[:, 3]  # (n, K)
+        fx = np.array([v.K[0, 0] for v in self.views])
+        size = 2.0 * fx / np.maximum(depth, 1e-3)  # pixels spanned by 2 units at its depth
         bucket = np.clip(np.rint(np.log2(np.maximum(size, 1.0)) * 4), 0, len(_SIZES) - 1).astype(int)
         for b in np.unique(bucket[np.isnan(self._energy_camera[0, bucket])]):
             self._energy_camera[:, b] = [_template_energy(p, int(_SIZES[b])) for p in self._paths]
-        hi = self._energy_full[textures] * cfg.gamma[1] ** 2
-        lo = self._energy_camera[textures, bucket[:, None]] * cfg.pattern_low
-        excess = np.maximum(energy - floor, 0.0)[:, None]
-        eps = (cfg.pattern_floor + 2.0 * floor)[:, None]
+        hi = self._energy_full[textures][:, None] * cfg.gamma[1] ** 2  # (n, 1, T')
+        lo = self._energy_camera[textures[:, None, :], bucket[..., None]] * cfg.pattern_low  # (n, K, T')
+        excess = np.maximum(energy - floor, 0.0)[..., None]
+        eps = (cfg.pattern_floor + 2.0 * floor)[..., None]
         ratio = np.maximum(np.maximum(np.log((excess + eps) / (hi + eps)), np.log((lo + eps) / (excess + eps))), 0.0)
-        pattern = cfg.pattern_weight * visible[:, None] * np.clip((ratio - cfg.pattern_tolerance) / cfg.pattern_scale,
-                                                                   0.0, 1.0)
+        pattern = cfg.pattern_weight * vis * np.clip((ratio - cfg.pattern_tolerance) / cfg.pattern_scale, 0.0, 1.0)
         return colour, pattern, g
 
-    def _silhouette(self, k: int, lab: np.ndarray, shade: np.ndarray, tex: np.ndarray, gamma: np.ndarray, n: int,
-                    box=(slice(None), slice(None))) -> np.ndarray:
-        """(N,) per brick: sum over its visible pixels of 1 - F, the photo's part of it times how unlike
-        its texture (under the rendered shade and the region's gamma) the pixel looks, in [0, 1] (a brick
-        coloured like the background is not blamed by the photo for looking like it; the network's
-        masks still count in full)."""
-        sel = np.flatnonzero(lab.ravel())
-        ids = lab.ravel()[sel] - 1
-        exp = self._tex_features[tex[ids]].copy()
-        exp[:, 2] += np.log(np.maximum(shade.ravel()[sel], 1e-3))
-        ev = self.evidence[k]
-        f = ev.features[box].reshape(-1, 3)[sel]
-        d2 = (((f - gamma[ids, None] * exp) / self._sigma) ** 2).sum(axis=1)
+    def _silhouette(self, px: dict, tex: np.ndarray, gamma: np.ndarray, n: int) -> np.ndarray:
+        """(n, K) per brick and view: sum over its visible pixels of 1 - F, the photo's part of it times how
+        unlike its texture (under the rendered shade and the region's gamma (n, K)) the pixel looks, in
+        [0, 1] (a brick coloured like the background is not blamed by the photo for looking like it; the
+        network's masks still count in full)."""
+        sel = np.flatnonzero(px["lab"])
+        ids, k = px["lab"][sel] - 1, px["k"][sel]
+        exp = self._tex_features[tex[ids]]
+        exp = exp + np.log(np.maximum(px["shade"][sel], 1e-3))[:, None] * [0, 0, 1]
+        d2 = (((px["feat"][sel] - gamma[ids, k][:, None] * exp) / self._sigma) ** 2).sum(axis=1)
         unlike = np.minimum(d2 / self.config.ambiguity ** 2, 1.0)
-        w = (ev.photo_share[box].ravel()[sel] * (1.0 - ev.photo[box].ravel()[sel]) * unlike
-             + ev.net_share[box].ravel()[sel] * (1.0 - ev.net[box].ravel()[sel]))
-        return np.bincount(ids, weights=w, minlength=n)
+        w = px["ps"][sel] * (1.0 - px["photo"][sel]) * unlike + px["ns"][sel] * (1.0 - px["net"][sel])
+        kv = len(self.views)
+        return np.bincount(ids * kv + k, weights=w, minlength=n * kv).reshape(n, kv)
 
     def score(self, bricks: Sequence, *, keep_render: bool = False) -> Score:
         """The :class:`Score` of ``bricks`` (``.shape .texture .position .quaternion``) against every view."""
@@ -415,21 +429,16 @@ class SceneScorer:
         res = self.render(bricks)
         sil, col, pat = np.zeros((n, kv)), np.zeros((n, kv)), np.zeros((n, kv))
         vis = np.zeros((n, kv), np.int64)
-        unexplained = np.zeros(kv)
-        tex = np.array([self._tex_index[b.texture] for b in bricks], dtype=np.int64)
-        for k in range(kv):
-            ev = self.evidence[k]
-            box = _box(res.masks[k])
-            if box is None:
-                unexplained[k] = ev.foreground_total
-                continue
-            lab, shade = res.masks[k][box], res.shade[k][box]
-            unexplained[k] = ev.foreground_total - float(ev.foreground[box][lab > 0].sum())
-            visible, mean, mshade, energy, floor = self._regions(k, lab, shade, n, box)
-            vis[:, k] = visible
-            c, p, g = self._texture_terms(k, bricks, visible, mean, mshade, energy, floor, tex[:, None])
-            col[:, k], pat[:, k] = c[:, 0], p[:, 0]
-            sil[:, k] = self._silhouette(k, lab, shade, tex, g[:, 0], n, box)
+        unexplained = np.array([e.foreground_total for e in self.evidence])
+        px = self._pixels(res, n) if n else None
+        if px is not None:
+            covered = px["lab"] > 0
+            unexplained -= np.bincount(px["k"][covered], weights=px["fg"][covered], minlength=kv)
+            tex = np.array([self._tex_index[b.texture] for b in bricks], dtype=np.int64)
+            vis, mean, mshade, energy, floor = self._regions(px, n)
+            c, p, g = self._texture_terms(bricks, vis, mean, mshade, energy, floor, tex[:, None])
+            col, pat = c[..., 0], p[..., 0]
+            sil = self._silhouette(px, tex, g[..., 0], n)
         per_brick = (sil + col + pat).sum(axis=1)
         per_view = unexplained + (sil + col + pat).sum(axis=0)
         return Score(float(per_view.sum()), per_view, per_brick, unexplained, sil, col, pat, vis,
@@ -438,18 +447,9 @@ class SceneScorer:
     def texture_costs(self, bricks: Sequence) -> np.ndarray:
         """(N, T) colour + pattern cost, summed over the views, of each brick's visible region (the
         hypothesis as rendered) under each of the library's textures: a texture move needs no render."""
-        n = len(bricks)
-        res = self.render(bricks)
-        out = np.zeros((n, len(self.texture_names)))
-        allt = np.arange(len(self.texture_names))
-        for k in range(len(self.views)):
-            if not n:
-                break
-            box = _box(res.masks[k])
-            if box is None:
-                continue
-            visible, mean, mshade, energy, floor = self._regions(k, res.masks[k][box], res.shade[k][box], n, box)
-            c, p, _ = self._texture_terms(k, bricks, visible, mean, mshade, energy, floor,
-                                          np.broadcast_to(allt, (n, len(allt))))
-            out += c + p
-        return out
+        n, nt = len(bricks), len(self.texture_names)
+        px = self._pixels(self.render(bricks), n) if n else None
+        if px is None:
+            return np.zeros((n, nt))
+        c, p, _ = self._texture_terms(bricks, *self._regions(px, n), np.broadcast_to(np.arange(nt), (n, nt)))
+        return (c + p).sum(axis=1)
