@@ -34,6 +34,8 @@ class Config:
     """Scene or dataset folder (scenes with ground truth); default: the bundled samples of --library."""
     library: str = "clevr"
     """Library whose bundled samples (sample_scenes/data/LIBRARY) are built when --data is not given."""
+    split: str | None = None
+    """Only this split of a dataset (e.g. test); default: every scene."""
     scenes: int = 0
     """Build at most this many scenes, in folder order (0: all of them)."""
     baseline_steps: int = 2400
@@ -53,16 +55,33 @@ def baseline_steps_per_s(scene, library, steps: int = 2400) -> float:
         return steps / (time.perf_counter() - t0)
 
 
+def load_scenes(cfg: Config) -> list:
+    """The first ``cfg.scenes`` scenes with ground truth of ``cfg.split`` of the data (InputError: none)."""
+    from core_model.bench import data_path
+    from core_model.dataset import scene_dirs
+    from core_model.errors import InputError
+    from core_model.scene import load_scene
+
+    scenes = []
+    for d in scene_dirs(data_path(cfg), cfg.split):
+        if cfg.scenes > 0 and len(scenes) >= cfg.scenes:
+            break
+        scene = load_scene(d)
+        if scene.bricks:
+            scenes.append(scene)
+    if not scenes:
+        raise InputError(f"{data_path(cfg)}: no scene with ground-truth bricks to build")
+    return scenes
+
+
 def measure(cfg: Config) -> dict:
     """Build the scenes of ``cfg`` (true sequences) and return the figures of the module docstring."""
-    from core_model.bench import data_path, load_scenes
+    from core_model.bench import data_path
     from core_model.library import load_library
 
     from .robot.assemble import assemble_scene, summarize
 
     scenes = load_scenes(cfg)
-    if cfg.scenes > 0:
-        scenes = scenes[:cfg.scenes]
     libraries = {name: load_library(name) for name in {s.library for s in scenes}}
     baseline = baseline_steps_per_s(scenes[0], libraries[scenes[0].library], cfg.baseline_steps)
     reports = [assemble_scene(s, libraries[s.library], "truth") for s in scenes]
