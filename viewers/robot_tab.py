@@ -7,12 +7,13 @@ module only draws and paces them. The cell runs on one worker thread (a queue of
     tab.next(); tab.wait()                  # the arm executes the next instruction (animated), then idles
     tab.goto(0); tab.wait()                 # back to the start (the cell's saved states)
 
-Scene nodes (cell coordinates, library units, z up, the Panda's base at the origin): ``/robot/arm/link_<k>``
-a frame per URDF link (k = 0 the base, k = j + 1 the child of PyBullet joint j) holding its visual meshes
-(``part_<c>``, one per material colour), moved in place each streamed frame; ``/robot/bricks/<handle>`` every
-brick (the target in the Detection Area, the tray, what was built); ``/robot/ghosts/step_<s>`` the
-instructions not yet executed, translucent, at their poses in the Assembly Area (red: the step failed);
-``/robot/current`` a yellow wireframe on the pose of the step in progress; ``/robot/areas/*`` the areas.
+Scene nodes, in cell coordinates (library units, z up, the Panda's base at the origin), under the frame
+``/robot`` placed at minus the Detection Area's offset (the target model stands where the inspector draws the
+scene): ``arm/link_<k>`` a frame per URDF link (k = 0 the base, k = j + 1 the child of PyBullet joint j) with
+its visual meshes (``part_<c>``, one per material colour), moved in place each streamed frame; ``bricks/<handle>``
+every brick (the target, the tray, what was built); ``ghosts/step_<s>`` the instructions not yet executed,
+translucent, at their poses in the Assembly Area (red: the step failed); ``current`` a yellow wireframe on
+the pose of the step in progress; ``areas/*`` the Detection Area, Brick Library and Assembly Area.
 """
 
 from __future__ import annotations
@@ -132,8 +133,7 @@ class RobotTab:
         self._sent: dict[int, np.ndarray] = {}  # brick handle -> last pose sent (7,)
         self._kinds: dict[int, tuple[str, str]] = {}  # brick handle -> (shape, texture)
         self._ghost_state: dict[int, str] = {}  # step -> "todo", "fail" or "" (no ghost)
-        self.arm_nodes: list = []
-        self.frame_times: list[float] = []
+        self.arm_nodes, self.frame_times = [], []  # the arm's link frames (kept across cells); streamed frames' times
         self.error = self.phase = ""
         gui = server.gui
         self.gui_sequence = gui.add_dropdown("Sequence", SEQUENCES, initial_value="truth",
@@ -144,7 +144,8 @@ class RobotTab:
         self.gui_view = gui.add_button("Look at the cell", hint="move your camera over the whole cell")
         self.gui_verdict = gui.add_markdown("")
         self.gui_summary = gui.add_markdown("")
-        self.gui_sequence.on_update(lambda _: self._submit(self.load))
+        self.root = server.scene.add_frame("/robot", show_axes=False)  # at -detection: the target on the scene
+        self.gui_sequence.on_update(lambda _: (self.pause(), setattr(self, "_interrupt", True), self._submit(self.load)))
         self.gui_step.on_update(lambda _: self._on_slider())
         self.gui_buttons.on_click(lambda ev: self._on_button(ev.target.value))
         self.gui_view.on_click(lambda ev: ev.client is not None and self.look_at_cell(ev.client))
@@ -168,19 +169,18 @@ class RobotTab:
             self.error, self.phase, self._end = "", "", None
             src = self.source()
             self._key = self._source_key(src)
-            if src is None:
-                self.error = "Nothing to build."
+            items = None if src is None else self._items(self.gui_sequence.value, src[0], src[1])
+            if items is None:
+                self.error = self.error or "Nothing to build."
                 return self._update_panels()
             scene, pred, lib = src
-            items = self._items(self.gui_sequence.value, scene, pred)
-            if items is None:
-                return self._update_panels()
             self.library = lib
             self.cell = c = Cell(lib, items, self.params, scene=scene if scene.bricks else None)
             self._kinds = {h: (scene.bricks[k].shape, scene.bricks[k].texture) for k, h in enumerate(c.target_handles)}
             self._kinds.update({h: (s, t) for s, t, h in c.tray})
             if self._set_other_layers is not None:
                 self._set_other_layers(False)
+            self.root.position = -c.detection
             self._draw_arm()
             self._draw_areas()
             self._draw()
@@ -226,8 +226,9 @@ class RobotTab:
 
     def look_at_cell(self, client) -> None:
         """Move one browser client's camera above the cell, looking at the Panda's base."""
+        o = np.asarray(self.root.position)
         with client.atomic():
-            client.camera.position, client.camera.look_at = (2.0, -34.0, 26.0), (0.0, 0.0, 2.0)
+            client.camera.position, client.camera.look_at = o + (2.0, -34.0, 26.0), o + (0.0, 0.0, 2.0)
 
     @property
     def step(self) -> int:
@@ -359,9 +360,7 @@ class RobotTab:
               "tray": [frame.positions[handles.index(h), :2] for _, _, h in c.tray],
               "assembly": [np.asarray(it.position, float)[:2] + c.assembly[:2] for it in c.items
                            if np.isfinite(np.asarray(it.position, float)).all()]}
-        for name, pts in xy.items():
-            if not pts:
-                continue
+        for name, pts in ((n, pts) for n, pts in xy.items() if pts):
             lo, hi = np.min(pts, axis=0) - 1.5, np.max(pts, axis=0) + 1.5
             centre = (*(lo + hi) / 2, 0.01)
             key, (label, rgb) = f"/robot/areas/{name}", AREAS[name]

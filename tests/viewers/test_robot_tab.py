@@ -75,6 +75,9 @@ def test_start_shows_the_arm_the_target_the_tray_ghosts_and_the_areas(tab, short
     np.testing.assert_allclose(tab.nodes["/robot/ghosts/step_0"].position, cell.items[0].position + cell.assembly)
     bricks = [k for k in tab.nodes if k.startswith("/robot/bricks/")]
     assert len(bricks) == 2 * len(short_scene.bricks)  # the target in the Detection Area and the tray
+    for k, h in enumerate(cell.target_handles):  # the cell is drawn so that its target stands on the scene
+        world = np.asarray(tab.root.position) + tab.nodes[f"/robot/bricks/{h}"].position
+        np.testing.assert_allclose(world, short_scene.bricks[k].position, atol=1e-3)
     assert sum(k.startswith("/robot/arm/") for k in msgs) >= 12  # the links' visual meshes
     frame = cell.frame()
     np.testing.assert_allclose(tab.arm_nodes[0].position, cell.arm.base, atol=1e-6)  # base frame, not its COM
