@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-HELP = "The inspector on the bundled CLEVR-Assembly sample scenes with the bundled model (no network)."
+HELP = "The inspector on the bundled CLEVR-Assembly sample scenes with the bundled model, refined by synthesis (offline)."
 
 
 @dataclass
@@ -13,16 +13,26 @@ class Config:
     """Port to serve on."""
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
+    refine: bool = True
+    """Refine each scene's prediction by synthesis (render-and-compare + physics, docs/synthesis.md) when it is
+    first shown, with a toggle back to the network alone; --no-refine shows the network alone."""
 
 
 def run(cfg: Config) -> int:
     from app.cli import UserError
     from viewers.inspector import Inspector
-    from viewers.loading import DEMO_DATA, InspectorInputError, open_path
+    from viewers.loading import DEMO_DATA, InspectorInputError, model_predictor, open_path
 
+    params = None
+    if cfg.refine:
+        from core_model.sim.synthesis.search import RefineParams
+
+        params = RefineParams()
+    predictor = model_predictor(refine=params)
     try:
         # cache=False: the bundled scenes stay untouched (a model run on 8 scenes takes about a second)
-        entries = open_path(DEMO_DATA, progress=True, cache=False)
+        entries = open_path(DEMO_DATA, predictor=predictor, refine=predictor.refine if cfg.refine else None,
+                            progress=True, cache=False)
     except InspectorInputError as e:
         raise UserError(f"{e} (the bundled sample scenes are missing: reinstall the package)") from None
     Inspector(entries, host=cfg.host, port=cfg.port).serve_forever()

@@ -2,7 +2,8 @@
 
 Sorting and filtering are plain functions of the entries and their scores (:func:`order_entries`); the
 :class:`DatasetBrowser` holds the widgets, caches each entry's score at its stored threshold, and asks
-its host to show an entry (``show(index)``). Indices are positions in the entry list.
+its host to show an entry (``show(index)``). Indices are positions in the entry list. Each entry is scored
+on the prediction its host shows for it (``prediction(entry)``: the network alone or + synthesis).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Callable, Sequence
 import viser
 
 from core_model.library import load_library
+from core_model.prediction import Prediction
 
 from ..loading import SceneEntry
 from ..scoring import SceneScore, score_scene
@@ -55,13 +57,16 @@ class DatasetBrowser:
         entries: the inspector's entries.
         show: ``show(index)`` puts entry ``index`` on screen (the host then calls :meth:`update`).
         current: returns the index on screen.
+        prediction: the prediction to score for an entry (default ``entry.prediction``).
     """
 
-    def __init__(self, gui, entries: list[SceneEntry], *, show: Callable[[int], None], current: Callable[[], int]):
+    def __init__(self, gui, entries: list[SceneEntry], *, show: Callable[[int], None], current: Callable[[], int],
+                 prediction: Callable[[SceneEntry], Prediction] | None = None):
         self.entries = entries
         self._show = show
         self._current = current
-        self._scores: dict[int, SceneScore | None] = {}
+        self._prediction = prediction or (lambda e: e.prediction)
+        self._scores: dict[tuple[int, int], SceneScore | None] = {}  # (index, id(prediction)) -> score
         self.gui_sort = gui.add_dropdown("Sort", list(SORTS), initial_value="name")
         self.gui_failures = gui.add_checkbox("Failures only", False)
         self.gui_scene = gui.add_dropdown("Scene", [e.name for e in entries], initial_value=entries[0].name)
@@ -75,14 +80,17 @@ class DatasetBrowser:
         next_btn.on_click(lambda _: self.step(+1))
 
     def entry_score(self, index: int) -> SceneScore | None:
-        """The score of entry ``index`` at its stored threshold (cached; None when broken or without truth)."""
-        if index not in self._scores:
-            e = self.entries[index]
+        """The score of entry ``index``'s prediction shown, at its stored threshold (cached per prediction;
+        None when broken or without truth)."""
+        e = self.entries[index]
+        pred = self._prediction(e) if e.ok else None
+        key = (index, id(pred))
+        if key not in self._scores:
             s = None
             if e.ok and e.scene.has_ground_truth:
-                s = score_scene(e.prediction, e.scene, load_library(e.scene.library))
-            self._scores[index] = s
-        return self._scores[index]
+                s = score_scene(pred, e.scene, load_library(e.scene.library))
+            self._scores[key] = s
+        return self._scores[key]
 
     def listed(self) -> list[int]:
         """Entry indices in the current order and filter."""

@@ -9,6 +9,12 @@ No server, no state: a test calls them on a scene, its prediction and its :class
 Indices are predicted brick indices (``pred.bricks[i]``); true bricks are named by their index in
 ``scene.bricks``. Errors are in world units (position) and degrees (rotation), as :mod:`viewers.scoring`
 gives them. Every ``score`` may be None (no ground truth): the panels then show what needs no truth.
+
+What synthesis did is read from the refined prediction's ``refinement`` record (docs/format.md): for a
+refined prediction from its own ``pred.refinement``, for the network's prediction from the ``refinement``
+argument (the refined prediction's record); :func:`refinement_markdown` is the Scene tab's summary.
+Record positions are world units, yaws radians (shown in degrees), costs pixels of full disagreement at
+the search's working resolution.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from core_model.scene import Scene
 from ..loading import SceneEntry
 from ..overlays import draw_view
 from ..scoring import SceneScore
+from .state import SYNTHESIS, counterpart
 
 NO_SELECTION = "none"
 """The first option of the brick dropdown."""
@@ -64,12 +71,14 @@ def brick_options(pred: Prediction | None) -> list[str]:
     return [NO_SELECTION] + ([] if pred is None else [brick_label(i, pred) for i in range(pred.num_bricks)])
 
 
-def status_line(entry: SceneEntry, index: int, total: int, pred: Prediction | None) -> str:
-    """The header: scene name, its place in the list, and (when shown) views and predicted / true bricks."""
+def status_line(entry: SceneEntry, index: int, total: int, pred: Prediction | None, extra: str = "") -> str:
+    """The header: scene name, its place in the list, and (when shown) views and predicted / true bricks,
+    then ``extra`` (the inspector's progress line, e.g. a refinement running)."""
     status = f"**{entry.name}** ({index + 1}/{total})"
     if entry.scene is not None and pred is not None:
         status += f" · {entry.scene.num_views} views · {pred.num_bricks} predicted / {len(entry.scene.bricks)} true bricks"
-    return status
+        status += " · network + synthesis" if pred.refinement is not None else ""
+    return status + (f" · {extra}" if extra else "")
 
 
 def messages(entry: SceneEntry, pred: Prediction | None) -> str:
@@ -79,7 +88,7 @@ def messages(entry: SceneEntry, pred: Prediction | None) -> str:
     if entry.error:
         msgs.append(f"**Cannot show this scene:** {entry.error}")
     msgs += entry.notes
-    if pred is not None:
+    if pred is not None and pred.refinement is None:  # a refined brick is placed by the search, not by rays
         for i, b in enumerate(pred.bricks):
             if not any(b.confidence[k] > pred.threshold for k in range(len(b.confidence))):
                 msgs.append(f"Brick {i} has no view above the threshold"
@@ -95,24 +104,129 @@ def metrics_markdown(score: SceneScore | None) -> str:
     return "**Metrics (this scene)**\n\n| metric | value |\n|---|---|\n" + "\n".join(rows)
 
 
-def brick_table(pred: Prediction, score: SceneScore | None, selected: int | None = None) -> str:
+def brick_table(pred: Prediction, score: SceneScore | None, selected: int | None = None,
+                refinement: dict | None = None) -> str:
     """The Bricks tab's table: shape, texture, views used, position / rotation error, ✓ / ✗ per brick;
-    the ``selected`` index in bold."""
-    head = "| # | shape | texture | views | pos err | rot err | ok |\n|---|---|---|---|---|---|---|\n"
+    the ``selected`` index in bold. With a refinement (``pred.refinement``, or ``refinement`` for the
+    network's prediction) a "synthesis" column: what synthesis changed (:func:`synthesis_cell`)."""
+    rec = pred.refinement or refinement
+    head = ("| # | shape | texture | views | pos err | rot err | ok |" + (" synthesis |" if rec else "")
+            + "\n|---|---|---|---|---|---|---|" + ("---|" if rec else "") + "\n")
     s = score
     rows = []
     for i, b in enumerate(pred.bricks):
         ok = "" if s is None else ("✓" if s.correct[i] else "✗")
         rows.append(f"| {'**' + str(i) + '**' if i == selected else i} | {b.shape} | {b.texture} | "
                     f"{','.join(map(str, b.views_used)) or '-'} | {fmt(s.position_error[i]) if s else '-'} | "
-                    f"{fmt(s.rotation_error_deg[i]) if s else '-'} | {ok} |")
+                    f"{fmt(s.rotation_error_deg[i]) if s else '-'} | {ok} |"
+                    + (f" {synthesis_cell(i, pred, rec)} |" if rec else ""))
     return head + "\n".join(rows) if rows else "No bricks predicted."
 
 
+def _record_of(i: int, pred: Prediction, refinement: dict) -> dict | None:
+    """The refinement record of brick i: its own (refined ``pred``) or its refined counterpart's (None:
+    removed by synthesis)."""
+    k = i if pred.refinement is not None else counterpart(refinement, i, SYNTHESIS)
+    recs = refinement.get("bricks", [])
+    return recs[k] if k is not None and k < len(recs) else None
+
+
+def synthesis_cell(i: int, pred: Prediction, refinement: dict) -> str:
+    """The table's "synthesis" cell of brick i: "added", "removed", the changed fields, or "-"."""
+    r = _record_of(i, pred, refinement)
+    return "removed" if r is None else (", ".join(r.get("changed", [])) or "-")
+
+
+def _xyz(p) -> str:
+    return "(" + ", ".join(f"{float(v):.2f}" for v in p) + ")"
+
+
+def change_text(rec: dict) -> str:
+    """What synthesis changed in one refined brick (its record), before → after per changed field: shape,
+    texture, position (world units, with the distance moved), yaw (degrees); "unchanged" when nothing."""
+    before, after = rec.get("before") or {}, rec.get("after") or {}
+    parts = []
+    for f in rec.get("changed", []):
+        if f in ("shape", "texture"):
+            parts.append(f"{f} {before.get(f)} → **{after.get(f)}**")
+        elif f == "position":
+            d = float(np.linalg.norm(np.subtract(after["position"], before["position"])))
+            parts.append(f"position {_xyz(before['position'])} → **{_xyz(after['position'])}** (moved {d:.2f})")
+        elif f == "yaw":
+            parts.append(f"yaw {np.degrees(before['yaw']):.1f}° → **{np.degrees(after['yaw']):.1f}°**")
+    return "; ".join(parts) or "unchanged"
+
+
+def moves_text(tried: dict) -> str:
+    """The candidates the search tried for a brick, per kind of move: ``"height 4, position 24"``."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(tried.items())) or "none"
+
+
+def synthesis_lines(i: int, pred: Prediction, refinement: dict | None = None) -> list[str]:
+    """The card's lines on what synthesis did to brick i (``pred``: refined, or the network's with the
+    refined prediction's ``refinement``): before → after per changed field, the score gain and the moves
+    tried, "added by synthesis", or (network side) the refined brick it became / "removed by synthesis"."""
+    rec = pred.refinement or refinement
+    if rec is None:
+        return []
+    r = _record_of(i, pred, rec)
+    if pred.refinement is None:  # the network's brick i, seen from the refined result
+        if r is None:
+            return ["- synthesis: **removed by synthesis** (removing it lowered the cost: no view supports it)"]
+        k = counterpart(rec, i, SYNTHESIS)
+        return [f"- synthesis: becomes brick {k} of “{SYNTHESIS}”: {change_text(r)}"]
+    if r.get("source", -1) < 0:
+        lines = ["- synthesis: **added by synthesis** (a query the network did not keep, where pixels stayed "
+                 "unexplained)"]
+    else:
+        lines = [f"- synthesis (network brick {r['source']}): {change_text(r)}"]
+    lines.append(f"- score gain: {float(r.get('gain', 0.0)):.1f} (cost it removes from the pixels it covers; "
+                 "> 0: it explains them)")
+    lines.append(f"- moves tried: {moves_text(r.get('moves_tried', {}))}")
+    return lines
+
+
+def refinement_markdown(refinement: dict | None, *, pending: bool = False, running: bool = False) -> str:
+    """The Scene tab's summary of the refinement by synthesis: cost before → after, time, renders, whether
+    the result stands, the bricks changed (per field), added and removed (with their network pose).
+    ``pending``/``running``: a refinement not yet run / running (no record yet); "" when there is none."""
+    if refinement is None:
+        if running:
+            return "**Synthesis**: ⏳ refining (render-and-compare + physics); the network alone is shown meanwhile."
+        return "**Synthesis**: runs when this scene is shown." if pending else ""
+    r = refinement
+    before, after = float(r.get("score_before", 0.0)), float(r.get("score_after", 0.0))
+    rel = f" ({100 * (after - before) / before:+.1f} %)" if before else ""
+    stands = {True: "yes", False: "no", None: "not played"}[r.get("stands")]
+    lines = [f"**Synthesis**: cost {before:.0f} → {after:.0f}{rel} · {float(r.get('seconds', 0)):.1f} s · "
+             f"{int(r.get('renders', 0))} renders · stands: {stands}"]
+    recs = r.get("bricks", [])
+    kinds: dict[str, int] = {}
+    for rec in recs:
+        for f in rec.get("changed", []):
+            if f != "added":
+                kinds[f] = kinds.get(f, 0) + 1
+    kept = [rec for rec in recs if rec.get("source", -1) >= 0]
+    n_changed = sum(bool(rec.get("changed")) for rec in kept)
+    lines.append(f"- changed: {n_changed} of {len(kept)} network bricks kept"
+                 + (f" ({', '.join(f'{k} {v}' for k, v in sorted(kinds.items()))})" if kinds else ""))
+    added = [f"{k} ({recs[k]['after']['shape']} {recs[k]['after']['texture']})" for k in r.get("added", [])
+             if k < len(recs)]
+    lines.append("- added by synthesis: " + (", ".join(f"brick {a}" for a in added) or "none"))
+    removed = [f"network brick {m['source']} ({m['before']['shape']} {m['before']['texture']} at "
+               f"{_xyz(m['before']['position'])})" for m in r.get("removed", [])]
+    lines.append("- removed by synthesis: " + (", ".join(removed) or "none"))
+    if r.get("fell"):
+        lines.append("- fell at their step: " + ", ".join(f"brick {k}" for k in r["fell"]))
+    return "\n".join(lines)
+
+
 def brick_card(i: int | None, pred: Prediction, scene: Scene, library: BrickLibrary,
-               score: SceneScore | None) -> str:
+               score: SceneScore | None, refinement: dict | None = None) -> str:
     """The selected brick's card: predicted vs true shape and texture with the top-3 alternatives, the
-    confidence per view (✓ = used), the fallback, the ray residual, the errors and why it is wrong."""
+    confidence per view (✓ = used), the fallback, the ray residual, the errors and why it is wrong, and
+    what synthesis did to it (:func:`synthesis_lines`; ``refinement``: the refined record, for the
+    network's prediction)."""
     if i is None:
         return "Select a brick here or click it in 3D."
     s = score
@@ -133,7 +247,7 @@ def brick_card(i: int | None, pred: Prediction, scene: Scene, library: BrickLibr
         lines.append(f"- position error: {fmt(s.position_error[i])} · rotation error: "
                      f"{fmt(s.rotation_error_deg[i])}° · **{'correct' if s.correct[i] else 'wrong'}**"
                      + (f" ({s.why_wrong[i]})" if s.why_wrong[i] else ""))
-    return "\n".join(lines)
+    return "\n".join(lines + synthesis_lines(i, pred, refinement))
 
 
 def order_markdown(pred: Prediction, scene: Scene, score: SceneScore | None) -> str:

@@ -1,12 +1,15 @@
 """The :class:`Inspector`: the viser server, what it has on screen, and the wiring of the widgets to the 3D
 layers (:mod:`.layers`), the panels (:mod:`.panels`) and the dataset browser (:mod:`.browser`).
 
-Every change goes through one of :meth:`Inspector.show`, :meth:`Inspector.set_threshold` and
-:meth:`Inspector.select` (what the widgets call, and what a test or script calls), under one lock.
+Every change goes through one of :meth:`Inspector.show`, :meth:`Inspector.set_threshold`,
+:meth:`Inspector.set_variant` and :meth:`Inspector.select` (what the widgets call, and what a test or
+script calls), under one lock. A pending refinement by synthesis (``SceneEntry.pending``, ``demo``) runs on
+a worker thread when its scene is shown; the scene then switches to it (:meth:`Inspector.wait_refinement`).
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -20,7 +23,7 @@ from ..loading import SceneEntry
 from ..viser_helpers import look_through, resize_to_width, serve_until_interrupted, server_url, warn_if_exposed
 from . import layers, panels
 from .browser import DatasetBrowser
-from .state import Current
+from .state import SYNTHESIS, VARIANTS, Current, counterpart, variant_prediction, variants
 
 PANEL_IMAGE_WIDTH = 400
 
@@ -33,12 +36,15 @@ class Inspector:
         host, port: where the server binds. Binding anything but 127.0.0.1/localhost warns: the UI has no
             authentication.
         threshold: initial view-confidence threshold (default: the first prediction's own threshold).
+        variant: the prediction shown where a scene has two (:data:`~.state.VARIANTS`, default "+ synthesis").
         verbose: let viser print its banner (the URL).
 
     Attributes:
         entries, index: the entries and the index of the one on screen.
         cur: what is on screen (:class:`viewers.inspector.state.Current`), None for a broken entry.
         selected: the selected predicted brick, or None.
+        variant: the variant asked for (the "Prediction" toggle); a scene without it shows the one it has.
+        refining: the name of the scene whose refinement runs now, or None.
         browser: the Dataset tab (:class:`viewers.inspector.browser.DatasetBrowser`).
         playback: the Playback tab (:class:`viewers.playback_tab.PlaybackTab`).
         robot: the Robot tab (:class:`viewers.robot_tab.RobotTab`).
@@ -52,6 +58,7 @@ class Inspector:
         host: str = "127.0.0.1",
         port: int = 8080,
         threshold: float | None = None,
+        variant: str = SYNTHESIS,
         verbose: bool = True,
     ):
         if not entries:
@@ -67,6 +74,13 @@ class Inspector:
         self._threshold0 = threshold
         self._camera_set = False
         self.last_timing: dict = {}
+        self.variant = variant
+        self.refining: str | None = None
+        self._refine_lock = threading.Lock()
+        self._refine_wanted: int | None = None
+        self._refine_thread: threading.Thread | None = None
+        self._refine_busy = False
+        self._syncing = False  # a dropdown is being set to what is on screen (its callback ignores it)
         self.server.scene.add_grid("/grid", width=20, height=20, cell_size=1.0, section_size=5.0,
                                    plane_color=(235, 235, 235), plane_opacity=0.3)
         self._groups = layers.add_layer_groups(self.server.scene)
@@ -104,7 +118,7 @@ class Inspector:
                 if self._threshold0 is None:
                     self._threshold0 = float(entry.prediction.threshold)
                     self.gui_threshold.value = round(self._threshold0, 2)
-                self.cur = Current.open(entry)
+                self.cur = Current.open(entry, self.variant)
                 self.cur.repose(float(self.gui_threshold.value))
                 if not self._camera_set:
                     position, look_at = layers.initial_camera(self.cur.scene)
@@ -117,6 +131,8 @@ class Inspector:
             self._update_panels()
             self.robot.source_changed()  # stops the robot's running step; it rebuilds for this scene
             self.last_timing = {"show_s": time.perf_counter() - t0}
+            if entry.ok and entry.pending is not None:
+                self._request_refinement(index)
 
     def set_threshold(self, threshold: float) -> None:
         """Re-run triangulation and order at a new view-confidence threshold (``core_model.predict.repose``)."""
@@ -129,6 +145,31 @@ class Inspector:
             self.cur.repose(threshold)
             self._draw_dynamic()
             self._update_panels()
+
+    def set_variant(self, variant: str) -> None:
+        """Show the network alone or + synthesis (:data:`~.state.VARIANTS`): every layer and panel switches to
+        that prediction (as stored, with its own score: nothing is recomputed but ``repose`` of the
+        network's at the threshold); the selected brick follows to its counterpart. A scene without that
+        variant keeps the one it has; the choice holds for the next scenes."""
+        if variant not in VARIANTS:
+            raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+        with self._lock:
+            self.variant = variant
+            c = self.cur
+            if c is not None and c.variant != variant and variant in variants(c.entry):
+                selected = counterpart(c.entry.prediction.refinement, self.selected, variant)
+                c.use(variant)
+                c.repose(float(self.gui_threshold.value))
+                self.selected = selected
+                self._draw_dynamic()
+                self.robot.source_changed()  # the Robot and Playback tabs build the prediction shown
+            self._update_panels()  # also puts the toggle on the variant shown
+
+    def wait_refinement(self, timeout: float = 600.0) -> None:
+        """Block until the pending refinements asked for so far have run (for scripts and tests)."""
+        t = self._refine_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout)
 
     def select(self, brick: int | None) -> None:
         """Highlight predicted brick ``brick`` everywhere (rays, masks, DAG node, panels); None clears."""
@@ -167,6 +208,43 @@ class Inspector:
         """Next (+1) / previous (-1) scene in the dataset browser's order."""
         self.browser.step(delta)
 
+    # ------------------------------------------------------------------ refinement (worker thread)
+
+    def _request_refinement(self, index: int) -> None:
+        """Refine entry ``index`` on the worker thread (after the one running, if any; the last asked wins)."""
+        with self._refine_lock:
+            self._refine_wanted = index
+            if self._refine_busy:
+                return  # the running loop takes it next
+            self._refine_busy = True
+            self._refine_thread = threading.Thread(target=self._refine_loop, daemon=True, name="refine")
+            self._refine_thread.start()
+
+    def _refine_loop(self) -> None:
+        while True:
+            with self._refine_lock:
+                index, self._refine_wanted = self._refine_wanted, None
+                if index is None:
+                    self._refine_busy = False
+                    return
+            entry = self.entries[index]
+            if entry.pending is None:
+                continue
+            self.refining = entry.name
+            with self._lock:
+                if self.index == index:
+                    self._update_panels()  # the progress line
+            ok = entry.refine_now()  # outside the lock: the UI stays live while the search runs
+            self.refining = None
+            if ok:
+                r = entry.prediction.refinement or {}
+                print(f"synthesis: {entry.name} refined in {entry.refine_seconds:.1f} s (cost "
+                      f"{r.get('score_before', 0):.0f} -> {r.get('score_after', 0):.0f})", file=sys.stderr, flush=True)
+            with self._lock:
+                c = self.cur
+                if self.index == index and c is not None and c.entry is entry:
+                    self.set_variant(self.variant)  # to the refined prediction when "+ synthesis" is asked for
+
     # ------------------------------------------------------------------ drawing
 
     def _draw_dynamic(self) -> None:
@@ -192,6 +270,11 @@ class Inspector:
         self.gui_messages = gui.add_markdown("")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Scene", viser.Icon.CUBE):
+            self.gui_variant = gui.add_dropdown("Prediction", list(VARIANTS), initial_value=self.variant,
+                                                hint="the network alone, or refined by synthesis (render-and-compare "
+                                                     "+ physics)")
+            self.gui_variant.on_update(lambda _: None if self._syncing else self.set_variant(str(self.gui_variant.value)))
+            self.gui_synthesis = gui.add_markdown("")
             self.gui_threshold = gui.add_slider("View threshold", 0.0, 1.0, 0.01, DEFAULT_THRESHOLD,
                                                 hint="views whose confidence exceeds this are used for triangulation")
             self.gui_threshold.on_update(lambda _: self.set_threshold(float(self.gui_threshold.value)))
@@ -220,7 +303,8 @@ class Inspector:
             self.gui_dag = gui.add_plotly(dag_figure(panels.empty_prediction()), aspect=1.3)
             self.gui_order = gui.add_markdown("")
         with tabs.add_tab("Dataset", viser.Icon.DATABASE):
-            self.browser = DatasetBrowser(gui, self.entries, show=self.show, current=lambda: self.index)
+            self.browser = DatasetBrowser(gui, self.entries, show=self.show, current=lambda: self.index,
+                                          prediction=lambda e: variant_prediction(e, self.variant))
         from ..playback_tab import add_playback_tab  # the Playback tab: viewers/playback_tab.py, docs/playback.md
 
         self.playback = add_playback_tab(self, tabs)
@@ -247,6 +331,8 @@ class Inspector:
         return panels.brick_options(None if self.cur is None else self.cur.pred)
 
     def _on_brick_dropdown(self) -> None:
+        if self._syncing:
+            return
         opts = self._brick_options()
         v = self.gui_brick.value
         i = opts.index(v) - 1 if v in opts else -1
@@ -259,18 +345,32 @@ class Inspector:
     def _update_panels(self) -> None:
         e, c = self.entries[self.index], self.cur
         pred = None if c is None else c.pred
+        running = self.refining is not None and self.refining == e.name
         with self.server.atomic():
-            self.gui_status.content = panels.status_line(e, self.index, len(self.entries), pred)
+            self.gui_status.content = panels.status_line(
+                e, self.index, len(self.entries), pred,
+                "⏳ refining by synthesis… (the network alone is shown meanwhile)" if running else "")
             self.gui_messages.content = panels.messages(e, pred)
             opts = self._brick_options()
-            self.gui_brick.options = opts
-            self.gui_brick.value = opts[0 if self.selected is None else self.selected + 1]
+            self._syncing = True  # new options may reset the dropdown: not a user's choice
+            try:
+                self.gui_brick.options = opts
+                self.gui_brick.value = opts[0 if self.selected is None else self.selected + 1]
+            finally:
+                self._syncing = False
+            self._update_variant_widget()
             if c is None:
                 self.gui_metrics.content = self.gui_brick_detail.content = self.gui_brick_table.content = ""
+                self.gui_synthesis.content = ""
             else:
+                rec = e.prediction.refinement  # the refined record, for the network's side too
+                self.gui_synthesis.content = panels.refinement_markdown(rec, pending=e.pending is not None,
+                                                                        running=running)
+                self.gui_threshold.disabled = c.base.refinement is not None  # a refined prediction is shown as stored
                 self.gui_metrics.content = panels.metrics_markdown(c.score)
-                self.gui_brick_table.content = panels.brick_table(c.pred, c.score, self.selected)
-                self.gui_brick_detail.content = panels.brick_card(self.selected, c.pred, c.scene, c.library, c.score)
+                self.gui_brick_table.content = panels.brick_table(c.pred, c.score, self.selected, rec)
+                self.gui_brick_detail.content = panels.brick_card(self.selected, c.pred, c.scene, c.library, c.score,
+                                                                  rec)
                 views = [str(k) for k in range(c.scene.num_views)]
                 if list(self.gui_view.options) != views:
                     self.gui_view.options = views
@@ -279,6 +379,18 @@ class Inspector:
             self._update_view_panel()
             self._update_dag()
             self.browser.update()
+
+    def _update_variant_widget(self) -> None:
+        """The toggle offers the variants the entry on screen has (disabled with one) and shows the one on screen."""
+        e = self.entries[self.index]
+        self.gui_variant.disabled = not e.ok or len(variants(e)) < 2
+        shown = self.cur.variant if self.cur is not None else self.variant
+        if self.gui_variant.value != shown:
+            self._syncing = True
+            try:
+                self.gui_variant.value = shown
+            finally:
+                self._syncing = False
 
     def _update_view_panel(self) -> None:
         c = self.cur
