@@ -150,10 +150,13 @@ class RobotTab:
         self.gui_buttons.on_click(lambda ev: self._on_button(ev.target.value))
         self.gui_view.on_click(lambda ev: ev.client is not None and self.look_at_cell(ev.client))
 
-    # shared with the Playback tab (one home): instructions, node bookkeeping, slider, buttons, frame rate
-    _items, _add, _remove, _sync_slider, _on_slider, _on_button, fps = (
+    # shared with the Playback tab (one home): the controls (next, prev, goto: executed without streaming; play;
+    # pause: after the instruction in progress), the instructions, node bookkeeping, the slider, the frame rate
+    next, prev, goto, play, pause, fps = (PlaybackTab.next, PlaybackTab.prev, PlaybackTab.goto, PlaybackTab.play,
+                                          PlaybackTab.pause, PlaybackTab.fps)
+    _items, _add, _remove, _sync_slider, _on_slider, _on_button = (
         PlaybackTab._items, PlaybackTab._add, PlaybackTab._remove, PlaybackTab._sync_slider, PlaybackTab._on_slider,
-        PlaybackTab._on_button, PlaybackTab.fps)
+        PlaybackTab._on_button)
     _source_key = staticmethod(PlaybackTab._source_key)
 
     # ------------------------------------------------------------------ public (also what the buttons do)
@@ -184,31 +187,6 @@ class RobotTab:
             self._draw_arm()
             self._draw_areas()
             self._draw()
-
-    def next(self) -> None:
-        self._submit(lambda: self._goto(self.step + 1, animate=True))
-
-    def prev(self) -> None:
-        self._submit(lambda: self._goto(self.step - 1, animate=False))
-
-    def goto(self, step: int) -> None:
-        """Show the cell after ``step`` instructions (forward: executed without streaming)."""
-        self._submit(lambda: self._goto(step, animate=False))
-
-    def play(self) -> None:
-        """Animate instruction after instruction to the end (or until :meth:`pause`)."""
-        self._playing = True
-
-        def run():
-            while self._playing and self.cell is not None and self.step < self.length:
-                self._goto(self.step + 1, animate=True)
-            self._playing = False
-
-        self._submit(run)
-
-    def pause(self) -> None:
-        """Stop playing after the instruction in progress."""
-        self._playing = False
 
     def wait(self, timeout: float = 300.0) -> None:
         """Block until every submitted job is done (for scripts and tests)."""
@@ -264,6 +242,8 @@ class RobotTab:
         if self._worker is None or not self._worker.is_alive():
             self._worker = threading.Thread(target=self._work, daemon=True, name="robot-tab")
             self._worker.start()
+
+    _spawn = _submit  # what the Playback tab's controls call
 
     def _work(self) -> None:
         while True:
