@@ -1,4 +1,5 @@
-"""Timing of prediction (``neural-assembler bench predict``): T1 forward pass, T2 triangulation + order.
+"""Timing of prediction (``neural-assembler bench predict``): T1 forward pass, T2 triangulation + order,
+and the refinement by synthesis (``predict --refine``, :func:`time_refine`).
 
 The paper (appendix, RTX 3090) reports T1 = 0.24 s and T2 = 1.79 s per scene. Targets on a CPU here:
 T1 < 150 ms (small config), T2 < 5 ms. Both are timed on real scenes: ``--data`` (a scene or dataset
@@ -133,6 +134,8 @@ class Config:
     """Seed of the keypoint noise and of the query slots (run s uses seed + s)."""
     json: Path | None = None
     """Also write the figures to this JSON file."""
+    refine: int = 4
+    """Scenes to time the refinement by synthesis on (``predict --refine``; 0: not timed), on T1's model's outputs."""
 
 
 def data_path(cfg: Config) -> Path:
@@ -279,14 +282,36 @@ def time_t1(cfg: Config, scenes: list[Scene] | None = None) -> dict:
             "t1_note": f"{what}; OMP_WAIT_POLICY={policy}; {os.cpu_count()} CPUs"}
 
 
+def time_refine(cfg: Config, scenes: list[Scene]) -> dict:
+    """The refinement by synthesis (``predict --refine``): median seconds per scene over the first
+    ``cfg.refine`` scenes, on the T1 model's outputs, and the T1 + T2 + refinement total beside it."""
+    from .predict import predict_scene
+    from .sim.synthesis.refiner import Refiner
+
+    model, what = _t1_model(cfg)
+    times, renders = [], []
+    with Refiner(model.library) as refiner:
+        for scene in scenes[:cfg.refine]:
+            raw = model.run(scene)
+            pred = predict_scene(raw, scene, model.library)
+            t0 = time.perf_counter()
+            out = refiner.refine(pred, scene, raw)
+            times.append(time.perf_counter() - t0)
+            renders.append(out.refinement["renders"])
+    return {"refine_s": statistics.median(times) if times else None, "refine_scenes": len(times),
+            "refine_renders": statistics.median(renders) if renders else None, "refine_note": what}
+
+
 def measure(cfg: Config) -> dict:
-    """T1 (when a model is available) and T2 figures (milliseconds, medians per scene)."""
+    """T1 (when a model is available) and T2 figures (milliseconds, medians per scene), and the refinement."""
     if cfg.t1:
         _thread_counts(cfg)  # a bad --threads is refused before anything is timed
     scenes = load_scenes(cfg)
     out = time_t2(cfg, scenes)
     if cfg.t1:
         out.update(time_t1(cfg, scenes))
+    if cfg.t1 and cfg.refine > 0:
+        out.update(time_refine(cfg, scenes))
     return out
 
 
@@ -309,6 +334,9 @@ def run(cfg: Config) -> int:
           f"   ({cfg.scenes} runs on {out['distinct_scenes']} scenes of {out['data']}, {out['bricks']:.1f} bricks,"
           f" {out['views']:.0f} views, {cfg.noise_px} px noise)")
     print(f"   mean objective h(Z) = sum w d:       {out['objective_ours']:.4f} / {out['objective_gradient']:.4f}")
+    if out.get("refine_s") is not None:
+        print(f"refine by synthesis / scene (median):   {out['refine_s']:.2f} s   budget 2 s added ({out['refine_scenes']} "
+              f"scenes, {out['refine_renders']:.0f} renders each, {out['refine_note']})")
     if cfg.json is not None:
         from .io import atomic_write_json
 

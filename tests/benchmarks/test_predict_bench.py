@@ -111,3 +111,16 @@ def test_t1_with_1_and_2_threads_side_by_side(capsys):
     for bad in ((), (0,)):
         with pytest.raises(InputError, match="--threads"):
             time_t1(Config(scenes=1, threads=bad))
+
+
+def test_refinement_time_beside_t1_and_t2(benchmark, capsys):
+    """The refinement by synthesis (predict --refine) per scene, on the bundled model's outputs for bundled
+    samples: a median in seconds (budget: 2 s added per scene of 8 bricks and 4 views), printed by the bench."""
+    from core_model.bench import time_refine
+
+    cfg = Config(refine=2)
+    out = benchmark.pedantic(lambda: time_refine(cfg, load_scenes(cfg)), rounds=1, iterations=1)
+    assert out["refine_scenes"] == 2 and out["refine_s"] > 0 and out["refine_renders"] > 0
+    benchmark.extra_info.update(out)
+    assert run(Config(data=SAMPLES / "clevr" / "scene_000002", scenes=1, threads=(1,), refine=1)) == 0
+    assert "refine by synthesis / scene (median):" in capsys.readouterr().out

@@ -18,7 +18,7 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from .search import RefineParams, refine_prediction
+from .search import RefineParams, box_proxy, refine_prediction
 
 
 def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction, k: int) -> list[PredictedBrick]:
@@ -45,15 +45,17 @@ class Refiner:
         self.library = library
         self.params = params or RefineParams()
         self.renderer = PyBulletRenderer(library)
+        self.labels = PyBulletRenderer(box_proxy(library)) if library.kind == "lego" else self.renderer
 
     def refine(self, pred: Prediction, scene: Scene, raw=None) -> Prediction:
         """The refined prediction (``raw``, the network's outputs for ``scene``, gives the candidates)."""
         cands = candidate_bricks(raw, scene, self.library, pred, self.params.candidates) if raw is not None else []
         return refine_prediction(pred, scene, self.library, params=self.params, candidates=cands,
-                                 renderer=self.renderer)
+                                 renderer=self.renderer, label_renderer=self.labels)
 
     def close(self) -> None:
         self.renderer.close()
+        self.labels.close()
 
     def __del__(self):
         try:

@@ -41,6 +41,7 @@ from . import moves
 from .evidence import Evidence, build_evidence
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
+from .score import SceneScorer
 from .report import brick_record, hypothesis_prediction, refinement_record
 
 
@@ -50,8 +51,8 @@ class RefineParams:
 
     scale: float = 0.5
     """Working resolution as a fraction of the photos'."""
-    rounds: int = 2
-    """Passes of per-brick moves."""
+    rounds: int = 1
+    """Passes of per-brick moves per phase (a second pass gained nothing on validation scenes)."""
     shape_topk: int = 3
     shape_min_prob: float = 0.05
     steps: tuple[float, ...] = (0.2, 0.1)
@@ -68,7 +69,7 @@ class RefineParams:
     """Pixels (the photos' resolution)."""
     brick_cost: float = 25.0
     """Cost of each brick of a hypothesis: a brick must explain more than this to stay."""
-    w_exist: float = 10.0
+    w_exist: float = 5.0
     """Cost of log((1 - exist) / exist): a brick the network is sure of costs less to keep."""
     w_penetration: float = 300.0
     """Cost per world unit of footprint overlap between bricks that share a height range."""
@@ -96,6 +97,7 @@ class _Search:
         self.cands = candidates
         self.renderer = renderer
         self.ev: Evidence = build_evidence(scene, library, pred.masks, params.scale)
+        self.scorer = SceneScorer.from_scene(scene, library, pred)
         self.tex_index = {t: i for i, t in enumerate(library.textures)}
         self.renders = 0
         self.label_texture = next(iter(library.textures))
@@ -270,7 +272,12 @@ class _Search:
         yaws = moves.yaw_candidates(b, net, lib, self.lego)
         alts = [moves.lego_seat(b.moved(yaw=y), lib) if self.lego else b.moved(yaw=y) for y in yaws]
         count("yaw", len(alts))
-        self.try_replace(i, alts)
+        turned = self.try_replace(i, alts)
+        for _ in range(2 if turned and not self.lego and lib.shapes[b.shape].symmetry else 0):  # walk on, 10 deg
+            c = self.cur[i]
+            count("yaw", 2)
+            if not self.try_replace(i, [c.moved(yaw=c.yaw + d) for d in (math.radians(10), -math.radians(10))]):
+                break
         tower = resting_on(self.cur, lib, i)
         if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
             alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
@@ -306,7 +313,7 @@ class _Search:
         """Every brick's texture: its visible pixels' cost under each texture plus the network's prior."""
         if not self.cur:
             return
-        table = self.ev.best_textures(self.cur_labels, len(self.cur))  # (B, T)
+        table = self.scorer.texture_costs(self.cur)  # (B, T): the score's colour and pattern terms
         names = list(self.library.textures)
         out = []
         for b, row in zip(self.cur, table):
@@ -352,6 +359,15 @@ class _Search:
         return removed
 
 
+def box_proxy(library: BrickLibrary) -> BrickLibrary:
+    """``library`` with every LEGO shape's mesh replaced by its body box (no studs), for fast label renders."""
+    import trimesh
+
+    shapes = {name: dataclasses.replace(sh, mesh=trimesh.creation.box(extents=sh.size)) if sh.kind == "lego" else sh
+              for name, sh in library.shapes.items()}
+    return dataclasses.replace(library, shapes=shapes)
+
+
 def _projection(cam) -> np.ndarray:
     """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
     return np.asarray(cam.K, float) @ np.linalg.inv(np.asarray(cam.world_from_camera, float))[:3]
@@ -364,7 +380,8 @@ def start_brick(b: PredictedBrick, source: int, library: BrickLibrary) -> HypBri
 
 
 def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, params: RefineParams | None = None,
-                      candidates: list[PredictedBrick] | None = None, renderer=None) -> Prediction:
+                      candidates: list[PredictedBrick] | None = None, renderer=None,
+                      label_renderer=None) -> Prediction:
     """The refined prediction of ``scene`` (see the module docstring); ``pred`` is left unchanged.
 
     Args:
@@ -373,7 +390,11 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
         library: the brick library.
         candidates: bricks the network did not keep (its next queries by existence), offered to add.
         renderer: anything with ``render(cameras, bricks) -> RenderResult`` (default: a
-            :class:`core_model.sim.render.PyBulletRenderer` of the library, closed at the end).
+            :class:`core_model.sim.render.PyBulletRenderer` of the library, closed at the end): the
+            result's masks.
+        label_renderer: what renders the hypotheses during the search (default: ``renderer``; LEGO:
+            better one of :func:`box_proxy`, whose bricks have no studs: 10x faster, the same labels but
+            for the studs' few pixels).
     Returns a new :class:`Prediction` whose ``refinement`` holds the record (docs/format.md).
     """
     t0 = time.perf_counter()
@@ -384,7 +405,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
 
         renderer = PyBulletRenderer(library)
     try:
-        s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], renderer)
+        s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], label_renderer or renderer)
         before = s.commit(s.restack([start_brick(b, i, library) for i, b in enumerate(pred.bricks)]))
         s.fit_textures()
         tried: dict[int, dict] = {}  # per source: moves tried, by kind

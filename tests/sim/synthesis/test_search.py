@@ -214,3 +214,19 @@ def test_a_malformed_refinement_is_one_line(case, tmp_path):
     (folder / "prediction.json").write_text(json.dumps(d))
     with pytest.raises(PredictionFormatError, match=r"prediction.json: refinement: expected an object or null"):
         load_prediction(folder)
+
+
+def test_the_same_mistakes_are_fixed_on_a_perturbed_photo(tmp_path):
+    """Photometric robustness: the constructed case on a copy of the scene whose photos went through a
+    camera (gamma, gain, white balance, blur, noise, JPEG; core_model.photometric, seeded)."""
+    from core_model.metrics import per_scene_metrics
+    from core_model.photometric import perturb_folder
+
+    perturb_folder(SCENE, tmp_path / "photo", seed=3)
+    scene = load_scene(tmp_path / "photo")
+    assert not np.array_equal(scene.image(0), load_scene(SCENE).image(0))
+    lib = load_library(scene.library)
+    pred, cands, _ = constructed(scene, lib)
+    refined = refine_prediction(pred, scene, lib, candidates=cands)
+    m = per_scene_metrics(refined, scene, lib)
+    assert m["per_scene_correct"], [b for b in m["brick"] if not b["correct"]]
