@@ -150,6 +150,7 @@ def test_the_inspector_tab_hides_its_layers_and_a_scene_switch_stops_the_running
         assert not inspector.layer_visible("predicted")  # the inspector's own layers make room
         first, t0 = tab.cell, time.perf_counter()
         inspector.show(1)
+        assert time.perf_counter() - t0 < 3.0  # the UI does not wait for the robot's thread
         tab.wait()
         assert time.perf_counter() - t0 < 8.0  # abandoned: at speed 0.25 the step alone lasts over 10 s
         assert tab.cell is not first and tab.cell.scene is inspector.cur.scene
