@@ -14,8 +14,7 @@ class Config:
     threads: int | None = None
     """Torch CPU threads (default 1, or $OMP_NUM_THREADS when set; docs/model.md, "Any machine")."""
     refine: bool = True
-    """Refine each scene's prediction by synthesis (render-and-compare + physics, docs/synthesis.md) when it is
-    first shown, with a toggle back to the network alone; --no-refine shows the network alone."""
+    """Refine each scene by synthesis (render-and-compare + physics) when first shown; toggle back in the UI."""
 
 
 def run(cfg: Config) -> int:

@@ -11,7 +11,7 @@ HELP = "Inspect predictions in the browser: cameras, keypoint rays, triangulated
 @dataclass
 class Config:
     path: tyro.conf.Positional[Path]
-    """A scene folder, a dataset folder, or a folder of scenes with prediction.json files."""
+    """A scene folder, a dataset folder, or a folder of scenes with prediction.json files (refined: see docs/inspector.md)."""
     checkpoint: Path | None = None
     """Model checkpoint for scenes without prediction.json (default: the bundled checkpoint)."""
     host: str = "127.0.0.1"
