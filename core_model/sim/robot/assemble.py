@@ -8,7 +8,9 @@
 Per scene: ``scene``, ``success`` (every step ok and the replica is the target), ``steps_ok``, ``steps`` (the
 :class:`~core_model.sim.robot.verdict.StepVerdict` s), ``first_failure`` ({step, cause, detail} or None),
 ``replica`` (:func:`replica`), and the perception (views taken, where the arm could not reach). The summary
-counts ``scenes``, ``step_success_rate`` and ``scene_success_rate`` (percent) and the failure ``causes``.
+counts ``scenes``, ``step_success_rate`` and ``scene_success_rate`` (percent) and the failure ``causes``; for
+``predicted``, also ``prediction_per_scene_acc``: the share of scenes whose wrist-view prediction is
+per-scene correct (``core_model.metrics``), the most the robot can rebuild.
 """
 
 from __future__ import annotations
@@ -121,7 +123,12 @@ def summarize(reports: list[dict]) -> dict:
     causes = Counter(r["first_failure"]["cause"] if r["first_failure"] else "replica" for r in ok if not r["success"])
     step_causes = Counter(s["cause"] for r in ok for s in r["steps"] if s["cause"])
     n = len(reports)
-    return {"scenes": n, "step_success_rate": 100.0 * steps_ok / steps if steps else None,
+    judged = [r for r in ok if (r.get("perception") or {}).get("prediction_correct") is not None]
+    extra = {}
+    if judged:  # predicted: the Per-scene Acc of the wrist-view predictions beside the scenes rebuilt
+        extra["prediction_per_scene_acc"] = 100.0 * sum(r["perception"]["prediction_correct"] for r in judged) / len(judged)
+        extra["views_taken_mean"] = float(np.mean([r["perception"]["views_taken"] for r in judged]))
+    return {**extra, "scenes": n, "step_success_rate": 100.0 * steps_ok / steps if steps else None,
             "scene_success_rate": 100.0 * sum(1 for r in ok if r["success"]) / n if n else None,
             "causes": dict(causes.most_common()), "step_causes": dict(step_causes.most_common()),
             "steps": steps, "errors": n - len(ok), "time_s": sum(r["time_s"] for r in ok),

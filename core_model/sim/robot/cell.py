@@ -62,7 +62,9 @@ FrameCallback = Callable[["Cell", str], None]
 class CellLayout:
     """Where the areas lie (cell coordinates, units; the Panda's base at the origin)."""
 
-    detection: tuple[float, float] = (-16.0, 0.0)
+    detection: tuple[float, float] = (-10.0, 0.0)
+    """Behind the base: of the 48 cameras of the 12 bundled scenes, 47 are within reach there, 43 at their
+    own distance (in front at (12, 0): 45 and 40; at (-16, 0): 34 and 23)."""
     tray: tuple[float, float] = (8.0, 6.0)
     """The tray's corner nearest the base; bricks are laid out towards +x (rows of ``tray_length``) and +y."""
     tray_length: float = 14.0
@@ -110,6 +112,8 @@ class CellParams:
     """Units each LEGO body is narrower than its studs' pitch on every side: a real brick is 0.2 mm
     narrower than 8 mm per stud (0.1 mm a side, 1/80 of the pitch), so bricks placed face to face slide past
     each other instead of catching on an edge."""
+    collision_force_n: float = 0.5
+    """An arm contact with the structure pressing at least this hard (newtons) is a collision."""
     max_plans: int = 8
     """Grasp candidates (axis, height, turn) planned per step before the first reachable one is taken
     even though the twin finds the arm too close to the structure on the way."""
@@ -358,10 +362,13 @@ class Cell:
     def scene_yaw(self, handle: int) -> float:
         return yaw_from_quat(self.brick_pose(handle)[1])
 
-    def arm_contacts(self, handles: set[int]) -> set[int]:
-        """Which of ``handles`` touch a link of the arm after the last step."""
-        return {cp[2] for cp in pb.getContactPoints(bodyA=self.arm.body, physicsClientId=self.world.client)
-                if cp[2] in handles}
+    def arm_contacts(self, handles: set[int]) -> list[tuple[int, int, float]]:
+        """(brick handle, arm link, normal force in newtons) of each contact of the arm with ``handles``
+        after the last step."""
+        unit_n = units.newton(1.0, self.params.scale)
+        return [(cp[2], cp[3], float(cp[9]) / unit_n)
+                for cp in pb.getContactPoints(bodyA=self.arm.body, physicsClientId=self.world.client)
+                if cp[2] in handles]
 
     def touches_world(self, handle: int) -> bool:
         """Whether brick ``handle`` rests on something (the ground, a brick: a contact other than the arm

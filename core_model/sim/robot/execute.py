@@ -20,6 +20,8 @@ from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, gr
 from .panda import FINGERTIP_BELOW_M, down_quaternion
 from .verdict import StepVerdict
 
+LINK_NAMES = {8: "hand", 9: "left finger", 10: "right finger"}
+
 if TYPE_CHECKING:
     from .cell import Cell, FrameCallback
 
@@ -40,7 +42,7 @@ class StepRunner:
     def __init__(self, cell: "Cell", s: int, item: Item, on_frame: "FrameCallback | None"):
         self.cell, self.s, self.item, self.on_frame = cell, s, item, on_frame
         self.constraints: list[int] = []
-        self.touched: set[int] = set()
+        self.touched: dict[int, dict] = {}  # brick handle -> {links, phases, force_n}
         self.seated = False
         self.handle = -1
 
@@ -121,7 +123,7 @@ class StepRunner:
                 return
             c.tick(q, opening, phase, self.on_frame, squeeze)
             if watch and built:
-                self.touched |= c.arm_contacts(built)
+                self._note(c.arm_contacts(built), phase)
             if phase in ("release", "retreat"):
                 self._seat()
 
@@ -132,9 +134,16 @@ class StepRunner:
         for _ in range(ticks):
             c.tick(q, opening, phase, self.on_frame, squeeze)
             if built:
-                self.touched |= c.arm_contacts(built)
+                self._note(c.arm_contacts(built), phase)
             if phase == "release":
                 self._seat()
+
+    def _note(self, contacts, phase: str) -> None:
+        for handle, link, force in contacts:
+            t = self.touched.setdefault(handle, {"links": set(), "phases": set(), "force_n": 0.0})
+            t["links"].add(link)
+            t["phases"].add(phase)
+            t["force_n"] = max(t["force_n"], force)
 
     def _seat(self) -> None:
         if not self.seated and self.handle >= 0:
@@ -276,10 +285,17 @@ class StepRunner:
         v.rotation_error_deg = rotation_error_deg(quat, q_target, shape.symmetry)
         v.drop = float(target_pos[2] - pos[2])
         v.connected_to = getattr(self, "links", [])
-        if self.touched:
-            steps = sorted(c.built_steps[c.built.index(t)] for t in self.touched if t in c.built)
-            v.collided_with = steps
-            v.fail("collided", "the arm touched the structure (step " + ", ".join(map(str, steps)) + ")")
+        grazed = {t: d for t, d in self.touched.items() if t in c.built}
+        v.grazed = sorted(c.built_steps[c.built.index(t)] for t in grazed)
+        touched = {t: d for t, d in grazed.items() if d["force_n"] >= c.params.collision_force_n}
+        if touched:
+            v.collided_with = sorted(c.built_steps[c.built.index(t)] for t in touched)
+            links = sorted(set().union(*(d["links"] for d in touched.values())))
+            phases = sorted(set().union(*(d["phases"] for d in touched.values())))
+            force = max(d["force_n"] for d in touched.values())
+            names = ", ".join(LINK_NAMES.get(k, f"link {k}") for k in links)
+            v.fail("collided", f"the arm ({names}) touched the structure (step "
+                               f"{', '.join(map(str, v.collided_with))}) during {', '.join(phases)}, up to {force:.1f} N")
         moves = []
         for hh, (p0, q0) in before.items():
             p1, q1 = c.brick_pose(hh)

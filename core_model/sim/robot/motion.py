@@ -89,7 +89,7 @@ def hand_boxes(centre: np.ndarray, yaw: float, option: GraspOption, opening: flo
     centred at ``centre`` (3,) with ``yaw`` at grasp height ``grasp_z`` (world z of the grasp point): the two
     fingers (``thickness`` units beyond the ``opening`` along the finger axis, ``depth`` across, from
     ``tip_below`` under the grasp point up to the hand) and the hand (0.2 m along the finger axis, 0.06 m
-    across, from 1.5 units above the grasp point)."""
+    across, from 1.3 units above the grasp point: the URDF's hand mesh)."""
     a = option.axis
     d = np.array([math.cos(yaw), math.sin(yaw)]) if a == 0 else np.array([-math.sin(yaw), math.cos(yaw)])
     n = np.array([-d[1], d[0]])
@@ -99,8 +99,8 @@ def hand_boxes(centre: np.ndarray, yaw: float, option: GraspOption, opening: flo
         return np.r_[corners.min(0), z0], np.r_[corners.max(0), z1]
 
     out = [box(centre[:2] + side * d * (opening / 2 + thickness / 2), thickness / 2, depth / 2,
-               grasp_z - tip_below, grasp_z + 1.5) for side in (-1.0, 1.0)]
-    out.append(box(centre[:2], 3.4, 1.05, grasp_z + 1.5, grasp_z + 6.0))
+               grasp_z - tip_below, grasp_z + 1.3) for side in (-1.0, 1.0)]
+    out.append(box(centre[:2], 3.47, 1.05, grasp_z + 1.3, grasp_z + 6.0))
     return out
 
 

@@ -9,7 +9,7 @@ frame's z, its x and y along the grasp frame's (OpenCV: x right, y down, z forwa
 appears in its images.
 
 Where the arm cannot put the camera at a viewpoint (the null-space IK of
-:meth:`~core_model.sim.robot.panda.Panda.solve` misses it), the camera is moved towards the target along the
+:meth:`~core_model.sim.robot.panda.Panda.solve`, from four seeds, misses it), the camera is moved towards the target along the
 same line of sight, 10 % of the distance at a time down to half of it; a view that is still out of reach is
 not taken. Each view's record says the distance it was taken from. The arm moves between viewpoints in joint
 space under physics; each image is rendered by the brick world's renderer (TinyRenderer) from the camera
@@ -36,7 +36,7 @@ from core_model.io import write_png
 from core_model.library import BrickLibrary
 from core_model.scene import Camera, Scene
 
-from ..player import Item, predicted_sequence
+from ..player import Item, predicted_sequence, settled_prediction
 
 CAMERA_AHEAD_M = 0.02
 """The wrist camera's optical centre lies this far beyond the grasp point (metres)."""
@@ -78,6 +78,22 @@ def move_joints(cell, target: np.ndarray, phase: str, on_frame=None, speed: floa
         cell.tick(target, None, phase, on_frame)
 
 
+def _solve_view(arm, position: np.ndarray, quaternion: np.ndarray):
+    """Null-space IK for a viewpoint from four seeds: the rest pose, and the rest pose with the base joint
+    turned towards the viewpoint (and half a radian either side); the first reachable answer, else the
+    rest pose's."""
+    first = None
+    for turn in (None, 0.0, 0.5, -0.5):
+        seed = arm.rest.copy()
+        if turn is not None:
+            seed[0] = math.atan2(position[1] - arm.base[1], position[0] - arm.base[0]) + turn
+        r = arm.solve(position, quaternion, seed, iterations=10)
+        if r.reachable:
+            return r
+        first = first or r
+    return first
+
+
 def take_views(cell, scene: Scene, on_frame=None) -> tuple[list[Camera], list[np.ndarray], list[dict]]:
     """Take the wrist-camera views of the target (see the module docstring): (cameras in scene coordinates,
     (H, W, 3) uint8 images, one record per viewpoint: ``view``, ``reached``, ``distance_ratio``,
@@ -94,7 +110,7 @@ def take_views(cell, scene: Scene, on_frame=None) -> tuple[list[Camera], list[np
             Tk = T.copy()
             Tk[:3, 3] = look + (T[:3, 3] - look) * ratio
             pos, quat = grasp_pose_for_camera(Tk, ahead)
-            r = cell.arm.solve(pos, quat, cell.arm.joints(), iterations=10)
+            r = _solve_view(cell.arm, pos, quat)
             if r.reachable:
                 move_joints(cell, r.joints, "look", on_frame)
                 gp, gq = cell.arm.grasp_pose()
@@ -134,5 +150,15 @@ def perceive(cell, scene: Scene, *, model=None, on_frame=None) -> tuple[list[Ite
         pred = predict_scene(raw, seen, cell.library)
     items, problems = predicted_sequence(pred)
     info["problems"] += problems
+    if scene.bricks:  # the Per-scene Acc of this prediction, to set the execution against
+        from core_model.metrics import Thresholds, per_scene_metrics
+
+        thr = Thresholds.for_library(cell.library)
+        ok = [it for it in items if it.shape in cell.library.shapes]
+        as_pred = settled_prediction(scene, ok, np.array([it.position for it in ok]).reshape(-1, 3),
+                                     np.array([it.quaternion for it in ok]).reshape(-1, 4), cell.library, thr)
+        m = per_scene_metrics(as_pred, scene, cell.library, thr)
+        info["prediction_correct"] = bool(m["per_scene_correct"]) and len(ok) == len(items)
+        info["prediction_complete_rate"] = 100.0 * m["complete_rate"]
     info["predicted"] = [{"shape": it.shape, "texture": it.texture, "position": it.position.tolist()} for it in items]
     return items, info

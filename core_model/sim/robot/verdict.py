@@ -18,7 +18,8 @@ first of these that fails is the step's :attr:`StepVerdict.cause`:
 ``slipped``
     it moved in the hand (or fell out of it) while carried;
 ``collided``
-    the arm touched the structure already built;
+    the arm pushed on the structure already built (a contact of at least ``collision_force_n``, 0.5 N, the
+    weight of two CLEVR cubes; lighter touches are listed in :attr:`StepVerdict.grazed`);
 ``toppled``
     an earlier brick of the structure moved;
 ``fell``
@@ -57,6 +58,8 @@ class StepVerdict:
     rotation_error_deg: float | None = None
     drop: float | None = None
     collided_with: list[int] = field(default_factory=list)
+    grazed: list[int] = field(default_factory=list)
+    """Steps whose bricks the arm touched at all (a collision or a lighter touch)."""
     disturbed: list[int] = field(default_factory=list)
     connected_to: list[int] = field(default_factory=list)
     physics_steps: int = 0
