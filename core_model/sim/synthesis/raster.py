@@ -167,38 +167,39 @@ def _box(uv: np.ndarray, view: View) -> tuple[int, int, int, int]:
     return y0, y1, x0, x1
 
 
-def _cast_convex(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.ndarray
+def _cast_convex(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndarray, boxes: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Entry depth (S, H, W) (inf = miss) and face shade (S, H, W) of the rays through the pixels of each
-    piece's box ``boxes[s] = (y0, y1, x0, x1)`` (padded to the largest, H x W), the pieces posed by
-    camera_from_brick = (R, t)."""
-    n = part.normals @ R.T  # (S, F, 3) camera frame
-    e = part.offsets + n @ t  # (S, F)
-    coef = n @ view.Kinv  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
+    """Entry depth (P, H, W) (inf = miss) and face shade (P, H, W) of the rays through the pixels of each
+    piece's box ``boxes[p] = (y0, y1, x0, x1)`` (padded to the largest, H x W); piece p is the half-spaces
+    ``n[p] . x <= e[p]`` ((P, F, 3), (P, F), camera frame) seen through ``Kinv[p]`` (P, 3, 3), its faces
+    shaded ``shade[p]`` (P, F)."""
+    # float32 from here: depths of a few world units, so about 1e-6 of relative error
+    coef = (n @ Kinv).astype(np.float32)  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
     H, W = int((boxes[:, 1] - boxes[:, 0]).max()), int((boxes[:, 3] - boxes[:, 2]).max())
-    u = boxes[:, 2:3] + np.arange(W) + 0.5  # (S, W)
-    v = boxes[:, 0:1] + np.arange(H) + 0.5  # (S, H)
+    u = (boxes[:, 2:3] + np.arange(W) + 0.5).astype(np.float32)  # (P, W)
+    v = (boxes[:, 0:1] + np.arange(H) + 0.5).astype(np.float32)  # (P, H)
     den = (u[:, None, :, None] * coef[:, None, None, :, 0] + v[:, :, None, None] * coef[:, None, None, :, 1]
-           + coef[:, None, None, :, 2])  # (S, H, W, F)
-    ee = e[:, None, None, :]
+           + coef[:, None, None, :, 2])  # (P, H, W, F)
     with np.errstate(divide="ignore", invalid="ignore"):
-        bound = ee / den
+        bound = e.astype(np.float32)[:, None, None, :] / den
+    # den < 0: the ray enters the half-space there; den > 0: leaves it; den == 0 (parallel): the camera's
+    # side decides, e / 0 = -inf (outside: never inside) or +inf (inside: no bound), as the where's keep
     lower = np.where(den < 0, bound, -np.inf)
-    upper = np.where(den > 0, bound, np.where((den == 0) & (ee < 0), -np.inf, np.inf))  # den == 0, e < 0: never
+    upper = np.where(den > 0, bound, np.where(den == 0, bound, np.inf))
     face = lower.argmax(axis=-1)
     t_in = np.maximum(np.take_along_axis(lower, face[..., None], -1)[..., 0], NEAR)
     depth = np.where(t_in <= upper.min(axis=-1), t_in, np.inf)
-    shade = np.take_along_axis(_shade(n, view.camera_from_world), face.reshape(len(n), -1), 1).reshape(face.shape)
-    return depth, shade
+    return depth, np.take_along_axis(shade, face.reshape(len(n), -1), 1).reshape(face.shape)
 
 
-def _cast_mesh(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.ndarray
+def _cast_mesh(tri: np.ndarray, tri_world: np.ndarray, Kinv: np.ndarray, box: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_cast_convex` for a triangle soup (S = 1): nearest ray/triangle hit (Moller-Trumbore)."""
-    y0, y1, x0, x1 = (int(b) for b in boxes[0])
+    """As :func:`_cast_convex` for one triangle soup, ``tri`` (T, 3, 3) in the camera frame (``tri_world``
+    in the world frame, for the shading), in one box: nearest ray/triangle hit (Moller-Trumbore).
+    Returns (1, h, w) arrays."""
+    y0, y1, x0, x1 = (int(b) for b in box)
     vv, uu = np.mgrid[y0:y1, x0:x1]
-    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ view.Kinv.T
-    tri = part.triangles @ R.T + t  # (T, 3, 3) camera frame
+    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ Kinv.T
     a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     p = np.cross(rays[:, None, :], e2[None])  # (P, T, 3)
     det = np.einsum("ptk,tk->pt", p, e1)
@@ -211,61 +212,91 @@ def _cast_mesh(part: _Part, R: np.ndarray, t: np.ndarray, view: View, boxes: np.
     hit = (np.abs(det) > 1e-12) & (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (tt >= NEAR)
     tt = np.where(hit, tt, np.inf)
     face = tt.argmin(axis=1)
-    normals = np.cross(e1, e2)
+    normals = np.cross(tri_world[:, 1] - tri_world[:, 0], tri_world[:, 2] - tri_world[:, 0])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     shape = (1, y1 - y0, x1 - x0)
-    return tt[np.arange(len(rays)), face].reshape(shape), _shade(normals, view.camera_from_world)[face].reshape(shape)
+    return tt[np.arange(len(rays)), face].reshape(shape), _shade(normals)[face].reshape(shape)
 
 
-def _shade(normals_cam: np.ndarray, cfw: np.ndarray) -> np.ndarray:
-    """Lambert factor of camera-frame normals (..., 3) under :data:`LIGHT_DIRECTION` (two-sided)."""
-    light = cfw[:3, :3] @ LIGHT_DIRECTION
-    return np.minimum(1.0, AMBIENT + DIFFUSE * np.abs(normals_cam @ light)).astype(np.float32)
+def _shade(normals_world: np.ndarray) -> np.ndarray:
+    """Lambert factor of world-frame unit normals (..., 3) under :data:`LIGHT_DIRECTION` (two-sided)."""
+    return np.minimum(1.0, AMBIENT + DIFFUSE * np.abs(normals_world @ LIGHT_DIRECTION)).astype(np.float32)
+
+
+def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.ndarray, View]],
+                  ground: bool = True) -> list[Layer]:
+    """Layers of bricks of one shape (its ``parts``), each alone: ``poses[m] = (position (3,), quaternion
+    (4,) wxyz, view)``. All pieces of all poses that share a plane count are cast in one array operation."""
+    M = len(poses)
+    R_wb = np.stack([quat_to_matrix(np.asarray(q, dtype=np.float64)) for _, q, _ in poses])  # (M, 3, 3)
+    cfw = np.stack([v.camera_from_world for _, _, v in poses])
+    R = cfw[:, :3, :3] @ R_wb  # camera_from_brick
+    t = np.einsum("mij,mj->mi", cfw[:, :3, :3], np.array([np.asarray(p, dtype=np.float64) for p, _, _ in poses])) \
+        + cfw[:, :3, 3]
+    K = np.stack([v.K for _, _, v in poses])
+    size = np.array([[v.width, v.height] for _, _, v in poses])  # (M, 2)
+    todo = []  # (part, item index per piece, piece index, boxes)
+    for part in parts:
+        cam = np.einsum("mij,svj->msvi", R, part.vertices) + t[:, None, None]  # (M, S, V, 3)
+        z = cam[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.einsum("mij,msvj->msvi", K[:, :2, :2], cam[..., :2] / z[..., None]) + K[:, None, None, :2, 2]
+        lo, hi = np.floor(uv.min(axis=2) - 0.5), np.ceil(uv.max(axis=2) + 0.5)  # (M, S, 2)
+        crossing = z.min(axis=2) <= NEAR  # the projection of a piece through the near plane is unbounded
+        lo = np.where(crossing[..., None], 0, lo)
+        hi = np.where(crossing[..., None], size[:, None], hi)
+        lo, hi = np.clip(lo, 0, size[:, None]), np.clip(hi, 0, size[:, None])
+        boxes = np.stack([lo[..., 1], hi[..., 1], lo[..., 0], hi[..., 0]], axis=-1).astype(int)  # (M, S, 4)
+        keep = (z.max(axis=2) > NEAR) & (boxes[..., 1] > boxes[..., 0]) & (boxes[..., 3] > boxes[..., 2])
+        m, sidx = np.nonzero(keep)
+        if len(m):
+            todo.append((part, m, sidx, boxes[m, sidx]))
+    if not todo:
+        return [_EMPTY] * M
+    allm = np.concatenate([m for _, m, _, _ in todo])
+    allb = np.concatenate([b for _, _, _, b in todo])
+    layers: list[Layer] = []
+    for i in range(M):
+        bi = allb[allm == i]
+        if not len(bi):
+            layers.append(_EMPTY)
+            continue
+        y0, y1, x0, x1 = int(bi[:, 0].min()), int(bi[:, 1].max()), int(bi[:, 2].min()), int(bi[:, 3].max())
+        layers.append(Layer(y0, y1, x0, x1, np.full((y1 - y0, x1 - x0), np.inf, np.float32),
+                            np.zeros((y1 - y0, x1 - x0), np.float32)))
+    for part, m, sidx, boxes in todo:
+        if part.triangles is None:
+            n = np.einsum("pij,pfj->pfi", R[m], part.normals[sidx])  # (P, F, 3) camera frame
+            e = part.offsets[sidx] + np.einsum("pfi,pi->pf", n, t[m])
+            shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx]))
+            d, sh = _cast_convex(n, e, np.stack([poses[i][2].Kinv for i in m]), shade, boxes)
+        else:
+            i = int(m[0])  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
+            d, sh = zip(*[_cast_mesh(part.triangles @ R[j].T + t[j], part.triangles @ R_wb[j].T, poses[j][2].Kinv, b)
+                          for j, b in zip(m, boxes)])
+            d, sh = [x[0] for x in d], [x[0] for x in sh]
+        for i, (by0, by1, bx0, bx1), ds, ss in zip(m, boxes, d, sh):
+            lay = layers[i]
+            h, w = by1 - by0, bx1 - bx0
+            sub_d = lay.depth[by0 - lay.y0:by1 - lay.y0, bx0 - lay.x0:bx1 - lay.x0]
+            closer = ds[:h, :w] < sub_d
+            sub_d[closer] = ds[:h, :w][closer]
+            lay.shade[by0 - lay.y0:by1 - lay.y0, bx0 - lay.x0:bx1 - lay.x0][closer] = ss[:h, :w][closer]
+    if ground:
+        for (_, _, view), lay in zip(poses, layers):
+            if lay.empty:
+                continue
+            under = _ground_depth(view, np.arange(lay.x0, lay.x1)[None] + 0.5, np.arange(lay.y0, lay.y1)[:, None] + 0.5)
+            under = under < lay.depth
+            lay.depth[under] = np.inf
+            lay.shade[under] = 0.0
+    return layers
 
 
 def render_layer(parts: Sequence[_Part], position: np.ndarray, quaternion: np.ndarray, view: View,
                  ground: bool = True) -> Layer:
     """One brick (its shape's parts at ``position`` (3,), ``quaternion`` (4,) wxyz) alone in ``view``."""
-    R_wb = quat_to_matrix(np.asarray(quaternion, dtype=np.float64))
-    R = view.camera_from_world[:3, :3] @ R_wb
-    t = view.camera_from_world[:3, :3] @ np.asarray(position, dtype=np.float64) + view.camera_from_world[:3, 3]
-    todo = []
-    for part in parts:
-        cam = part.vertices @ R.T + t  # (S, V, 3)
-        z = cam[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = cam[..., :2] / z[..., None] @ view.K[:2, :2].T + view.K[:2, 2]
-        lo, hi = np.floor(uv.min(axis=1) - 0.5), np.ceil(uv.max(axis=1) + 0.5)  # (S, 2)
-        crossing = z.min(axis=1) <= NEAR  # the projection of a piece through the near plane is unbounded
-        lo[crossing], hi[crossing] = 0, (view.width, view.height)
-        boxes = np.column_stack([np.clip(lo[:, 1], 0, view.height), np.clip(hi[:, 1], 0, view.height),
-                                 np.clip(lo[:, 0], 0, view.width), np.clip(hi[:, 0], 0, view.width)]).astype(int)
-        keep = (z.max(axis=1) > NEAR) & (boxes[:, 1] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 2])
-        if keep.all():
-            todo.append((part, boxes))
-        elif keep.any():
-            sel = np.flatnonzero(keep)
-            tri = part.triangles
-            todo.append((_Part(part.vertices[sel], part.normals[sel], part.offsets[sel], tri), boxes[sel]))
-    if not todo:
-        return _EMPTY
-    allb = np.concatenate([b for _, b in todo])
-    y0, y1, x0, x1 = int(allb[:, 0].min()), int(allb[:, 1].max()), int(allb[:, 2].min()), int(allb[:, 3].max())
-    depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
-    shade = np.zeros((y1 - y0, x1 - x0), np.float32)
-    for part, boxes in todo:
-        d, s = (_cast_convex if part.triangles is None else _cast_mesh)(part, R, t, view, boxes)
-        for (by0, by1, bx0, bx1), ds, ss in zip(boxes, d, s):
-            h, w = by1 - by0, bx1 - bx0
-            sub_d = depth[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0]
-            closer = ds[:h, :w] < sub_d
-            sub_d[closer] = ds[:h, :w][closer]
-            shade[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0][closer] = ss[:h, :w][closer]
-    if ground:
-        under = _ground_depth(view, np.arange(x0, x1)[None] + 0.5, np.arange(y0, y1)[:, None] + 0.5) < depth
-        depth[under] = np.inf
-        shade[under] = 0.0
-    return Layer(y0, y1, x0, x1, depth, shade)
+    return render_layers(parts, [(position, quaternion, view)], ground)[0]
 
 
 def _ground_depth(view: View, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -334,31 +365,42 @@ class Rasterizer:
             self._parts[shape] = _parts(self.library.shapes[shape])
         return self._parts[shape]
 
-    def layer(self, view: View, brick) -> Layer:
-        """The layer of ``brick`` (.shape, .position, .quaternion) in ``view``, from the cache if there."""
-        pos = np.asarray(brick.position, dtype=np.float64)
-        quat = np.asarray(brick.quaternion, dtype=np.float64)
-        key = view.key + brick.shape.encode() + pos.tobytes() + quat.tobytes()
-        hit = self._cache.get(key)
-        if hit is not None:
-            self._cache.move_to_end(key)
-            return hit
-        layer = render_layer(self.parts(brick.shape), pos, quat, view, self.ground)
-        self.layers_rendered += 1
-        self._cache[key] = layer
-        if len(self._cache) > self.cache_size:
+    def layers(self, views: Sequence[View], bricks: Sequence) -> list[list[Layer]]:
+        """``[k][i]``: the layer of ``bricks[i]`` (.shape, .position, .quaternion) in ``views[k]``; those not
+        in the cache are rendered together, one batch per shape."""
+        poses = [(np.asarray(b.position, dtype=np.float64), np.asarray(b.quaternion, dtype=np.float64)) for b in bricks]
+        keys = [[v.key + b.shape.encode() + p.tobytes() + q.tobytes() for b, (p, q) in zip(bricks, poses)]
+                for v in views]
+        found: dict[bytes, Layer] = {}
+        missing: dict[str, dict[bytes, tuple]] = {}
+        for view, row in zip(views, keys):
+            for key, b, (p, q) in zip(row, bricks, poses):
+                hit = self._cache.get(key)
+                if hit is not None:
+                    self._cache.move_to_end(key)
+                    found[key] = hit
+                elif key not in found:
+                    missing.setdefault(b.shape, {})[key] = (p, q, view)
+        for shape, todo in missing.items():
+            for key, lay in zip(todo, render_layers(self.parts(shape), list(todo.values()), self.ground)):
+                found[key] = self._cache[key] = lay
+                self.layers_rendered += 1
+        while len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)
-        return layer
+        return [[found[key] for key in row] for row in keys]
+
+    def layer(self, view: View, brick) -> Layer:
+        """The layer of ``brick`` in ``view`` (:meth:`layers` of one)."""
+        return self.layers([view], [brick])[0][0]
 
     def render(self, views: Sequence[View], bricks: Sequence, *, colour: bool = True) -> RasterResult:
         """Labels, depth, shade (and colour) of ``bricks`` in every view; label i + 1 = ``bricks[i]``."""
         masks, depths, rgbs, shades = [], [], [], []
-        for view in views:
+        for view, row in zip(views, self.layers(views, bricks)):
             depth = np.full((view.height, view.width), np.inf, np.float32)
             mask = np.zeros((view.height, view.width), np.int32)
             shade = np.zeros((view.height, view.width), np.float32)
-            for i, brick in enumerate(bricks):
-                lay = self.layer(view, brick)
+            for i, lay in enumerate(row):
                 if lay.empty:
                     continue
                 sl = (slice(lay.y0, lay.y1), slice(lay.x0, lay.x1))
