@@ -92,6 +92,8 @@ class CellParams:
     """The last ``final_approach`` units of a descent go at ``final_speed``."""
     release_gap: float = 0.02
     """The planned place puts the brick this far above its pose (the step player's drop gap) ..."""
+    guard_speed: float = 2.0
+    """Units/s of the guarded move (6 cm/s; at 3 cm/s a marginal tower of three pillars fell more often)."""
     guard_depth: float = 0.3
     """... and the descent goes on, slower, up to this far below it until the brick touches something
     (a guarded move: the structure may have settled lower than its instructions)."""
@@ -102,6 +104,8 @@ class CellParams:
     finger_force_n: float = 20.0
     """Newtons per finger while grasping (the URDF's effort; at 40 N the pads sink into the brick and the
     prism squirts out)."""
+    hover_ticks: int = 8
+    """Control ticks the arm holds the brick ``release_gap`` above its pose before the guarded move."""
     grip_ticks: int = 15
     release_ticks: int = 10
     pick_rise: float = 1.0

@@ -250,8 +250,14 @@ class StepRunner:
             v.fail("slipped", f"the brick moved {v.slip:.2f} in the hand while carried")
         else:
             v.carried = True
-            self._follow(Path(carry.joints[n_carry:], carry.openings[n_carry:]), "place", squeeze=True,
-                         until=lambda: c.touches_world(h))
+            n_guard = plan["n_guard"]
+            resting = lambda: c.touches_world(h)  # noqa: E731
+            self._follow(Path(carry.joints[n_carry:n_guard], carry.openings[n_carry:n_guard]), "place",
+                         squeeze=True, until=resting)
+            if not resting():  # hover just above the pose until the arm has caught up, then the guarded move
+                self._hold(p.hover_ticks, plan["closed"], "place", squeeze=True)
+                self._follow(Path(carry.joints[n_guard:], carry.openings[n_guard:]), "place", squeeze=True,
+                             until=resting)
         self._hold(p.release_ticks, plan["release_open"], "release")
         c.roles[h] = "built" if v.carried else "dropped"
         if v.carried:
@@ -391,7 +397,7 @@ class StepRunner:
             hits |= set(found)
         # guarded: on below the pose until the brick touches something (the structure may sit lower)
         g = plan_path(c.arm, b.joints[-1], (hand_pos, hand_yaw),
-                      [Waypoint(hand_pos - [0, 0, p.guard_depth], hand_yaw, p.final_speed / 2, closed)], tick)
+                      [Waypoint(hand_pos - [0, 0, p.guard_depth], hand_yaw, p.guard_speed, closed)], tick)
         plan["n_guard"] = len(a) + len(b)
         parts = [a, b] + ([g] if g.ok else [])
         return Path(np.concatenate([x.joints for x in parts]), np.concatenate([x.openings for x in parts]),
