@@ -8,8 +8,9 @@ and timed from the cell's creation to its replica check. Figures:
   seconds per brick times 8 (the issue's goal: at most 10 s per 8-brick scene on this CPU);
 * physics steps per second while building: the cell's simulated 240 Hz steps over the wall time of the
   scene (planning, inverse kinematics in the twin, verdicts and stud seating included);
-* the baseline, in the same process: the same cell (the Panda, the tray, the target model) stepped at rest,
-  physics alone, and the ratio building / baseline (``physics_share``: at most the share of the building
+* the baseline, in the same process and interleaved with the builds (before each scene, so a busy machine
+  weighs on both alike): the scene's cell (the Panda, the tray, the target model) stepped at rest, physics
+  alone, its median over the scenes, and the ratio building / baseline (``physics_share``: at most the share of the building
   time spent in physics, since contacts while grasping make a step dearer than at rest);
 * step and scene success rates (the report's summary), so a fast run that builds nothing shows.
 
@@ -38,13 +39,13 @@ class Config:
     """Only this split of a dataset (e.g. test); default: every scene."""
     scenes: int = 0
     """Build at most this many scenes, in folder order (0: all of them)."""
-    baseline_steps: int = 2400
-    """Physics steps of the cell at rest timed as the baseline (10 simulated seconds)."""
+    baseline_steps: int = 480
+    """Physics steps of each scene's cell at rest timed as the baseline (2 simulated seconds)."""
     json: Path | None = None
     """Also write the figures (and every scene's timing) to this JSON file."""
 
 
-def baseline_steps_per_s(scene, library, steps: int = 2400) -> float:
+def baseline_steps_per_s(scene, library, steps: int = 480) -> float:
     """Physics steps per second of the cell for ``scene`` standing still: the Panda holding its rest pose,
     the tray and the target model, no planning and no frame callback."""
     from .robot.cell import Cell
@@ -83,8 +84,11 @@ def measure(cfg: Config) -> dict:
 
     scenes = load_scenes(cfg)
     libraries = {name: load_library(name) for name in {s.library for s in scenes}}
-    baseline = baseline_steps_per_s(scenes[0], libraries[scenes[0].library], cfg.baseline_steps)
-    reports = [assemble_scene(s, libraries[s.library], "truth") for s in scenes]
+    rest, reports = [], []
+    for s in scenes:
+        rest.append(baseline_steps_per_s(s, libraries[s.library], cfg.baseline_steps))
+        reports.append(assemble_scene(s, libraries[s.library], "truth"))
+    baseline = statistics.median(rest)
     per_scene = [{"scene": r["scene"], "bricks": r["num_steps"], "time_s": r["time_s"],
                   "physics_steps": r["physics_steps"], "success": r["success"]} for r in reports]
     wall = sum(r["time_s"] for r in reports)

@@ -1,7 +1,7 @@
 """Robot cell, headless (``neural-assembler bench assemble``): seconds per scene and physics steps per second
-while building two bundled CLEVR samples from their true sequences, against the same cell's physics at
-rest in the same process. Run with ``make bench`` or ``neural-assembler bench assemble`` (every bundled
-sample, or ``--data``). Figures: docs/robot.md ("bench assemble").
+while building two bundled CLEVR samples from their true sequences, against the same cells' physics at rest
+in the same process (before each scene). Run with ``make bench`` or ``neural-assembler bench assemble``
+(every bundled sample, or ``--data``). Figures: docs/robot.md ("bench assemble").
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from core_model.sim.robot_bench import Config, measure
 
 
 def test_assemble_seconds_per_scene_and_physics_steps_per_second(benchmark):
-    out = benchmark.pedantic(lambda: measure(Config(scenes=2, baseline_steps=1200)), rounds=1, iterations=1)
+    out = benchmark.pedantic(lambda: measure(Config(scenes=2)), rounds=1, iterations=1)
     keys = ("seconds_per_scene", "seconds_per_8_bricks", "physics_steps_per_s", "baseline_physics_steps_per_s",
             "physics_share", "step_success_rate")
     benchmark.extra_info.update({k: out[k] for k in keys})
