@@ -39,6 +39,7 @@ from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
 from .connections import GROUND, seat_and_connect
+from .stepping import Stepped
 from .world import DEFAULT_SOLVER_ITERATIONS, BrickWorld
 
 
@@ -219,7 +220,7 @@ def predicted_sequence(pred: Prediction) -> tuple[list[Item], list[str]]:
 FrameCallback = Callable[["Player", int], None]
 
 
-class Player:
+class Player(Stepped):
     """Plays ``items`` in a PyBullet world of ``library``, one step at a time (see the module docstring).
 
     ``snapshots[s]`` is the world after ``s`` steps (``snapshots[0]`` empty); ``verdicts[s]`` judges step s.
@@ -378,20 +379,6 @@ class Player:
             if moved > p.disturb_pos or turned > p.disturb_rot_deg:
                 v.disturbed.append(Disturbance(prev.steps[i], moved, turned))
         return self._snapshot(steps, connections)
-
-    def goto(self, step: int, on_frame: FrameCallback | None = None) -> None:
-        """Show the world after ``step`` steps: back = restore that saved snapshot, forward = simulate."""
-        step = max(0, min(int(step), len(self.items)))
-        if step <= self.current:
-            if step < len(self._states) - 1:
-                self._restore(step)
-            self.current = step
-            return
-        while self.current < step:
-            self.forward(on_frame)
-
-    def back(self) -> None:
-        self.goto(self.current - 1)
 
     def state(self, step: int | None = None) -> Snapshot:
         """The snapshot after ``step`` steps (default: the current one)."""

@@ -49,6 +49,7 @@ from core_model.scene import Scene
 
 from ..connections import GROUND, connect, seat_and_connect
 from ..player import LEGO_SOLVER_ITERATIONS, Item, PlaybackParams
+from ..stepping import Stepped
 from ..world import BrickWorld
 from . import scale as units
 from .execute import StepRunner
@@ -164,7 +165,7 @@ def tray_layout(library: BrickLibrary, bricks: list[tuple[str, str]], layout: Ce
     return out
 
 
-class Cell:
+class Cell(Stepped):
     """The robot cell for ``items`` (instructions) of ``library``; ``scene`` (optional) is the target model
     (Detection Area, tray contents, replica check); without it the tray holds the items' own bricks."""
 
@@ -308,19 +309,6 @@ class Cell:
         self._states.append(self._save())
         return v
 
-    def goto(self, step: int, on_frame: FrameCallback | None = None) -> None:
-        """Show the cell after ``step`` steps: back = restore that saved state, forward = execute."""
-        step = max(0, min(int(step), len(self.items)))
-        if step <= self.current:
-            if step < len(self._states) - 1:
-                self._restore(step)
-            self.current = step
-            return
-        while self.current < step:
-            self.forward(on_frame)
-
-    def back(self) -> None:
-        self.goto(self.current - 1)
 
     # -------------------------------------------------------------- saved states
 
