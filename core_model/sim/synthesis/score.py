@@ -413,13 +413,17 @@ class SceneScorer:
         unlike its texture (under the rendered shade and the region's gamma (n, K)) the pixel looks, in
         [0, 1] (a brick coloured like the background is not blamed by the photo for looking like it; the
         network's masks still count in full)."""
-        sel = np.flatnonzero(px["lab"])
-        ids, k = px["lab"][sel] - 1, px["k"][sel]
-        exp = self._tex_features[tex[ids]]
-        exp = exp + np.log(np.maximum(px["shade"][sel], 1e-3))[:, None] * [0, 0, 1]
-        d2 = (((px["feat"][sel] - gamma[ids, k][:, None] * exp) / self._sigma) ** 2).sum(axis=1)
-        unlike = np.minimum(d2 / self.config.ambiguity ** 2, 1.0)
-        w = px["ps"][sel] * (1.0 - px["photo"][sel]) * unlike + px["ns"][sel] * (1.0 - px["net"][sel])
+        covered = px["lab"] > 0
+        ids, k = px["lab"][covered] - 1, px["k"][covered]
+        w = px["ns"][covered] * (1.0 - px["net"][covered])
+        blame = px["ps"][covered] * (1.0 - px["photo"][covered])  # the photo's "nothing here"
+        sel = np.flatnonzero(blame > 1e-4)  # how unlike the texture: only where the photo blames at all
+        if len(sel):
+            i, kk = ids[sel], k[sel]
+            exp = self._tex_features[tex[i]]
+            exp[:, 2] += np.log(np.maximum(px["shade"][covered][sel], 1e-3))
+            d2 = (((px["feat"][covered][sel] - gamma[i, kk][:, None] * exp) / self._sigma) ** 2).sum(axis=1)
+            w[sel] += blame[sel] * np.minimum(d2 / self.config.ambiguity ** 2, 1.0)
         kv = len(self.views)
         return np.bincount(ids * kv + k, weights=w, minlength=n * kv).reshape(n, kv)
 
