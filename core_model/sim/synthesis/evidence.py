@@ -7,8 +7,8 @@ over every pixel of every view, the cost of the label it gives that pixel:
   network's belief that a brick covers it;
 * brick b: how little the pixel looks like b's texture (chromaticity and a brightness interval that
   allows for shading, after dividing by the ground colour the view itself shows, so exposure, gain,
-  gamma and white balance cancel; a local-contrast term for patterned vs plain textures), plus the
-  network's belief that no brick covers it.
+  gamma and white balance cancel), plus the network's belief that no brick covers it. Plain and patterned
+  textures of one colour cost about the same here: the score (:mod:`.score`) tells them apart.
 
 Costs are truncated per pixel (outliers, specular highlights and JPEG blocks cannot dominate), in units of
 "pixels of full disagreement" at the working resolution. Everything is computed once per scene, so a
@@ -36,8 +36,6 @@ SIGMA_CHROMA = 0.035
 SIGMA_LOG = 0.3
 #: Shading interval of a lit face relative to the ground's lighting: from a side face in shade to a top face.
 SHADE = (0.4, 1.15)
-#: Local-contrast tolerance (patterned vs plain textures).
-SIGMA_CONTRAST = 0.15
 #: Weight of the network's masks against the photo.
 NET_WEIGHT = 0.6
 
@@ -57,29 +55,18 @@ def _resize(img: np.ndarray, w: int, h: int) -> np.ndarray:
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
 
 
-def _local_contrast(lum: np.ndarray) -> np.ndarray:
-    """Local standard deviation of log brightness in a 5x5 window (full resolution)."""
-    import cv2
-
-    m = cv2.blur(lum, (5, 5))
-    m2 = cv2.blur(lum * lum, (5, 5))
-    return np.sqrt(np.maximum(m2 - m * m, 0.0))
+_STATS: dict[tuple, list[np.ndarray]] = {}
 
 
-_STATS: dict[tuple, tuple[list[np.ndarray], np.ndarray]] = {}
-
-
-def texture_stats(library: BrickLibrary) -> tuple[list[np.ndarray], np.ndarray]:
-    """Per texture: its palette ((P, 3) rgb in [0, 1], 3 k-means colours of the image, or one for a plain
-    colour) and its local contrast (:func:`_local_contrast` of log brightness, median over the image
-    resized to 32 x 32 pixels, about the size of one brick face in a view): about 0 for a plain colour,
-    0.15 to 0.4 for the CLEVR patterns."""
+def texture_palettes(library: BrickLibrary) -> list[np.ndarray]:
+    """Per texture its palette: (P, 3) rgb in [0, 1], 3 k-means colours of the image, or one for a plain
+    colour (cached per library)."""
     import cv2
 
     key = (library.name, tuple(str(t.image_path) for t in library.textures.values()))
     if key in _STATS:
         return _STATS[key]
-    palettes, contrast = [], []
+    palettes = []
     for t in library.textures.values():
         img = t.image().astype(np.float32) / 255.0
         px = img.reshape(-1, 3)
@@ -90,10 +77,8 @@ def texture_stats(library: BrickLibrary) -> tuple[list[np.ndarray], np.ndarray]:
             cv2.setRNGSeed(0)
             _, _, centres = cv2.kmeans(px, 3, None, crit, 2, cv2.KMEANS_PP_CENTERS)
             palettes.append(np.asarray(centres, np.float64))
-        small = cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA)
-        contrast.append(float(np.median(_local_contrast(np.log(small.mean(axis=2) + 0.02)))))
-    _STATS[key] = (palettes, np.array(contrast))
-    return _STATS[key]
+    _STATS[key] = palettes
+    return palettes
 
 
 @dataclass
@@ -108,8 +93,6 @@ class Evidence:
     cameras: list[Camera]
     costs: np.ndarray
     texture_names: list[str]
-    contrast: np.ndarray  # (K, h, w) local contrast of the photos at the working resolution
-    texture_contrast: np.ndarray  # (T,) the textures' own (texture_stats)
 
     def pixel_costs(self, labels: np.ndarray, textures: np.ndarray) -> np.ndarray:
         """(K, h, w) cost of each pixel under ``labels`` (K, h, w) int, brick index + 1, 0 = background,
@@ -127,22 +110,11 @@ class Evidence:
         pc = self.pixel_costs(labels, textures) - self.costs[:, 0]
         return np.bincount(labels.ravel(), weights=pc.ravel(), minlength=n + 1)[1:n + 1]
 
-    def best_textures(self, labels: np.ndarray, n: int) -> np.ndarray:
-        """(n, T) cost of each brick's visible pixels under each texture: the pixel tables (colour), plus
-        the pattern: the median local contrast of the brick's interior pixels (its visible region less a
-        one-pixel rim, where its outline is) against each texture's, once per interior pixel."""
-        import cv2
-
+    def colour_costs(self, labels: np.ndarray, n: int) -> np.ndarray:
+        """(n, T) cost of each brick's visible pixels under each texture (the colour tables)."""
         flat = labels.ravel()
         c = self.costs[:, 1:].transpose(1, 0, 2, 3).reshape(self.costs.shape[1] - 1, -1)
-        out = np.stack([np.bincount(flat, weights=row, minlength=n + 1)[1:n + 1] for row in c], axis=1)
-        kernel = np.ones((3, 3), np.uint8)
-        for i in range(n):
-            inner = np.stack([cv2.erode((lab == i + 1).astype(np.uint8), kernel) for lab in labels]).astype(bool)
-            if inner.any():
-                med = float(np.median(self.contrast[inner]))
-                out[i] += inner.sum() * np.minimum(np.abs(med - self.texture_contrast) / SIGMA_CONTRAST, CAP)
-        return out
+        return np.stack([np.bincount(flat, weights=row, minlength=n + 1)[1:n + 1] for row in c], axis=1)
 
 
 def _ground_colour(rgb: np.ndarray) -> np.ndarray:
@@ -163,15 +135,13 @@ def build_evidence(scene: Scene, library: BrickLibrary, masks: list[np.ndarray] 
     cams = [scaled_camera(c, scale) for c in scene.cameras]
     tex = list(library.textures.values())
     ground = np.asarray(GROUND_COLOR[:3])
-    palettes, contrast_t = texture_stats(library)
+    palettes = texture_palettes(library)
     pal_chroma = [(p / ground) / (p / ground).sum(axis=1, keepdims=True) for p in palettes]  # relative to the ground
     pal_log = [np.log((p / ground).mean(axis=1)) for p in palettes]
     out = np.zeros((len(cams), len(tex) + 1, cams[0].height, cams[0].width), np.float32)
-    contrasts = np.zeros((len(cams), cams[0].height, cams[0].width), np.float32)
     for k, cam in enumerate(cams):
         rgb = scene.image(k).astype(np.float32) / 255.0
         rel = (rgb + 0.01) / (_ground_colour(rgb) + 0.01)
-        contrasts[k] = _resize(_local_contrast(np.log(rel.mean(axis=2))).astype(np.float32), cam.width, cam.height)
         rel = _resize(rel, cam.width, cam.height)
         s = rel.sum(axis=2, keepdims=True)
         chroma = rel / s
@@ -190,4 +160,4 @@ def build_evidence(scene: Scene, library: BrickLibrary, masks: list[np.ndarray] 
             lo, hi = pal_log[t].min() + np.log(SHADE[0]), pal_log[t].max() + np.log(SHADE[1])
             dl = np.maximum(0.0, np.maximum(lo - lum, lum - hi)) / SIGMA_LOG
             out[k, 1 + t] = np.minimum(dc + dl, CAP) + w_net * (1.0 - net)
-    return Evidence(cams, out, [t.name for t in tex], contrasts, contrast_t)
+    return Evidence(cams, out, [t.name for t in tex])

@@ -313,7 +313,8 @@ class _Search:
         """Every brick's texture: its visible pixels' cost under each texture plus the network's prior."""
         if not self.cur:
             return
-        table = self.scorer.texture_costs(self.cur)  # (B, T): the score's colour and pattern terms
+        # (B, T): the score's colour and pattern terms plus the per-pixel evidence's colour
+        table = self.scorer.texture_costs(self.cur) + self.ev.colour_costs(self.cur_labels, len(self.cur))
         names = list(self.library.textures)
         out = []
         for b, row in zip(self.cur, table):
