@@ -1,13 +1,15 @@
 """A light renderer of the library's shapes: instance labels, depth and flat colour, numpy only.
 
-Inference by synthesis renders thousands of hypotheses; PyBullet's TinyRenderer costs milliseconds per
-view even for a few bricks. Every library shape is a union of convex parts (a box, a cylinder, a prism;
+Inference by synthesis renders thousands of hypotheses, most of them one brick away from the last one.
+Every library shape is a union of convex parts (a box, a cylinder, a prism;
 a LEGO brick is a box plus one cylinder per stud), and a convex part is the intersection of half-spaces
 ``n . x <= e``. The ray through a pixel enters the part at the largest of its lower bounds ``e / (n . r)``
 over the planes facing the camera and leaves at the smallest upper bound, so one (pixels x planes) array
 operation inside the part's projected bounding box gives its exact mask and depth at the pixel centres
-(what TinyRenderer samples). A part that is not convex (a ``mesh`` shape) falls back to ray/triangle
-tests over its triangles. Nothing here imports PyBullet or OpenCV::
+(what TinyRenderer samples); the parts of all views of all bricks of one shape that a render lacks are cast
+in one batch. A part that is not convex (a ``mesh`` shape) falls back to ray/triangle tests over its
+triangles. Nothing here imports PyBullet or OpenCV. From scratch this is about twice as slow as
+TinyRenderer at 112 x 112; a one-brick move costs a third of a TinyRenderer frame (docs/synthesis.md)::
 
     from core_model.sim.synthesis.raster import Rasterizer, View
     ras = Rasterizer(library)                         # a BrickLibrary (or "clevr" / "lego")
@@ -52,7 +54,8 @@ NEAR = 0.05
 LIGHT_DIRECTION = np.array([-0.4, -0.6, 1.0]) / np.linalg.norm([-0.4, -0.6, 1.0])
 """Unit direction towards the light, world frame: the brick world's default light."""
 AMBIENT, DIFFUSE = 0.55, 0.55
-"""Shade = min(1, AMBIENT + DIFFUSE * max(0, n . light)): the brick world's TinyRenderer coefficients."""
+"""Shade = min(1, AMBIENT + DIFFUSE * max(0, n . light)), n the outward normal: the brick world's TinyRenderer
+lighting (its photos and these colours differ by a median of 1 grey level on the bundled samples)."""
 _PLANE_DECIMALS = 7
 
 
@@ -219,8 +222,8 @@ def _cast_mesh(tri: np.ndarray, tri_world: np.ndarray, Kinv: np.ndarray, box: np
 
 
 def _shade(normals_world: np.ndarray) -> np.ndarray:
-    """Lambert factor of world-frame unit normals (..., 3) under :data:`LIGHT_DIRECTION` (two-sided)."""
-    return np.minimum(1.0, AMBIENT + DIFFUSE * np.abs(normals_world @ LIGHT_DIRECTION)).astype(np.float32)
+    """Lambert factor of world-frame outward unit normals (..., 3) under :data:`LIGHT_DIRECTION`."""
+    return np.minimum(1.0, AMBIENT + DIFFUSE * np.maximum(normals_world @ LIGHT_DIRECTION, 0.0)).astype(np.float32)
 
 
 def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.ndarray, View]],

@@ -75,6 +75,13 @@ def test_colour_is_the_texture_mean_times_the_shade(rendered):
             assert np.abs(ras.rgb[k][sel].astype(float) - want).max() <= 1.0
             assert (ras.shade[k][sel] > 0.5).all()  # at least the ambient term
         assert (ras.rgb[k][ras.masks[k] == 0] == 0).all()
+    # and the colour is what the generators' photos show (the brick world's lighting) on plain textures
+    plain = [t.name for t in lib.textures.values() if np.ptp(t.image().reshape(-1, 3), axis=0).max() <= 2]
+    for scene, ras, _ in out:
+        for k in range(scene.num_views):
+            sel = np.isin(ras.masks[k], [i + 1 for i, b in enumerate(scene.bricks) if b.texture in plain])
+            diff = np.abs(scene.image(k)[sel].astype(float) - ras.rgb[k][sel])
+            assert np.median(diff) <= 2.0 and np.quantile(diff, 0.9) <= 12.0, (scene.path, k)
 
 
 def test_scale_samples_the_same_rays_and_crop_is_a_window():
