@@ -11,7 +11,8 @@ metrics) comes from ``core_model.predict.repose`` and ``core_model.metrics`` thr
 :mod:`viewers.scoring`: the viewer never re-derives it. The package, one concern per module:
 
 - :mod:`.server`: :class:`Inspector`, the viser server, its state and the wiring of the widgets;
-- :mod:`.state`: :class:`~.state.Current`, what is on screen for one scene (reposed prediction, score, nodes);
+- :mod:`.state`: :class:`~.state.Current`, what is on screen for one scene (reposed prediction, score, nodes),
+  and which prediction: the network alone or + synthesis (the "Prediction" toggle, docs/inspector.md);
 - :mod:`.layers`: the 3D scene nodes (frustums, rays, bricks, marks, labels, error lines; names listed there);
 - :mod:`.panels`: the panels' markdown and images as pure functions of core_model objects;
 - :mod:`.browser`: the Dataset tab (sort, filter, Previous / Next).
