@@ -97,9 +97,10 @@ def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth",
         else:
             from .perception import perceive
 
-            items, perception = perceive(cell, scene, model=model)
+            items, perception = perceive(cell, scene, model=model, on_frame=on_frame)
         cell.items = list(items)
-        end = cell.finish()
+        cell.goto(len(cell.items), on_frame)
+        end = replica(cell)
     finally:
         cell.close()
     steps = [v.to_dict() for v in cell.verdicts]
