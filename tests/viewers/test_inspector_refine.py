@@ -122,9 +122,16 @@ def test_view_on_a_refined_folder_shows_synthesis_and_the_toggle_switches_every_
     for key in ("bricks", "labels", "rays", "table", "view"):  # every layer changed with the toggle
         assert network_view[key] != refined_view[key], key
     assert ins.gui_synthesis.content == panels.refinement_markdown(refined.refinement)  # what synthesis would do
+    # the Playback and Robot tabs build what is on screen; the Dataset tab scores it (stored, not re-posed)
+    assert ins.playback.source()[1] is e.network and ins.robot.source()[1] is e.network
+    assert ins.entry_score(0).metrics == score_scene(e.network, scene, lib).metrics
+    with pytest.raises(ValueError, match="variant"):
+        ins.set_variant("both")
 
     ins.set_variant(SYNTHESIS)  # and back: the same content as before
     assert _layers(ins) == refined_view
+    assert ins.playback.source()[1] is e.prediction and ins.robot.source()[1] is e.prediction
+    assert ins.entry_score(0).metrics == score_scene(refined, scene, lib).metrics
     fig = dag_figure(refined)
     assert len(ins.gui_dag.figure.data) == len(fig.data)
 
