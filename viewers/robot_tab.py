@@ -118,8 +118,8 @@ class RobotTab:
         server, source: the viser server; what to build (scene, its prediction or None, its library) or None.
         params: the cell's settings (:class:`core_model.sim.robot.cell.CellParams`; None: the defaults).
         set_other_layers: optional callback(visible) to hide the host's own 3D layers while the tab is used.
-        max_fps: frames streamed per second at most (the cell ticks at 60 Hz of simulated time; at speed s
-            a frame is sent when 1 / max_fps s passed since the last one, the simulation in between still runs).
+        max_fps: the frame rate streamed (the cell ticks 60 times per simulated second: a frame is sent at the
+            first tick 0.85 / max_fps s or more after the last one; the simulation in between still runs).
     """
 
     def __init__(self, server: viser.ViserServer, source: Source, params=None, *,
