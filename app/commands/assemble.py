@@ -21,6 +21,8 @@ class Config:
     """Where to write the report (per scene: success, steps_ok, steps, first_failure, replica; summary)."""
     gif: Path | None = None
     """Folder for one animated GIF per scene (an overview camera of the cell)."""
+    refine: bool = False
+    """predicted: refine the wrist-view prediction by synthesis (docs/synthesis.md), as predict --refine does."""
 
 
 def run(cfg: Config) -> int:
@@ -36,7 +38,7 @@ def run(cfg: Config) -> int:
     if cfg.gif is not None and cfg.gif.exists() and not cfg.gif.is_dir():
         raise UserError(f"{cfg.gif}: --gif: is a file; give the folder to write the GIFs into")
     try:
-        report = assemble_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True)
+        report = assemble_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True, refine=cfg.refine)
     except AssembleInputError as e:
         raise UserError(str(e)) from None
     atomic_write_json(cfg.out, report_json(report))

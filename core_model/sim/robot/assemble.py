@@ -80,12 +80,12 @@ def replica(cell: Cell) -> dict:
 
 
 def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth", params: CellParams | None = None,
-                   *, on_frame: FrameCallback | None = None, model=None) -> dict:
+                   *, on_frame: FrameCallback | None = None, model=None, refine: bool = False) -> dict:
     """Build one scene with the robot: its report.json entry (see the module docstring).
 
     ``sequence`` "truth" uses the scene's true instructions; "predicted" takes the 4 wrist-camera views of
     the target and runs ``model`` (default: the bundled checkpoint of the scene's library) on them
-    (:mod:`.perception`)."""
+    (:mod:`.perception`), refined by synthesis with ``refine``."""
     t0 = time.perf_counter()
     if sequence not in SEQUENCES:
         raise AssembleInputError(f"--sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
@@ -97,7 +97,7 @@ def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth",
         else:
             from .perception import perceive
 
-            items, perception = perceive(cell, scene, model=model, on_frame=on_frame)
+            items, perception = perceive(cell, scene, model=model, on_frame=on_frame, refine=refine)
         cell.items = list(items)
         cell.goto(len(cell.items), on_frame)
         end = replica(cell)
@@ -137,13 +137,15 @@ def summarize(reports: list[dict]) -> dict:
 
 
 def assemble_path(path: str | Path, sequence: str = "truth", params: CellParams | None = None, *,
-                  gif_dir: str | Path | None = None, progress: bool = False) -> dict:
+                  gif_dir: str | Path | None = None, progress: bool = False, refine: bool = False) -> dict:
     """Build every scene under ``path``: ``{"scenes": [...], "summary": {...}}`` (report.json). A scene whose
     files are broken gets ``{"scene", "error"}``; with ``gif_dir`` one GIF per scene (an overview camera)."""
     from core_model.dataset import scene_dirs
 
     if sequence not in SEQUENCES:
         raise AssembleInputError(f"--sequence: expected one of {', '.join(SEQUENCES)}, got {sequence!r}")
+    if refine and sequence != "predicted":
+        raise AssembleInputError("--refine: refines predictions: use it with --sequence predicted")
     try:
         dirs = scene_dirs(path)
     except InputError as e:
@@ -177,7 +179,7 @@ def assemble_path(path: str | Path, sequence: str = "truth", params: CellParams 
             from .gif import overview_recorder
 
             on_frame = overview_recorder(frames)
-        rep = assemble_scene(scene, lib, sequence, params, on_frame=on_frame, model=model)
+        rep = assemble_scene(scene, lib, sequence, params, on_frame=on_frame, model=model, refine=refine)
         if gif_dir is not None:
             from ..playback import write_gif
 

@@ -18,9 +18,9 @@ model is given.
 
 ``--sequence predicted`` then runs the model (the bundled checkpoint of the scene's library by default) on
 the views (``core_model.checkpoint.LoadedModel.run`` and ``core_model.predict.predict_scene``, as
-``neural-assembler predict`` does) and turns the prediction into instructions in its predicted order
-(:func:`core_model.sim.player.predicted_sequence`). Inference by synthesis (``core_model.sim.synthesis``)
-had no refinement entry point when this was written: the raw prediction is used.
+``neural-assembler predict`` does), refines it by synthesis with ``--refine`` (``core_model.sim.synthesis``,
+as ``predict --refine``), and turns the prediction into instructions in its predicted order
+(:func:`core_model.sim.player.predicted_sequence`).
 """
 
 from __future__ import annotations
@@ -130,9 +130,26 @@ def take_views(cell, scene: Scene, on_frame=None) -> tuple[list[Camera], list[np
     return cams, images, records
 
 
-def perceive(cell, scene: Scene, *, model=None, on_frame=None) -> tuple[list[Item], dict]:
+def _score(items: list[Item], scene: Scene, library: BrickLibrary) -> dict:
+    """The Per-scene Acc (``prediction_correct``) and Complete Rate (percent) of instructions against the
+    target, to set the execution against (``core_model.metrics`` on the instructions' poses)."""
+    if not scene.bricks:
+        return {}
+    from core_model.metrics import Thresholds, per_scene_metrics
+
+    thr = Thresholds.for_library(library)
+    ok = [it for it in items if it.shape in library.shapes]
+    as_pred = settled_prediction(scene, ok, np.array([it.position for it in ok]).reshape(-1, 3),
+                                 np.array([it.quaternion for it in ok]).reshape(-1, 4), library, thr)
+    m = per_scene_metrics(as_pred, scene, library, thr)
+    return {"prediction_correct": bool(m["per_scene_correct"]) and len(ok) == len(items),
+            "prediction_complete_rate": 100.0 * m["complete_rate"]}
+
+
+def perceive(cell, scene: Scene, *, model=None, on_frame=None, refine: bool = False) -> tuple[list[Item], dict]:
     """The predicted instructions from the wrist views: (items in the predicted order, a record of the
-    views, the prediction's problems and its bricks)."""
+    views, the prediction's problems and its bricks). With ``refine`` the network's prediction is refined by
+    synthesis on the same views (``core_model.sim.synthesis.refiner``, as ``predict --refine``)."""
     from core_model.predict import predict_scene
 
     cams, images, records = take_views(cell, scene, on_frame)
@@ -148,17 +165,15 @@ def perceive(cell, scene: Scene, *, model=None, on_frame=None) -> tuple[list[Ite
                      name=scene.name)
         raw = model.run(seen)
         pred = predict_scene(raw, seen, cell.library)
+        if refine:
+            from core_model.sim.synthesis.refiner import refined
+            from core_model.sim.synthesis.search import RefineParams
+
+            info["network"] = _score(predicted_sequence(pred)[0], scene, cell.library)
+            pred = refined(pred, seen, raw, cell.library, RefineParams())
+            info["refined"] = True
     items, problems = predicted_sequence(pred)
     info["problems"] += problems
-    if scene.bricks:  # the Per-scene Acc of this prediction, to set the execution against
-        from core_model.metrics import Thresholds, per_scene_metrics
-
-        thr = Thresholds.for_library(cell.library)
-        ok = [it for it in items if it.shape in cell.library.shapes]
-        as_pred = settled_prediction(scene, ok, np.array([it.position for it in ok]).reshape(-1, 3),
-                                     np.array([it.quaternion for it in ok]).reshape(-1, 4), cell.library, thr)
-        m = per_scene_metrics(as_pred, scene, cell.library, thr)
-        info["prediction_correct"] = bool(m["per_scene_correct"]) and len(ok) == len(items)
-        info["prediction_complete_rate"] = 100.0 * m["complete_rate"]
+    info.update(_score(items, scene, cell.library))
     info["predicted"] = [{"shape": it.shape, "texture": it.texture, "position": it.position.tolist()} for it in items]
     return items, info

@@ -41,3 +41,20 @@ def test_report_of_one_scene(tmp_path, capsys):
     assert entry["scene"] == "scene_000007" and report["summary"]["scenes"] == 1
     assert entry["steps_ok"] == len(entry["steps"]) == 5 and entry["success"]
     assert "scenes rebuilt 100%" in capsys.readouterr().out
+
+
+def test_refine_needs_the_predicted_sequence(capsys):
+    line = _err(capsys, main(["assemble", str(SAMPLES / "clevr"), "--refine"]))
+    assert "--refine" in line and "--sequence predicted" in line
+
+
+def test_predicted_from_the_wrist_views(tmp_path, capsys):
+    scene = Path(shutil.copytree(SAMPLES / "clevr" / "scene_000007", tmp_path / "data" / "scene_000007"))
+    out = tmp_path / "report.json"
+    assert main(["assemble", str(scene.parent), "--sequence", "predicted", "--refine", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    seen = report["scenes"][0]["perception"]
+    assert seen["views_taken"] == 4 and all(v["reached"] for v in seen["views"])
+    assert seen["refined"] and "network" in seen and seen["predicted"]
+    assert report["scenes"][0]["num_steps"] == len(seen["predicted"])
+    assert report["summary"]["prediction_per_scene_acc"] in (0.0, 100.0)
