@@ -129,6 +129,28 @@ def test_previous_goes_back_and_play_reaches_the_end(tab):
     assert "2/2 steps ok" in tab.gui_summary.content and "the target is rebuilt" in tab.gui_summary.content
 
 
+def test_a_predicted_brick_the_tray_lacks_fails_as_no_brick_and_is_shown(short_scene):
+    import viser
+
+    from tests.fixtures.rendered import noisy_prediction
+    from viewers.playback_tab import FAIL_RGB
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    pred = noisy_prediction(short_scene, wrong=(0, 1))  # every brick gets a texture the tray does not hold
+    t = RobotTab(server, lambda: (short_scene, pred, load_library(short_scene.library)))
+    try:
+        t.gui_sequence.value = "predicted"
+        t.next()
+        t.wait()
+        v = t.cell.verdicts[0]
+        assert t.step == 1 and v.cause == "no_brick" and not v.picked
+        assert "✗ step 0" in t.gui_verdict.content and "first failure: step 0, no_brick" in t.gui_verdict.content
+        assert buffered(server, _messages.MeshMessage)["/robot/ghosts/step_0"].props.color == FAIL_RGB
+    finally:
+        t.stop()
+        server.stop()
+
+
 def test_a_missing_sequence_is_reported_not_fatal(tab):
     tab.gui_sequence.value = "predicted"  # this source has no prediction
     tab.wait()
