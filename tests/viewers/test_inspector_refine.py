@@ -382,3 +382,36 @@ def test_model_predictor_keeps_the_network_outputs_for_its_refinement(monkeypatc
     assert params == RefineParams(rounds=1)
     predictor.refine(scene, pred)  # a second time: the outputs were handed over and dropped
     assert got[1][1] is None
+
+
+def test_a_scene_shown_while_another_is_refined_is_queued_next(refined_data, tmp_path):
+    _, scene, lib, net, refined = refined_data
+    import shutil
+
+    for name in ("scene_a", "scene_b"):
+        shutil.copytree(scene.path, tmp_path / name)
+        save_prediction(net, tmp_path / name)
+    release = threading.Event()
+    order = []
+
+    def refine(sc, pred):
+        order.append(sc.path.name)
+        assert release.wait(30)
+        return dataclasses.replace(refined)
+
+    entries = open_path(tmp_path, run_model=False, refine=refine)
+    ins = Inspector(entries, port=free_port(), verbose=False)
+    try:
+        from tests.fixtures.viser import wait_until
+
+        wait_until(lambda: ins.refining == "scene_a", 30, "scene_a's refinement to start")
+        ins.show(1)
+        assert "⏳ refining scene_a by synthesis; this scene next" in ins.gui_status.content
+        assert "queued" in ins.gui_synthesis.content and ins.cur.variant == NETWORK
+        release.set()
+        ins.wait_refinement(60)
+        assert order == ["scene_a", "scene_b"] and all(e.network is not None for e in entries)
+        assert ins.index == 1 and ins.cur.variant == SYNTHESIS and "refining" not in ins.gui_status.content
+    finally:
+        release.set()
+        ins.stop()

@@ -189,11 +189,11 @@ def synthesis_lines(i: int, pred: Prediction, refinement: dict | None = None) ->
 def refinement_markdown(refinement: dict | None, *, pending: bool = False, running: bool = False) -> str:
     """The Scene tab's summary of the refinement by synthesis: cost before → after, time, renders, whether
     the result stands, the bricks changed (per field), added and removed (with their network pose).
-    ``pending``/``running``: a refinement not yet run / running (no record yet); "" when there is none."""
+    ``pending``/``running``: a refinement asked for and queued / running (no record yet); "" when there is none."""
     if refinement is None:
         if running:
             return "**Synthesis**: ⏳ refining (render-and-compare + physics); the network alone is shown meanwhile."
-        return "**Synthesis**: runs when this scene is shown." if pending else ""
+        return "**Synthesis**: ⏳ queued behind the scene being refined now." if pending else ""
     r = refinement
     before, after = float(r.get("score_before", 0.0)), float(r.get("score_after", 0.0))
     rel = f" ({100 * (after - before) / before:+.1f} %)" if before else ""

@@ -347,9 +347,10 @@ class Inspector:
         pred = None if c is None else c.pred
         running = self.refining is not None and self.refining == e.name
         with self.server.atomic():
-            self.gui_status.content = panels.status_line(
-                e, self.index, len(self.entries), pred,
-                "⏳ refining by synthesis… (the network alone is shown meanwhile)" if running else "")
+            progress = ("⏳ refining by synthesis… (the network alone is shown meanwhile)" if running else
+                        f"⏳ refining {self.refining} by synthesis; this scene next"
+                        if self.refining is not None and e.pending is not None else "")
+            self.gui_status.content = panels.status_line(e, self.index, len(self.entries), pred, progress)
             self.gui_messages.content = panels.messages(e, pred)
             opts = self._brick_options()
             self._syncing = True  # new options may reset the dropdown: not a user's choice
