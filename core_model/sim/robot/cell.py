@@ -181,6 +181,7 @@ class Cell(Stepped):
         self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
                                 time_step=p.time_step, solver_iterations=iters, lego_play=p.lego_play)
         self.arm = Panda(self.world.client, scale=p.scale)
+        self.target_joints = self.arm.rest.copy()  # (9,) the joints last commanded
         self.assembly = np.array([*p.layout.assembly, 0.0], dtype=np.float64)
         self.detection = np.array([*p.layout.detection, 0.0], dtype=np.float64)
         self.roles: dict[int, str] = {}
@@ -246,7 +247,7 @@ class Cell(Stepped):
             if opening is not None:
                 q[7:] = opening / 2
             self.arm.command(q, p.finger_force_n if squeeze else None)
-            self._target = q
+            self.target_joints = q
         self.world.step(p.control_every)
         self.physics_steps += p.control_every
         self.sim_time_s += p.control_every * p.time_step
@@ -332,6 +333,7 @@ class Cell(Stepped):
         self.grounded = set(st["grounded"])
         self.physics_steps, self.sim_time_s, self.roles = st["physics_steps"], st["sim_time_s"], dict(st["roles"])
         self.arm.command(st["joints"])
+        self.target_joints = np.array(st["joints"])
 
     # -------------------------------------------------------------- the end
 

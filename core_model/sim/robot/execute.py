@@ -44,6 +44,7 @@ class StepRunner:
         self.constraints: list[int] = []
         self.touched: dict[int, dict] = {}  # brick handle -> {links, phases, force_n}
         self.seated = False
+        self.links: list[int] = []  # steps the released brick was plugged onto (-1: the ground)
         self.handle = -1
 
     # -------------------------------------------------------------- checks before moving
@@ -118,7 +119,7 @@ class StepRunner:
         for q, opening in zip(path.joints, path.openings):
             if until is not None and until():
                 held = c.arm.joints()
-                held[7:] = c._target[7:]
+                held[7:] = c.target_joints[7:]
                 c.tick(held, None, phase, self.on_frame, squeeze)
                 return
             c.tick(q, opening, phase, self.on_frame, squeeze)
@@ -129,7 +130,7 @@ class StepRunner:
 
     def _hold(self, ticks: int, opening: float, phase: str, squeeze: bool = False) -> None:
         c = self.cell
-        q = c.arm.joints() if getattr(c, "_target", None) is None else c._target
+        q = c.target_joints
         built = set(c.built) - {self.handle}
         for _ in range(ticks):
             c.tick(q, opening, phase, self.on_frame, squeeze)
@@ -154,6 +155,7 @@ class StepRunner:
                 self.links = [-1 if l.parent < 0 else self._step_of_index(l.parent) for l in links]
 
     def _step_of_index(self, i: int) -> int:
+        """The step that built brick index ``i`` (-2: a brick that is not part of the structure)."""
         h = self.cell.world.handles[i]
         return self.cell.built_steps[self.cell.built.index(h)] if h in self.cell.built else -2
 
@@ -168,7 +170,7 @@ class StepRunner:
         return quat_to_matrix(hq).T @ (bp - hp), yaw_from_quat(bq) - yaw_from_quat(hq)
 
     def run(self) -> StepVerdict:
-        c, item, p = self.cell, self.item, self.cell.params
+        c, item = self.cell, self.item
         v = StepVerdict(step=self.s, source=item.source, shape=item.shape, texture=item.texture)
         t0, n0 = c.sim_time_s, c.physics_steps
         try:
@@ -290,7 +292,7 @@ class StepRunner:
         v.position_error = float(np.linalg.norm(pos - target_pos))
         v.rotation_error_deg = rotation_error_deg(quat, q_target, shape.symmetry)
         v.drop = float(target_pos[2] - pos[2])
-        v.connected_to = getattr(self, "links", [])
+        v.connected_to = list(self.links)
         grazed = {t: d for t, d in self.touched.items() if t in c.built}
         v.grazed = sorted(c.built_steps[c.built.index(t)] for t in grazed)
         touched = {t: d for t, d in grazed.items() if d["force_n"] >= c.params.collision_force_n}
