@@ -17,6 +17,8 @@ import os
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
+
 from .dataset import is_dataset_dir, load_dataset, scene_dirs
 from .errors import InputError
 from .metrics import MATCHING_RULES, Thresholds, aggregate_metrics, per_scene_metrics
@@ -147,6 +149,7 @@ def evaluate_dataset(
 
                 net_rows.append(per_scene_metrics(pred, seen, library, matching=matching))
                 pred = refined(pred, seen, raw, library, refine)
+                net_rows[-1]["refine_s"] = pred.timing["refine_s"]
         # Streamed: only the scene's metric row is kept; its images, masks and prediction are dropped here.
         m = per_scene_metrics(pred, seen, library, matching=matching)
         rows.append(m)
@@ -163,6 +166,7 @@ def evaluate_dataset(
     )
     if refine is not None:  # the same keys for the network alone
         result["network"] = aggregate_metrics(net_rows, Thresholds.for_library(library), matching)
+        result["refine_s_median"] = float(np.median([r["refine_s"] for r in net_rows])) if net_rows else None
     return result
 
 
@@ -243,6 +247,8 @@ def format_tables(result: dict) -> str:
         lines.append(f"CCA mean {result.get('cca_mean'):.2f} steps; CCA Rate {_fmt(result.get('cca_rate'), 'cca_rate')} % "
                      "= Complete Rate stopping at the first wrong step (Complete Rate keeps walking after it)")
     thr = result.get("thresholds", {})
+    if result.get("refine_s_median") is not None:
+        lines.append(f"refinement by synthesis: median {result['refine_s_median']:.2f} s per scene")
     lines.append("")
     lines.append(f"thresholds: position {thr.get('position')} units, rotation {thr.get('rotation_deg')} deg; "
                  f"view confidence {result.get('threshold') or 'as stored'}; split {result.get('split')}; "

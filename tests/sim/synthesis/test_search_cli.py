@@ -51,7 +51,8 @@ def test_evaluate_refine_prints_both_rows(tmp_path, capsys):
     assert text.count("network alone") == 2 and text.count("+ synthesis") == 2  # both tables
     d = json.loads(out.read_text())
     assert set(d["network"]) >= {"per_scene_acc", "per_step_acc", "count_acc", "complete_rate"}
-    assert d["per_step_acc"] is not None
+    assert d["per_step_acc"] is not None and d["refine_s_median"] > 0
+    assert "refinement by synthesis: median" in text
 
 
 def test_evaluate_refine_with_stored_predictions_is_one_line(tmp_path, capsys):
