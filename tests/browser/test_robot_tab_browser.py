@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.fixtures.browser import canvas_variance, save_screenshot, wait_connected, wait_drawn
@@ -28,12 +29,13 @@ class _App:
         lib = load_library(scene.library)
         self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
-        self.server.initial_camera.position, self.server.initial_camera.look_at = (4.0, -30.0, 22.0), (0.0, 0.0, 2.0)
         tabs = self.server.gui.add_tab_group()
         with tabs.add_tab("Robot"):
             self.tab = RobotTab(self.server, lambda: (scene, None, lib))
         self.tab.goto(0)
         self.tab.wait()
+        base = np.asarray(self.tab.root.position)  # the Panda's base, where the cell is drawn
+        self.server.initial_camera.position, self.server.initial_camera.look_at = base + (4, -30, 22), base + (0, 0, 2)
 
     def stop(self):
         self.tab.stop()
