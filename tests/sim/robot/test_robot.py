@@ -45,6 +45,16 @@ def test_a_bundled_clevr_scene_is_built_from_its_true_sequence(clevr):
     json.dumps(report, default=float)  # serialisable once numpy values are converted
 
 
+def test_a_bundled_lego_scene_is_built_with_stud_connections():
+    lego = load_library("lego")
+    scene = load_scene(SAMPLES / "lego" / "scene_000002")
+    report = assemble_scene(scene, lego, "truth")
+    assert report["success"], report["first_failure"]
+    assert report["steps_ok"] == len(scene.bricks)
+    assert all(s["connected_to"] for s in report["steps"])  # every brick plugged onto studs (or the baseplate)
+    assert all(s["position_error"] < 0.05 for s in report["steps"])  # snapped onto the stud grid
+
+
 def test_a_wrong_shape_is_reported_as_no_such_brick(clevr):
     scene = load_scene(SAMPLES / "clevr" / "scene_000004")
     present = {b.shape for b in scene.bricks}
