@@ -102,6 +102,7 @@ class Inspector:
                                 stopping="stopping the inspector")
 
     def stop(self) -> None:
+        self.robot.stop()  # abandons the robot's running step and closes its cell (PyBullet clients)
         self.server.stop()
 
     def show(self, index: int) -> None:
