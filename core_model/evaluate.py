@@ -163,6 +163,7 @@ def evaluate_dataset(
         threshold=threshold if threshold is not None else (None if use_predictions else DEFAULT_THRESHOLD),
         num_views=len(used[0]) if len({len(u) for u in used}) == 1 else None,
         views=used[0] if len(used) == 1 else None, per_scene=per_scene,
+        architecture=getattr(getattr(model, "config", None), "architecture", None),  # which network scored
     )
     if refine is not None:  # the same keys for the network alone
         result["network"] = aggregate_metrics(net_rows, Thresholds.for_library(library), matching)
@@ -233,7 +234,8 @@ def _table(title: str, columns, ours_label: str, result: dict, paper: dict) -> l
 def format_tables(result: dict) -> str:
     """The paper's Table 1 (per-scene) and Table 2 (per-step) with this run's row below the paper's rows."""
     views = f", {result['num_views']} views" if result.get("num_views") is not None else ""
-    label = f"Ours, this run ({result.get('library', '?')}, {result.get('scenes', 0)} scenes){views}"
+    who = "DETR3D" if result.get("architecture") == "detr3d" else "Ours"
+    label = f"{who}, this run ({result.get('library', '?')}, {result.get('scenes', 0)} scenes){views}"
     lines = _table("Per-scene metrics (%)", PER_SCENE_COLUMNS, label, result, PAPER_PER_SCENE)
     lines.append("")
     lines += _table("Per-step metrics (%; Kps Mse in (normalised coordinates x 100)^2, F1 in 0..1)",

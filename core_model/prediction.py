@@ -50,7 +50,8 @@ class RawOutputs:
         texture_probs: (N, T) softmax over the library's textures.
         keypoints: (N, K, 2) keypoint (projected brick centre) in pixels (u, v) of view k's image.
         keypoint_score: (N, K) peak value of the keypoint heatmap (0..1).
-        masks: (N, K, H, W) float32 mask probabilities at the image resolution.
+        masks: (N, K, H, W) float32 mask probabilities at the image resolution, or None for a network that
+            predicts no masks (the DETR3D baseline).
         rotation: (N, K, 2) (sin(m phi), cos(m phi)) where phi = yaw - camera_yaw(view k) and m is the
             z-symmetry order of the brick's shape (m = 1 when the shape has none; meaningless for
             continuous symmetry). See ``core_model.geometry.camera_yaw``.

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from .checkpoint import LoadedModel, git_commit, optimizer_state_for, read_checkpoint, save_checkpoint
+from .checkpoint import LoadedModel, git_commit, inference_device, optimizer_state_for, read_checkpoint, save_checkpoint
 from .config import ModelConfig, preset
 from .data import library_tensors
 from .dataset import load_dataset
@@ -145,13 +145,12 @@ def _dist_info() -> tuple[bool, int, int, int]:
 
 
 def _device(name: str, local_rank: int) -> torch.device:
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise TrainError("device: cuda requested but no GPU is available")
+    """The run's device, checked as predict/evaluate check theirs (``checkpoint.inference_device``); a bare
+    ``cuda`` under torchrun is this rank's GPU."""
+    dev = torch.device(inference_device(name))
+    if dev.type == "cuda" and dev.index is None:
         return torch.device("cuda", local_rank)
-    return torch.device("cpu")
+    return dev
 
 
 def _model_config(tc: TrainConfig, resumed: dict | None) -> ModelConfig:

@@ -133,21 +133,33 @@ class SetCriterion(nn.Module):
         ex_t[bidx, qidx] = 1.0
         losses["exist"] = F.binary_cross_entropy_with_logits(outputs["exist"], ex_t)
 
-        g_terms = []
-        for b, (q, _) in enumerate(indices):
-            m = len(q)
-            if m < 2:
-                continue
-            qq = torch.as_tensor(q, dtype=torch.long, device=dev)
-            lg = outputs["edge_logits"][b][qq][:, qq]
-            g_terms.append(graph_loss(lg, targets["adjacency"][b, :m, :m].to(dev), float(targets["count"][b])))
-        losses["graph"] = (torch.stack(g_terms).mean() if g_terms else zero) + outputs["edge_logits"].sum() * 0.0
+        losses["graph"] = matched_graph_loss(outputs["edge_logits"], indices, targets)
 
         losses["loss"] = (losses["keypoint"] + losses["mask"] + cfg.gamma_rotation * losses["rotation"]
                           + cfg.gamma_shape * losses["shape"] + cfg.gamma_texture * losses["texture"]
                           + cfg.gamma_confidence * losses["confidence"] + cfg.alpha * losses["count"]
                           + cfg.beta * losses["graph"] + cfg.w_exist * losses["exist"])
         return losses
+
+
+def matched_graph_loss(edge_logits: torch.Tensor, indices: list, targets: dict) -> torch.Tensor:
+    """Mean :func:`graph_loss` over the scenes of a batch with at least two matched bricks.
+
+    ``edge_logits`` (B, N, N) over queries; ``indices`` per scene (query indices (M,), brick indices (M,)) with
+    the bricks sorted, as the matchers return them; ``targets["adjacency"]`` (B, Mmax, Mmax) and
+    ``targets["count"]`` (B,). A zero that still touches every logit when no scene qualifies (so DDP sees a
+    gradient for every parameter).
+    """
+    dev = edge_logits.device
+    terms = []
+    for b, (q, _) in enumerate(indices):
+        m = len(q)
+        if m < 2:
+            continue
+        qq = torch.as_tensor(q, dtype=torch.long, device=dev)
+        terms.append(graph_loss(edge_logits[b][qq][:, qq], targets["adjacency"][b, :m, :m].to(dev), float(targets["count"][b])))
+    zero = edge_logits.sum() * 0.0
+    return (torch.stack(terms).mean() if terms else zero) + zero
 
 
 def build_criterion(cfg: ModelConfig) -> SetCriterion:

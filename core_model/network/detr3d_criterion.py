@@ -29,7 +29,7 @@ from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from ..config import ModelConfig
-from .criterion import graph_loss
+from .criterion import matched_graph_loss
 
 
 class DETR3DMatcher(nn.Module):
@@ -113,16 +113,7 @@ class DETR3DCriterion(nn.Module):
                                                                  "rotation", "position")}
             aux = aux + self.weighted(self.layer_losses(out_l, targets)[0])
         losses["aux"] = aux
-        dev = outputs["exist"].device
-        g_terms = []
-        for b, (q, _) in enumerate(indices):
-            m = len(q)
-            if m < 2:
-                continue
-            qq = torch.as_tensor(q, dtype=torch.long, device=dev)
-            lg = outputs["edge_logits"][b][qq][:, qq]
-            g_terms.append(graph_loss(lg, targets["adjacency"][b, :m, :m].to(dev), float(targets["count"][b])))
-        losses["graph"] = (torch.stack(g_terms).mean() if g_terms else aux * 0.0) + outputs["edge_logits"].sum() * 0.0
+        losses["graph"] = matched_graph_loss(outputs["edge_logits"], indices, targets)
         losses["loss"] = self.weighted(losses) + aux + self.cfg.beta * losses["graph"]
         return losses
 

@@ -86,3 +86,11 @@ def test_it_counts_every_sample_nearly_right_and_its_centres_project_near_the_ke
 @pytest.mark.parametrize("key", sorted(MINIMUM))
 def test_it_reaches_the_stated_minimums_on_the_bundled_samples(result, key):
     assert result[key] >= MINIMUM[key], f"{key} = {result[key]:.1f} % < {MINIMUM[key]} %"
+
+
+def test_its_tables_name_it_detr3d_not_ours(result):
+    from core_model.evaluate import format_tables
+
+    assert result["architecture"] == "detr3d"
+    text = format_tables(result)
+    assert "DETR3D, this run (clevr, 8 scenes)" in text and "Ours, this run" not in text

@@ -145,3 +145,17 @@ def test_default_checkpoint_follows_the_data_library(tmp_path, monkeypatch, caps
     assert model.library.name == "lego" and model.path == tmp_path / "lego_small.pt"
     assert cli_main(["evaluate", "--data", str(lego), "--no-progress"]) == 0
     assert "Ours, this run (lego, " in capsys.readouterr().out
+
+
+def test_train_checks_its_device_as_predict_does(dataset, tmp_path, capsys, monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    code = cli_main(["train", "--data", str(dataset), "--config", "tiny", "--epochs", "1", "--device", "cuda",
+                     "--out", str(tmp_path / "gpu"), "--no-progress", "--max-scenes", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "no CUDA GPU is available" in err and "Traceback" not in err
+    assert not (tmp_path / "gpu" / "last.pt").exists()
+    code = cli_main(["train", "--data", str(dataset), "--config", "tiny", "--device", "tpu0",
+                     "--out", str(tmp_path / "tpu"), "--no-progress"])
+    assert code == 2 and "is not a torch device" in capsys.readouterr().err
