@@ -13,7 +13,7 @@ from app.cli import _commands
 
 REPO = Path(__file__).resolve().parents[2]
 EXPECTED = {"generate", "stats", "validate", "train", "predict", "evaluate", "view", "demo", "export-rerun",
-            "playback", "annotate", "capture", "calibrate", "board", "bench"}
+            "playback", "annotate", "capture", "calibrate", "board", "bench", "assemble", "perturb"}
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
@@ -34,7 +34,7 @@ def test_every_subcommand_has_help(name: str) -> None:
     assert "usage:" in out.stdout and name.split("-")[0] in out.stdout
 
 
-@pytest.mark.parametrize("target", ["generate", "predict", "playback"])
+@pytest.mark.parametrize("target", ["generate", "predict", "playback", "assemble"])
 def test_bench_targets_have_help(target: str) -> None:
     out = cli("bench", target, "--help")
     assert out.returncode == 0, out.stderr
