@@ -27,7 +27,7 @@ from core_model.scene import Scene
 
 from core_model.sim.player import Item, PlaybackParams, Player, predicted_sequence, truth_sequence
 
-from .viser_helpers import add_brick_mesh
+from .viser_helpers import RealTimePacer, add_brick_mesh
 
 MODES = ("predicted", "truth", "side by side", "overlay")
 GHOST_RGB = (160, 160, 160)
@@ -244,7 +244,7 @@ class PlaybackTab:
             return
         frame_dt = self.params.frame_every * self.params.time_step
         s = player.current
-        clock = [time.perf_counter()]
+        pacer = RealTimePacer()
         off = self.offsets[name]
 
         def on_frame(pl: Player, _physics_step: int) -> None:
@@ -260,13 +260,7 @@ class PlaybackTab:
                 hl.position, hl.wxyz = pos[-1] + off, quat[-1]
             self.server.flush()
             self.frame_times.append(time.perf_counter())
-            speed = max(float(self.gui_speed.value), 1e-3)
-            clock[0] += frame_dt / speed
-            delay = clock[0] - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                clock[0] = time.perf_counter()
+            pacer.wait(frame_dt, self.gui_speed.value)
 
         player.forward(on_frame)
 

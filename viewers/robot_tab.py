@@ -33,7 +33,7 @@ import viser
 from core_model.geometry import matrix_to_quat, pose_matrix
 
 from .playback_tab import FAIL_RGB, GHOST_RGB, HIGHLIGHT_RGB, PlaybackTab, Source
-from .viser_helpers import add_brick_mesh
+from .viser_helpers import RealTimePacer, add_brick_mesh
 
 SEQUENCES = ("truth", "predicted")
 AREAS = {"detection": ("Detection Area", (120, 160, 230)), "tray": ("Brick Library", (230, 180, 90)),
@@ -285,7 +285,7 @@ class RobotTab:
         self.frame_times.clear()
         self._remove("/robot/current")
         self._at_target("/robot/current", s, color=HIGHLIGHT_RGB, wireframe=True, scale=1.06)
-        clock = [time.perf_counter()]
+        pacer = RealTimePacer()
         last_sent = [-np.inf]
 
         def on_frame(c, phase: str) -> None:
@@ -299,12 +299,7 @@ class RobotTab:
             if phase != self.phase:
                 self.phase = phase
                 self._update_panels()
-            clock[0] += frame_dt / max(float(self.gui_speed.value), 1e-3)
-            delay = clock[0] - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                clock[0] = time.perf_counter()
+            pacer.wait(frame_dt, self.gui_speed.value)
 
         cell.forward(on_frame)
         self.phase = ""

@@ -154,3 +154,24 @@ def add_brick_mesh(scene, name: str, library, shape: str, *, texture: str | None
     if color is None:
         color = texture_rgb(library, texture) if texture is not None else UNKNOWN_TEXTURE_RGB
     return scene.add_mesh_simple(name, vertices=v, faces=f, color=color, **kwargs)
+
+
+class RealTimePacer:
+    """Paces an animation loop at ``speed`` x real time: call :meth:`wait` once per simulated frame of
+    ``frame_dt`` seconds; it sleeps until that frame is due, or, when the loop has fallen behind, starts
+    the clock again from now (so a slow frame is not followed by a burst of un-paced ones)."""
+
+    def __init__(self) -> None:
+        import time
+
+        self._now = time.perf_counter
+        self._sleep = time.sleep
+        self.due = self._now()
+
+    def wait(self, frame_dt: float, speed: float) -> None:
+        self.due += frame_dt / max(float(speed), 1e-3)
+        delay = self.due - self._now()
+        if delay > 0:
+            self._sleep(delay)
+        else:
+            self.due = self._now()

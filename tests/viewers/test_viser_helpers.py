@@ -171,3 +171,21 @@ def test_brick_mesh_from_the_library_in_its_texture_colour():
     assert k2["color"] == UNKNOWN_TEXTURE_RGB
     with pytest.raises(KeyError):
         vh.add_brick_mesh(scene, "/y", lib, "no_such_shape")
+
+
+def test_real_time_pacer_sleeps_until_each_frame_is_due_and_restarts_when_behind():
+    from viewers.viser_helpers import RealTimePacer
+
+    t = [100.0]
+    slept = []
+    pacer = RealTimePacer()
+    pacer._now = lambda: t[0]
+    pacer._sleep = lambda s: (slept.append(s), t.__setitem__(0, t[0] + s))
+    pacer.due = t[0]
+    pacer.wait(0.1, 2.0)  # half a frame at double speed
+    assert slept == [pytest.approx(0.05)]
+    t[0] += 1.0  # a slow frame: behind by far
+    pacer.wait(0.1, 1.0)
+    assert len(slept) == 1 and pacer.due == t[0]  # no sleep, and the clock starts again from now
+    pacer.wait(0.1, 0.0)  # speed 0 is clamped, not a division by zero
+    assert slept[-1] > 1.0
