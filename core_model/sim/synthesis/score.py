@@ -72,7 +72,8 @@ class ScoreConfig:
     Attributes:
         scale: working resolution, a fraction of each camera's.
         net_weight: weight of the network's masks against the photo's foreground (1 = equal, at
-            confidence 1; scaled by the network's mean confidence in the view).
+            confidence 1; scaled by the network's mean confidence in the view). 0.5: on validation
+            scenes with the bundled checkpoints' masks, 1 and 2 did worse (docs/synthesis.md).
         colour_weight, pattern_weight: pixels of cost a brick region pays at the truncation point.
         sigma_chroma, sigma_lum: tolerance of the mean log-chromaticity / log-brightness of a region.
         colour_cap: truncation of the colour distance, in tolerances.
@@ -92,7 +93,7 @@ class ScoreConfig:
     """
 
     scale: float = 0.5
-    net_weight: float = 1.0
+    net_weight: float = 0.5
     colour_weight: float = 0.7
     pattern_weight: float = 0.3
     sigma_chroma: float = 0.1
