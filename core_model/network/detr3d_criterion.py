@@ -25,11 +25,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from ..config import ModelConfig
 from .criterion import matched_graph_loss
+from .matcher import match_per_scene
 
 
 class DETR3DMatcher(nn.Module):
@@ -46,21 +46,14 @@ class DETR3DMatcher(nn.Module):
 
     @torch.no_grad()
     def forward(self, outputs: dict, targets: dict) -> list[tuple[np.ndarray, np.ndarray]]:
-        out = []
-        for b in range(targets["valid"].shape[0]):
-            m = int(targets["valid"][b].sum())
-            if m == 0:
-                out.append((np.zeros(0, np.int64), np.zeros(0, np.int64)))
-                continue
+        def cost_of(b: int, m: int) -> torch.Tensor:
             ps = outputs["shape_logits"][b].float().softmax(-1)[:, targets["shape"][b, :m]]  # (N, M)
             pt = outputs["texture_logits"][b].float().softmax(-1)[:, targets["texture"][b, :m]]
             pos = torch.cdist(self.unit(outputs["position"][b].float()), self.unit(targets["position"][b, :m].float()), p=1)
             c_ex = -outputs["exist"][b].float().sigmoid()[:, None]
-            cost = -self.cost_class * (ps + pt) / 2 + self.cost_position * pos + self.cost_exist * c_ex
-            q, t = linear_sum_assignment(cost.cpu().numpy())
-            order = np.argsort(t)
-            out.append((q[order].astype(np.int64), t[order].astype(np.int64)))
-        return out
+            return -self.cost_class * (ps + pt) / 2 + self.cost_position * pos + self.cost_exist * c_ex
+
+        return match_per_scene(targets["valid"], cost_of)
 
 
 class DETR3DCriterion(nn.Module):

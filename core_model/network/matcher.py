@@ -24,6 +24,24 @@ def dice_cost(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (1 - (2 * inter + 1) / (den + 1)).mean(-1)
 
 
+def match_per_scene(valid: torch.Tensor, cost_of) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Hungarian assignment (scipy) scene by scene.
+
+    ``valid`` (B, Mmax) marks the real bricks (the first M of each scene); ``cost_of(b, M)`` gives scene b's
+    (N queries, M bricks) cost. Returns per scene (query indices (M,), brick indices (M,)) sorted by brick.
+    """
+    out = []
+    for b in range(valid.shape[0]):
+        m = int(valid[b].sum())
+        if m == 0:
+            out.append((np.zeros(0, np.int64), np.zeros(0, np.int64)))
+            continue
+        q, t = linear_sum_assignment(cost_of(b, m).cpu().numpy())
+        order = np.argsort(t)
+        out.append((q[order].astype(np.int64), t[order].astype(np.int64)))
+    return out
+
+
 class HungarianMatcher(nn.Module):
     def __init__(self, cost_class: float = 1.0, cost_keypoint: float = 5.0, cost_mask: float = 1.0,
                  cost_exist: float = 1.0):
@@ -36,12 +54,7 @@ class HungarianMatcher(nn.Module):
 
         Returns per scene (query indices (M,), brick indices (M,)), brick indices sorted.
         """
-        out = []
-        for b in range(targets["valid"].shape[0]):
-            m = int(targets["valid"][b].sum())
-            if m == 0:
-                out.append((np.zeros(0, np.int64), np.zeros(0, np.int64)))
-                continue
+        def cost_of(b: int, m: int) -> torch.Tensor:
             ps = outputs["shape_logits"][b].softmax(-1)[:, targets["shape"][b, :m]]  # (N, M)
             pt = outputs["texture_logits"][b].softmax(-1)[:, targets["texture"][b, :m]]
             c_cls = -(ps + pt) / 2
@@ -53,8 +66,6 @@ class HungarianMatcher(nn.Module):
             pm = outputs["mask"][b].sigmoid().flatten(2).float()  # (N, K, P)
             c_mask = dice_cost(pm, targets["mask"][b, :m].flatten(2))
             c_ex = -outputs["exist"][b].sigmoid()[:, None]
-            cost = self.cost_class * c_cls + self.cost_keypoint * c_kp + self.cost_mask * c_mask + self.cost_exist * c_ex
-            q, t = linear_sum_assignment(cost.cpu().numpy())
-            order = np.argsort(t)
-            out.append((q[order].astype(np.int64), t[order].astype(np.int64)))
-        return out
+            return self.cost_class * c_cls + self.cost_keypoint * c_kp + self.cost_mask * c_mask + self.cost_exist * c_ex
+
+        return match_per_scene(targets["valid"], cost_of)
