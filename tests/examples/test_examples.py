@@ -124,3 +124,37 @@ def test_07_generate_writes_a_valid_dataset(tmp_path, capsys):
     load("07_generate_scene").main(library="clevr", count=1, out=tmp_path / "gen", seed=3)
     assert validate_path(tmp_path / "gen") == []
     assert (tmp_path / "gen" / "dataset.json").exists() and "valid" in capsys.readouterr().out
+
+
+def test_08_refine_writes_both_predictions_and_reports_the_changes(tmp_path, capsys):
+    """The network's prediction and the refined one (with its refinement record) land in OUT, and what is
+    printed is that record: every brick's change list and the costs before -> after."""
+    from core_model.prediction import PREDICTION_NETWORK_FILE, load_prediction
+
+    load("08_refine_by_synthesis").main(scene=SAMPLES / "clevr" / "scene_000000", out=tmp_path / "pred")
+    net = load_prediction(tmp_path / "pred" / PREDICTION_NETWORK_FILE)
+    ref = load_prediction(tmp_path / "pred" / "prediction.json")
+    rec = ref.refinement
+    assert net.refinement is None and rec is not None and len(rec["bricks"]) == ref.num_bricks > 0
+    assert sorted(ref.order) == list(range(ref.num_bricks))
+    assert {b["source"] for b in rec["bricks"] if b["source"] >= 0} <= set(range(net.num_bricks))
+    out = capsys.readouterr().out
+    assert f"cost {rec['score_before']:.1f} -> {rec['score_after']:.1f}" in out
+    for k, b in enumerate(rec["bricks"]):
+        assert f"brick {k} " in out and (", ".join(b["changed"]) or "unchanged") in out
+    assert "network  complete rate" in out and "refined  complete rate" in out and "wrote" in out
+
+
+def test_09_robot_builds_the_true_sequence_and_reports_each_step(tmp_path, capsys):
+    """The Panda builds a bundled scene from its true instructions: one verdict line per step, the replica's
+    verdict, and the report (as ``assemble`` writes it) in OUT."""
+    out = tmp_path / "robot.json"
+    load("09_robot_cell").main(scene=SAMPLES / "clevr" / "scene_000007", out=out)
+    report = json.loads(out.read_text())
+    (r,) = report["scenes"]
+    assert r["scene"] == "scene_000007" and report["summary"]["sequence"] == "truth"
+    assert r["num_steps"] == r["num_target"] == len(r["steps"]) > 0 and r["replica"]["built"] > 0
+    printed = capsys.readouterr().out
+    for s in r["steps"]:
+        assert s["message"] in printed
+    assert "replica:" in printed and f"wrote {out}" in printed
