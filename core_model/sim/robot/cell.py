@@ -117,6 +117,8 @@ class CellParams:
     """Units each LEGO body is narrower than its studs' pitch on every side: a real brick is 0.2 mm
     narrower than 8 mm per stud (0.1 mm a side, 1/80 of the pitch), so bricks placed face to face slide past
     each other instead of catching on an edge."""
+    clearance_twin: float = 0.08
+    """Units a planned path must keep every link from the built structure in the kinematic twin."""
     collision_force_n: float = 0.5
     """An arm contact with the structure pressing at least this hard (newtons) is a collision."""
     max_plans: int = 8
@@ -181,6 +183,7 @@ class Cell(Stepped):
         self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
                                 time_step=p.time_step, solver_iterations=iters, lego_play=p.lego_play)
         self.arm = Panda(self.world.client, scale=p.scale)
+        self.arm.clearance = p.clearance_twin
         self.target_joints = self.arm.rest.copy()  # (9,) the joints last commanded
         self.assembly = np.array([*p.layout.assembly, 0.0], dtype=np.float64)
         self.detection = np.array([*p.layout.detection, 0.0], dtype=np.float64)

@@ -77,6 +77,7 @@ class Panda:
         self.client = client
         self.scale = scale
         self.pos_tol, self.rot_tol = pos_tol, rot_tol
+        self.clearance = 0.08  # units a planned path keeps the arm from the twin's obstacles
         self.base = np.asarray(base, dtype=np.float64)
         self.body = self._load(client)
         self.twin_client = pb.connect(pb.DIRECT)
@@ -219,8 +220,10 @@ class Panda:
                                                       quat_xyzw(np.asarray(quat, dtype=np.float64)),
                                                       physicsClientId=c))
 
-    def collisions(self, joints: np.ndarray, distance: float = 0.08) -> list[tuple[int, int]]:
-        """(link, obstacle index) pairs closer than ``distance`` units with the twin at ``joints`` (9,)."""
+    def collisions(self, joints: np.ndarray, distance: float | None = None) -> list[tuple[int, int]]:
+        """(link, obstacle index) pairs closer than ``distance`` units (default :attr:`clearance`) with the
+        twin at ``joints`` (9,)."""
+        distance = self.clearance if distance is None else distance
         self._twin_set(joints)
         out = []
         for k, body in enumerate(getattr(self, "_obstacles", [])):
