@@ -21,6 +21,7 @@ SERVERS = {  # example -> extra arguments (tmp_path is the working directory)
     "02_inspect": [],
     "03_dataset_browser": [],
     "06_annotate_capture": ["--work", "work"],
+    "10_robot_tab": ["--speed", "8"],  # the Robot tab building while the server answers and while SIGTERM stops it
 }
 
 
@@ -158,3 +159,28 @@ def test_09_robot_builds_the_true_sequence_and_reports_each_step(tmp_path, capsy
     for s in r["steps"]:
         assert s["message"] in printed
     assert "replica:" in printed and f"wrote {out}" in printed
+
+
+def test_10_robot_tab_builds_the_scene_step_by_step():
+    """10's inspector, as served: its Robot tab builds the scene's true instructions at the chosen speed with
+    no click, shows the verdict of the step it executed, and stop() (what SIGTERM runs) closes its cell."""
+    from core_model.scene import load_scene
+    from core_model.sim.player import truth_sequence
+
+    scene = SAMPLES / "clevr" / "scene_000007"
+    inspector = load("10_robot_tab").start(scene, free_port(), speed=8.0)
+    robot = inspector.robot
+    try:
+        assert robot.gui_speed.value == 8.0 and robot.gui_sequence.value == "truth"
+        wait_until(lambda: robot.cell is not None and len(robot.cell.verdicts) >= 1 or bool(robot.error),
+                   timeout_s=120, what="the Robot tab's first step")
+        robot.pause()
+        robot.wait()
+        assert not robot.error
+        truth = truth_sequence(load_scene(scene))
+        assert [(it.shape, it.texture) for it in robot.cell.items] == [(it.shape, it.texture) for it in truth]
+        done = robot.cell.verdicts
+        assert 1 <= robot.step == len(done) <= len(truth) and done[-1].message() in robot.gui_verdict.content
+    finally:
+        inspector.stop()
+    assert robot.cell is None
