@@ -8,7 +8,6 @@ on the hypothesis' geometry, combined with the network's edge probabilities, and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,8 +82,3 @@ def settle(bricks: list[HypBrick], order: list[int], library: BrickLibrary) -> S
     finally:
         player.close()
 
-
-def tilt_deg(q: np.ndarray) -> float:
-    from core_model.geometry import tilt_angle
-
-    return math.degrees(tilt_angle(np.asarray(q, float)))

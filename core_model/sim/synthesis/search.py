@@ -164,11 +164,6 @@ class _Search:
         self.cur_cost = float(self.cur_pix + self._rest(bricks))
         return self.cur_cost
 
-    def cost(self, bricks: list[HypBrick]) -> tuple[float, np.ndarray]:
-        """Full cost of any hypothesis (one full render), and its labels."""
-        labels = self.labels(bricks)
-        return float(self.ev.cost(labels, self._textures(bricks)) + self._rest(bricks)), labels
-
     def _box(self, b: HypBrick, k: int) -> tuple[int, int, int, int] | None:
         """Pixel box [x0, x1) x [y0, y1) of brick ``b`` in working view k (None: outside the view)."""
         cam = self.ev.cameras[k]
