@@ -1,8 +1,19 @@
-"""OpenCV cameras as PyBullet's OpenGL view and projection matrices (the brick world's renderer)."""
+"""The brick world's renderer without PyBullet: OpenCV cameras as OpenGL view and projection matrices, and
+the lighting and ground that TinyRenderer draws the photos with (one home for the world and for the
+light renderer of inference by synthesis, ``core_model.sim.synthesis.raster``)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+LIGHT_DIRECTION = (-0.4, -0.6, 1.0)
+"""Direction towards the light, world frame (not normalised; TinyRenderer normalises it)."""
+LIGHT_AMBIENT, LIGHT_DIFFUSE, LIGHT_SPECULAR = 0.55, 0.55, 0.05
+"""TinyRenderer's light coefficients: shade = min(1, ambient + diffuse * max(0, n . light)) (+ specular)."""
+GROUND_COLOR = (0.78, 0.78, 0.76, 1.0)
+"""RGBA of the ground as drawn (before lighting)."""
+GROUND_HALF_EXTENT = 40.0
+"""Half-width (world units) of the square ground about the origin; beyond it the photos show the sky."""
 
 # TinyRenderer samples pixel columns at integer u and rows at integer v + 1 (measured); OpenCV pixel
 # (u, v) has its centre at (u + 0.5, v + 0.5). These offsets on the principal point make them agree.

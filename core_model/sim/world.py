@@ -32,11 +32,11 @@ from core_model.geometry import quat_rotate, quat_to_matrix, quat_wxyz, quat_xyz
 from core_model.library import BrickLibrary, Shape, Texture
 from core_model.scene import Camera
 
+from .gl import GROUND_COLOR, GROUND_HALF_EXTENT, LIGHT_AMBIENT, LIGHT_DIFFUSE, LIGHT_DIRECTION, LIGHT_SPECULAR
 from .gl import gl_matrices  # noqa: F401 - the camera conversion (render.py imports it from here)
 
 DEFAULT_SOLVER_ITERATIONS = 20
 """Constraint solver iterations per step of a brick world (PyBullet's own default is 50)."""
-GROUND_COLOR = (0.78, 0.78, 0.76, 1.0)
 
 
 @dataclass
@@ -116,7 +116,7 @@ class BrickWorld:
     """
 
     def __init__(self, library: BrickLibrary, *, gravity: float = 9.81, time_step: float = 1 / 240,
-                 friction: float = 0.8, density: float = 1.0, light_direction=(-0.4, -0.6, 1.0),
+                 friction: float = 0.8, density: float = 1.0, light_direction=LIGHT_DIRECTION,
                  shadow: bool = False, ground: bool = True, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
                  lego_play: float = 0.0):
         self.library, self.lego_play = library, lego_play
@@ -154,7 +154,7 @@ class BrickWorld:
         self._untextured.clear()
         self.ground = -1
         if self._ground:
-            e = 40.0  # a box under z = 0 (a GEOM_PLANE would be drawn as a checkerboard), a flat quad on top
+            e = GROUND_HALF_EXTENT  # a box under z = 0 (a GEOM_PLANE would be drawn as a checkerboard), a flat quad on top
             col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[e, e, 0.5], collisionFramePosition=[0, 0, -0.5],
                                           physicsClientId=c)
             vis = pb.createVisualShape(pb.GEOM_MESH, vertices=[[-e, -e, 0], [e, -e, 0], [e, e, 0], [-e, e, 0]],
@@ -405,7 +405,8 @@ class BrickWorld:
         _, _, rgba, _, seg = pb.getCameraImage(
             w, h, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
             shadow=int(self.shadow), lightDirection=self.light_direction, lightColor=[1, 1, 1],
-            lightDistance=30.0, lightAmbientCoeff=0.55, lightDiffuseCoeff=0.55, lightSpecularCoeff=0.05,
+            lightDistance=30.0, lightAmbientCoeff=LIGHT_AMBIENT, lightDiffuseCoeff=LIGHT_DIFFUSE,
+            lightSpecularCoeff=LIGHT_SPECULAR,
             physicsClientId=self.client)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
         seg = np.asarray(seg, dtype=np.int64).reshape(h, w)

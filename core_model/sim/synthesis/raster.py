@@ -49,11 +49,13 @@ from core_model.geometry import quat_to_matrix
 from core_model.library import BrickLibrary, Shape, load_library
 from core_model.scene import Camera
 
+from .. import gl
+
 NEAR = 0.05
 """Nearest depth rendered, world units (as :data:`core_model.sim.render.NEAR`)."""
-LIGHT_DIRECTION = np.array([-0.4, -0.6, 1.0]) / np.linalg.norm([-0.4, -0.6, 1.0])
+LIGHT_DIRECTION = np.asarray(gl.LIGHT_DIRECTION) / np.linalg.norm(gl.LIGHT_DIRECTION)
 """Unit direction towards the light, world frame: the brick world's default light."""
-AMBIENT, DIFFUSE = 0.55, 0.55
+AMBIENT, DIFFUSE = gl.LIGHT_AMBIENT, gl.LIGHT_DIFFUSE
 """Shade = min(1, AMBIENT + DIFFUSE * max(0, n . light)), n the outward normal: the brick world's TinyRenderer
 lighting (its photos and these colours differ by a median of 1 grey level on the bundled samples)."""
 _PLANE_DECIMALS = 7

@@ -57,7 +57,7 @@ from core_model.library import BrickLibrary, load_library
 from core_model.photometric import background_model, invariant_features
 from core_model.scene import Camera, Scene
 
-from ..world import GROUND_COLOR
+from ..gl import GROUND_COLOR, GROUND_HALF_EXTENT
 from .raster import AMBIENT, DIFFUSE, LIGHT_DIRECTION, RasterResult, Rasterizer, View, sees_ground
 
 _FLOOR = 1.0 / 255.0  # intensities below one grey level are read as one grey level (log of 0)
@@ -108,7 +108,7 @@ class ScoreConfig:
     fg_low: float = 3.0
     fg_high: float = 6.0
     ground_colour: tuple[float, float, float] = tuple(GROUND_COLOR[:3])
-    ground_extent: float | None = 40.0
+    ground_extent: float | None = GROUND_HALF_EXTENT
 
 
 @dataclass
