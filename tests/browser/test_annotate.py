@@ -10,7 +10,7 @@ import pytest
 
 from core_model.scene import load_scene
 from core_model.validate import validate_scene
-from tests.fixtures.browser import save_screenshot, wait_connected, wait_drawn
+from tests.fixtures.browser import record_console, save_screenshot, wait_connected, wait_drawn
 from tests.fixtures.scenes import capture_from_scene, generated_scene
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -60,6 +60,7 @@ def test_opens_framed_on_the_capture(browser_page, live_server, tmp_path):
     framed = _capture_pixels(page)
     # control: the same page at viser's default camera (what the UI opened on before): the photos are off screen
     other = page.context.new_page()
+    record_console(other)
     other.goto(url + "/?initialCameraPosition=3,3,3&initialCameraLookAt=0,0,0")
     wait_connected(other)
     wait_drawn(other)
