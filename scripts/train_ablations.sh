@@ -15,7 +15,8 @@
 # core_model/checkpoints/ablations/<row>.pt, docs/results/ablations/<row>_log.json and
 # docs/results/ablations/<row>_test.json / .txt; detr3d's weights and scores go where docs/model.md
 # names them: core_model/checkpoints/detr3d_clevr_small.pt, docs/results/detr3d_clevr_test.json / .txt.
-# A row takes ~12-25 min of one core to train and a few minutes to score (docs/training.md, "Ablations").
+# A row took 7-52 min to train on the 2-core development VM, depending on its load, and a few minutes to
+# score (docs/training.md, "Ablations").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 NA=.venv/bin/neural-assembler
