@@ -65,23 +65,25 @@ def server_url(server) -> str:
 def serve_until_interrupted(stop: Callable[[], None], *, started: str, stopping: str) -> None:
     """Print ``started``, block until Ctrl+C (SIGINT) or SIGTERM, print ``stopping`` and call ``stop``.
 
-    SIGTERM is handled like Ctrl+C (when called from the main thread), so a process manager or
-    ``kill`` also stops the server cleanly instead of leaving the port half-closed.
+    Ctrl+C and SIGTERM take the same path (when called from the main thread): a handler sets an event and
+    the loop returns, so no KeyboardInterrupt is raised at whatever line the main thread is on, and a process
+    manager or ``kill`` stops the server as cleanly as Ctrl+C, instead of leaving the port half-closed.
     """
     done = threading.Event()
-    previous = None
+    previous: dict = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, lambda *_: done.set())
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: done.set())
     try:
         print(started, flush=True)
         while not done.wait(0.5):
             pass
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # off the main thread, or a Ctrl+C before the handler was installed
         pass
     finally:
         print(stopping, flush=True)
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         stop()
 
 

@@ -21,7 +21,7 @@ def test_view_prints_url_warns_and_stops_cleanly(dataset, sig):
     port = free_port()
     proc = subprocess.Popen([str(CLI), "view", str(dataset / "scene_000"), "--host", "0.0.0.0", "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"})
     out = ""
     try:
         deadline = time.time() + 60
@@ -33,7 +33,12 @@ def test_view_prints_url_warns_and_stops_cleanly(dataset, sig):
         assert f":{port}" in out and "Ctrl+C to stop" in out, out
         assert "no authentication" in out
         proc.send_signal(sig)
-        rest, _ = proc.communicate(timeout=30)
+        try:
+            rest, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:  # say where it hangs: faulthandler dumps every thread on SIGABRT
+            proc.send_signal(signal.SIGABRT)
+            rest, _ = proc.communicate(timeout=30)
+            raise AssertionError(f"view did not stop within 30 s of {sig.name}; its threads:\n{rest[-6000:]}") from None
         out += rest
     finally:
         if proc.poll() is None:
