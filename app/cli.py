@@ -40,6 +40,17 @@ class UserError(InputError):
         self.code = code
 
 
+def check_report_paths(path: Path, out: Path, gif: Path | None) -> None:
+    """The arguments of a command that reads scenes at ``path`` and writes a report file ``out`` (and GIFs
+    into the folder ``gif``): UserError, one line, for a missing path, a folder as ``out``, a file as ``gif``."""
+    if not path.exists():
+        raise UserError(f"{path}: not found")
+    if out.is_dir():
+        raise UserError(f"{out}: --out: is a folder; give the report.json file to write")
+    if gif is not None and gif.exists() and not gif.is_dir():
+        raise UserError(f"{gif}: --gif: is a file; give the folder to write the GIFs into")
+
+
 def _commands() -> dict[str, tuple[str, str]]:
     """{command name: (module name, one-line help)} read from the module files without importing them."""
     out = {}

@@ -24,16 +24,11 @@ class Config:
 
 
 def run(cfg: Config) -> int:
-    from app.cli import UserError
+    from app.cli import UserError, check_report_paths
     from core_model.io import atomic_write_json
     from core_model.sim.playback import PlaybackInputError, play_path, report_json
 
-    if not cfg.path.exists():
-        raise UserError(f"{cfg.path}: not found")
-    if cfg.out.is_dir():
-        raise UserError(f"{cfg.out}: --out: is a folder; give the report.json file to write")
-    if cfg.gif is not None and cfg.gif.exists() and not cfg.gif.is_dir():
-        raise UserError(f"{cfg.gif}: --gif: is a file; give the folder to write the GIFs into")
+    check_report_paths(cfg.path, cfg.out, cfg.gif)
     try:
         report = play_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True)
     except PlaybackInputError as e:

@@ -99,3 +99,19 @@ def test_make_test_fails_when_no_test_is_collected() -> None:
     out = subprocess.run(["make", "-o", "setup", "test", "PYTEST_ARGS=tests/app/test_cli.py -q -k no_such_test_zzz"],
                          capture_output=True, text=True, cwd=REPO)
     assert out.returncode != 0 and "collected no tests" in out.stderr, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("command", ["playback", "assemble"])
+def test_report_commands_refuse_bad_paths_in_one_line(command, tmp_path) -> None:
+    scene = REPO / "sample_scenes" / "data" / "clevr" / "scene_000000"
+    gif_file = tmp_path / "gif.txt"
+    gif_file.write_text("x")
+    cases = [
+        ([str(tmp_path / "nope"), "--out", str(tmp_path / "r.json")], "nope: not found"),
+        ([str(scene), "--out", str(tmp_path)], "--out: is a folder"),
+        ([str(scene), "--out", str(tmp_path / "r.json"), "--gif", str(gif_file)], "--gif: is a file"),
+    ]
+    for args, needle in cases:
+        out = cli(command, *args)
+        assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr, (command, args, out.stderr)
+    assert not (tmp_path / "r.json").exists()
