@@ -40,6 +40,16 @@ class UserError(InputError):
         self.code = code
 
 
+def fail_on_scene_errors(report: dict, out: Path, what: str) -> None:
+    """UserError naming how many scenes of a written report could not be ``what`` (e.g. "played") and the
+    first one's error; nothing when every scene ran."""
+    s = report["summary"]
+    if s["errors"]:
+        first = next(r for r in report["scenes"] if "error" in r)
+        raise UserError(f"{s['errors']} of {s['scenes']} scene(s) could not be {what} (first: {first['error']}); "
+                        f"see {out}")
+
+
 def check_report_paths(path: Path, out: Path, gif: Path | None) -> None:
     """The arguments of a command that reads scenes at ``path`` and writes a report file ``out`` (and GIFs
     into the folder ``gif``): UserError, one line, for a missing path, a folder as ``out``, a file as ``gif``."""

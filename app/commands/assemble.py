@@ -26,7 +26,7 @@ class Config:
 
 
 def run(cfg: Config) -> int:
-    from app.cli import UserError, check_report_paths
+    from app.cli import UserError, check_report_paths, fail_on_scene_errors
     from core_model.io import atomic_write_json
     from core_model.sim.playback import report_json
     from core_model.sim.robot.assemble import AssembleInputError, assemble_path
@@ -42,8 +42,5 @@ def run(cfg: Config) -> int:
     causes = ", ".join(f"{k} {v}" for k, v in s["causes"].items()) or "none"
     print(f"{s['scenes']} scenes, {s['steps']} steps in {s['wall_s']:.1f} s: steps ok {steps}, scenes rebuilt "
           f"{s['scene_success_rate']:.0f}%; first failures: {causes}; report: {cfg.out}")
-    if s["errors"]:
-        first = next(r for r in report["scenes"] if "error" in r)
-        raise UserError(f"{s['errors']} of {s['scenes']} scene(s) could not be read (first: {first['error']}); "
-                        f"see {cfg.out}")
+    fail_on_scene_errors(report, cfg.out, "read")
     return 0

@@ -24,7 +24,7 @@ class Config:
 
 
 def run(cfg: Config) -> int:
-    from app.cli import UserError, check_report_paths
+    from app.cli import UserError, check_report_paths, fail_on_scene_errors
     from core_model.io import atomic_write_json
     from core_model.sim.playback import PlaybackInputError, play_path, report_json
 
@@ -38,8 +38,5 @@ def run(cfg: Config) -> int:
     cr = "-" if s["mean_complete_rate"] is None else f"{s['mean_complete_rate']:.1f}%"
     print(f"{s['scenes']} scenes, {s['steps']} steps in {s['wall_s']:.1f} s: stable {s['stable_share']:.0f}%, "
           f"stable and matching {s['stable_and_matching_share']:.0f}%, mean Complete Rate {cr}; report: {cfg.out}")
-    if s["errors"]:
-        first = next(r for r in report["scenes"] if "error" in r)
-        raise UserError(f"{s['errors']} of {s['scenes']} scene(s) could not be played (first: {first['error']}); "
-                        f"see {cfg.out}")
+    fail_on_scene_errors(report, cfg.out, "played")
     return 0
