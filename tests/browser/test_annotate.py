@@ -29,14 +29,23 @@ def _capture_pixels(page) -> int:
     return int(((img.max(axis=2) < 70) | (img.max(axis=2) - img.min(axis=2) > 60)).sum())
 
 
-def _client_camera(ui, page, timeout_ms: int = 15_000) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look_at) that the one connected browser reports for its camera."""
+def _client_camera(ui, page, eye, target, timeout_ms: int = 15_000) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) that the one connected browser reports for its camera, once it reports the framing
+    (eye, target), or the last one it reported when the timeout ends. A client may first report viser's default
+    camera (3, 3, 3) before it applies the initial camera that the server sent it on connect, so the first
+    report alone is not the camera the user sees."""
+    last = None
+    tol = 1e-3 * np.linalg.norm(eye)
     for _ in range(timeout_ms // 100):
         clients = list(ui.server.get_clients().values())
         if clients and clients[0].camera._state.update_timestamp:
-            return np.array(clients[0].camera.position), np.array(clients[0].camera.look_at)
+            last = np.array(clients[0].camera.position), np.array(clients[0].camera.look_at)
+            if np.allclose(last[0], eye, atol=tol) and np.allclose(last[1], target, atol=tol):
+                return last
         page.wait_for_timeout(100)
-    raise AssertionError("the browser never reported its camera")
+    if last is None:
+        raise AssertionError("the browser never reported its camera")
+    return last
 
 
 def test_opens_framed_on_the_capture(browser_page, live_server, tmp_path):
@@ -51,7 +60,7 @@ def test_opens_framed_on_the_capture(browser_page, live_server, tmp_path):
     wait_connected(page)
     page.get_by_text("Start here:").first.wait_for(timeout=15_000)
     eye, target = initial_view(ui.ann.scene.cameras, float(ui.server.initial_camera.fov))
-    position, look = _client_camera(ui, page)
+    position, look = _client_camera(ui, page, eye, target)
     np.testing.assert_allclose(position, eye, atol=1e-3 * np.linalg.norm(eye))
     np.testing.assert_allclose(look, target, atol=1e-3 * np.linalg.norm(eye))
     wait_drawn(page)
