@@ -79,6 +79,12 @@ def _overlap(a: HypBrick, b: HypBrick, library: BrickLibrary) -> float:
     return d
 
 
+def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
+    """Whether the footprints of ``a`` and ``b`` overlap enough for one to rest on the other
+    (:data:`core_model.graph.MIN_OVERLAP`, the rule :func:`restack` applies)."""
+    return _overlap(a, b, library) >= MIN_OVERLAP
+
+
 def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> np.ndarray:
     """(N, N) bool: the footprints' circumscribed circles overlap (a cheap test before overlap_depth)."""
     xy = np.array([b.position[:2] for b in bricks])
@@ -137,22 +143,27 @@ def support_levels(bricks: list[HypBrick], library: BrickLibrary, i: int, candid
     return sorted(t + h / 2 for t in tops)
 
 
-def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> float:
-    """Sum over bricks of the gap (world units) between a brick's bottom and the highest top (or the
-    ground) under it, when that gap exceeds ``tol``: 0 for a hypothesis in which every brick rests."""
+def gaps(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> np.ndarray:
+    """(N,) per brick the gap (world units) between its bottom and the highest top (or the ground) under it,
+    0 where the gap is at most ``tol``: all zeros for a hypothesis in which every brick rests."""
+    out = np.zeros(len(bricks))
     if not bricks:
-        return 0.0
+        return out
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
     near = _near_pairs(bricks, library)
-    total = 0.0
     for i in range(len(bricks)):
         under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i, j] and tops[j] <= bottoms[i] + tol
                          and _overlap(bricks[i], bricks[j], library) >= MIN_OVERLAP]
         gap = bottoms[i] - max(under)
-        total += gap if gap > tol else 0.0
-    return float(total)
+        out[i] = gap if gap > tol else 0.0
+    return out
+
+
+def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> float:
+    """Sum of :func:`gaps`: 0 for a hypothesis in which every brick rests."""
+    return float(gaps(bricks, library, tol).sum())
 
 
 def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:

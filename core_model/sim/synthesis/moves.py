@@ -101,3 +101,9 @@ def lego_position_candidates(b: HypBrick, library: BrickLibrary, radius: float) 
             if (dx or dy) and dx * dx + dy * dy <= radius * radius + 1e-9:
                 out.append(base.moved(position=base.position + np.array([dx, dy, 0.0])))
     return out
+
+
+def start_brick(b: PredictedBrick, source: int, library: BrickLibrary) -> HypBrick:
+    """The hypothesis brick the search starts from for the network's brick ``b``."""
+    h = HypBrick(b.shape, b.texture, np.asarray(b.position, np.float64).copy(), float(b.yaw), source)
+    return lego_seat(h, library) if library.kind == "lego" else h

@@ -18,7 +18,7 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from .search import RefineParams, box_proxy, refine_prediction
+from .search import RefineParams, refine_prediction
 
 
 def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction, k: int) -> list[PredictedBrick]:
@@ -34,6 +34,14 @@ def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction,
     kept = {b.query for b in pred.bricks}
     return [b for b in more.bricks if b.query not in kept][:extra]
 
+
+def box_proxy(library: BrickLibrary) -> BrickLibrary:
+    """``library`` with every LEGO shape's mesh replaced by its body box (no studs), for fast label renders."""
+    import trimesh
+
+    shapes = {name: dataclasses.replace(sh, mesh=trimesh.creation.box(extents=sh.size)) if sh.kind == "lego" else sh
+              for name, sh in library.shapes.items()}
+    return dataclasses.replace(library, shapes=shapes)
 
 
 class Refiner:

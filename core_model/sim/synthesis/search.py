@@ -39,6 +39,7 @@ from core_model.scene import Scene
 
 from . import moves
 from .evidence import Evidence, build_evidence
+from .fill import GAP_TOL, fill_gaps
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
 from .score import SceneScorer
@@ -95,6 +96,7 @@ class _Search:
         self.pred, self.scene, self.library, self.p = pred, scene, library, params
         self.lego = library.kind == "lego"
         self.cands = candidates
+        self.fillers: list[PredictedBrick] = []  # bricks the network never proposed (:mod:`.fill`)
         self.renderer = renderer
         self.ev: Evidence = build_evidence(scene, library, pred.masks, params.scale)
         self.scorer = SceneScorer.from_scene(scene, library, pred)
@@ -112,7 +114,16 @@ class _Search:
         self.cur_pix = self.cur_cost = 0.0
 
     def net(self, b: HypBrick) -> PredictedBrick:
-        return self.pred.bricks[b.source] if b.source >= 0 else self.cands[-1 - b.source]
+        """The network's brick behind ``b``: a kept one, a candidate (-1 - c), or a filler (after them)."""
+        if b.source >= 0:
+            return self.pred.bricks[b.source]
+        c = -1 - b.source
+        return self.cands[c] if c < len(self.cands) else self.fillers[c - len(self.cands)]
+
+    def add_filler(self, brick: PredictedBrick) -> int:
+        """Register a brick the network never proposed; returns the source of hypothesis bricks made from it."""
+        self.fillers.append(brick)
+        return -len(self.cands) - len(self.fillers)
 
     # ------------------------------------------------------------------ cost
 
@@ -190,11 +201,13 @@ class _Search:
         self._corner_cache[id(b)] = (b, out)
         return out
 
-    def trial_cost(self, trial: list[HypBrick], mapping: list[int]) -> float:
+    def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
 
         ``mapping[j]``: the index in the current hypothesis of trial brick j (-1: new). Pixels outside the
         boxes of the changed bricks (old and new poses) keep the current labels, so their cost is known.
+        ``vary = (j, textures)``: the (len(textures),) costs of ``trial`` with brick j in each texture (one
+        render: labels do not depend on the texture).
         """
         cur = self.cur
         changed = [b for j, b in enumerate(trial) if mapping[j] < 0 or b is not cur[mapping[j]]]
@@ -213,19 +226,30 @@ class _Search:
             K[1, 2] -= y0
             cams.append(dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0))
             boxes.append((k, x0, y0, x1, y1))
-        pix = self.cur_pix
+        lut_new = np.concatenate([[0], self._textures(trial) + 1])
+        luts = [lut_new]
+        if vary is not None:
+            luts = []
+            for t in vary[1]:
+                lut = lut_new.copy()
+                lut[vary[0] + 1] = self.tex_index[t] + 1
+                luts.append(lut)
+        pix = np.full(len(luts), self.cur_pix)
         if boxes:
             self.renders += 1
             plain = [b.moved(texture=self.label_texture) for b in trial]
             crops = self.renderer.render(cams, plain).masks if trial else [np.zeros((c.height, c.width)) for c in cams]
-            lut_new = np.concatenate([[0], self._textures(trial) + 1])
             lut_cur = np.concatenate([[0], self._textures(cur) + 1])
             for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
                 table = self.ev.costs[k, :, y0:y1, x0:x1]
-                old = lut_cur[self.cur_labels[k, y0:y1, x0:x1]]
-                new = lut_new[np.asarray(crop, np.int64)]
-                pix += float(np.take_along_axis(table, new[None], 0).sum() - np.take_along_axis(table, old[None], 0).sum())
-        return float(pix + self._rest(trial))
+                old = np.take_along_axis(table, lut_cur[self.cur_labels[k, y0:y1, x0:x1]][None], 0).sum()
+                crop = np.asarray(crop, np.int64)
+                for v, lut in enumerate(luts):
+                    pix[v] += float(np.take_along_axis(table, lut[crop][None], 0).sum() - old)
+        if vary is None:
+            return float(pix[0] + self._rest(trial))
+        return np.array([pix[v] + self._rest([*trial[:vary[0]], trial[vary[0]].moved(texture=t), *trial[vary[0] + 1:]])
+                         for v, t in enumerate(vary[1])])
 
     # ------------------------------------------------------------------ moves
 
@@ -325,8 +349,11 @@ class _Search:
         while self.cur:
             best = (self.cur_cost, None)
             n = len(self.cur)
+            afloat = floating(self.cur, self.library) if self.snap is not None else 0.0
             for i in range(n):
                 trial = self.restack(self.cur[:i] + self.cur[i + 1:])
+                if self.snap is not None and floating(trial, self.library) > afloat + GAP_TOL:
+                    continue  # the only support of others goes only under gravity, where the cost sees them fall
                 c = self.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
                 if c < best[0] - 1e-6:
                     best = (c, i)
@@ -342,7 +369,7 @@ class _Search:
             for c, cand in enumerate(self.cands):
                 if -1 - c in used:
                     continue
-                trial = self.restack(base + [start_brick(cand, -1 - c, self.library)])
+                trial = self.restack(base + [moves.start_brick(cand, -1 - c, self.library)])
                 self.cur = base  # the current hypothesis is the one without a candidate
                 cost = self.trial_cost(trial, list(range(len(base))) + [-1])
                 if cost < best[0] - 1e-6:
@@ -355,24 +382,9 @@ class _Search:
         return removed
 
 
-def box_proxy(library: BrickLibrary) -> BrickLibrary:
-    """``library`` with every LEGO shape's mesh replaced by its body box (no studs), for fast label renders."""
-    import trimesh
-
-    shapes = {name: dataclasses.replace(sh, mesh=trimesh.creation.box(extents=sh.size)) if sh.kind == "lego" else sh
-              for name, sh in library.shapes.items()}
-    return dataclasses.replace(library, shapes=shapes)
-
-
 def _projection(cam) -> np.ndarray:
     """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
     return np.asarray(cam.K, float) @ np.linalg.inv(np.asarray(cam.world_from_camera, float))[:3]
-
-
-def start_brick(b: PredictedBrick, source: int, library: BrickLibrary) -> HypBrick:
-    """The hypothesis brick the search starts from for the network's brick ``b``."""
-    h = HypBrick(b.shape, b.texture, np.asarray(b.position, np.float64).copy(), float(b.yaw), source)
-    return moves.lego_seat(h, library) if library.kind == "lego" else h
 
 
 def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, params: RefineParams | None = None,
@@ -389,7 +401,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             :class:`core_model.sim.render.PyBulletRenderer` of the library, closed at the end): the
             result's masks.
         label_renderer: what renders the hypotheses during the search (default: ``renderer``; LEGO:
-            better one of :func:`box_proxy`, whose bricks have no studs: 10x faster, the same labels but
+            better one of :func:`.refiner.box_proxy`, whose bricks have no studs: 10x faster, the same labels but
             for the studs' few pixels).
     Returns a new :class:`Prediction` whose ``refinement`` holds the record (docs/format.md).
     """
@@ -402,17 +414,18 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
         renderer = PyBulletRenderer(library)
     try:
         s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], label_renderer or renderer)
-        before = s.commit(s.restack([start_brick(b, i, library) for i, b in enumerate(pred.bricks)]))
+        start = [moves.start_brick(b, i, library) for i, b in enumerate(pred.bricks)]
+        s.commit(s.restack(start))
         s.fit_textures()
         tried: dict[int, dict] = {}  # per source: moves tried, by kind
         removed: list[HypBrick] = []
         for phase in (p.snap, None):
             todo = None  # every brick
-            if phase is None:  # gravity: only the bricks it moves are refined again
+            if phase is None:  # gravity, gaps filled first: only the bricks it moves or adds are refined again
                 s.snap = None
-                was = s.cur
-                s.commit(s.restack(s.cur))
-                todo = {b.source for b, old in zip(s.cur, was) if b is not old}
+                was = {b.source: b for b in s.cur}
+                fill_gaps(s, removed)
+                todo = {b.source for b in s.cur if was.get(b.source) is not b}
             for _ in range(p.rounds):
                 last = s.cur_cost
                 for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
@@ -423,7 +436,13 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                     break
             removed += s.scene_moves()
             s.fit_textures()
+        final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
+        before = s.commit(restack(start, library))  # rested by gravity, the network's textures
+        if before >= after - 1e-6:
+            s.commit(final)
         bricks = s.cur
+        kept = {b.source for b in bricks}
+        removed = [b for b in removed if b.source not in kept]
         out = hypothesis_prediction(pred, scene, s.library, bricks, s.net, renderer)
         settled = settle(bricks, out.order, library) if p.physics else None
         per_brick = s.ev.per_brick(s.cur_labels, s._textures(bricks), len(bricks))

@@ -1,0 +1,118 @@
+"""Fill the gap under a floating brick before gravity rests it: the brick the network missed under it.
+
+The first phase of the search (:mod:`.search`) keeps a brick at the network's height when nothing lies
+within reach under it, so a tower whose lower brick is missing (occluded in every view: the paper's main
+failure, "occlusion of lower bricks") keeps its upper bricks where the photos show them. Gravity would then
+drop the whole tower by the missing brick's height, far from every photo. Before it does, each floating
+brick, lowest first, is offered what could fill the gap under it, and each offer is judged by the search's
+cost of the whole hypothesis after gravity (the same cost every other move is judged by):
+
+* a brick the search removed earlier whose footprint lies under it (its own network priors);
+* a query the network did not keep (``candidates``) whose footprint lies under it;
+* a new brick of every shape that fits in the gap (no taller than the gap plus ``tol``; not a prism,
+  whose ridge holds nothing) at the floating brick's x, y and yaw, in each of the library's textures: one
+  render per shape prices every texture. It has no network evidence: uniform shape and texture
+  probabilities, existence 0.5, no keypoints (:func:`filler_prediction`).
+
+An offer is kept only when it lowers the cost below the hypothesis in which gravity drops the tower. The
+search then refines the added brick like any other (position, yaw, shape, texture). No ground truth is read.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core_model.prediction import PredictedBrick
+
+from . import moves
+from .hypothesis import HypBrick, gaps, restack, supports
+
+if TYPE_CHECKING:
+    from .search import _Search
+
+#: A gap (world units) below this is a brick resting, not floating.
+GAP_TOL = 0.2
+
+
+def filler_prediction(library, num_views: int, position, yaw: float) -> PredictedBrick:
+    """The network's say on a brick it never proposed: nothing (uniform probabilities, existence 0.5, no
+    confident view), posed at ``position`` (3,) and ``yaw`` (radians)."""
+    ns, nt = len(library.shapes), len(library.textures)
+    shape, texture = next(iter(library.shapes)), next(iter(library.textures))
+    return PredictedBrick(shape=shape, texture=texture, shape_probs=np.full(ns, 1.0 / ns),
+                          texture_probs=np.full(nt, 1.0 / nt), keypoints=np.zeros((num_views, 2)),
+                          confidence=np.zeros(num_views), view_yaw=np.full(num_views, float(yaw)),
+                          position=np.asarray(position, float).copy(), yaw=float(yaw),
+                          quaternion=np.array([1.0, 0.0, 0.0, 0.0]), views_used=[], residual=0.0,
+                          fallback="synthesis_added", query=-1, exist=0.5)
+
+
+def _under(s: "_Search", shape: str, xy, yaw: float, texture: str, source: int, bottom: float) -> HypBrick:
+    """A brick of ``shape`` at x, y whose top touches ``bottom`` (LEGO: seated on the stud grid)."""
+    h = s.library.shapes[shape].height
+    b = HypBrick(shape, texture, np.array([float(xy[0]), float(xy[1]), bottom - h / 2]), float(yaw), source)
+    return moves.lego_seat(b, s.library) if s.lego else b
+
+
+def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list[HypBrick],
+           tol: float = GAP_TOL) -> list[tuple[HypBrick, list[str] | None]]:
+    """What could fill the gap under ``base[i]``: (brick, None) for a removed brick or a candidate, (brick,
+    every texture name) for a new brick of each shape that fits."""
+    lib, f = s.library, base[i]
+    bottom = float(f.position[2] - lib.shapes[f.shape].height / 2)
+    fits = [name for name, sh in lib.shapes.items() if sh.height <= gap + tol and sh.kind != "prism"]
+    used = {b.source for b in base}
+    out: list[tuple[HypBrick, list[str] | None]] = []
+    for r in removed:
+        if r.source not in used and r.shape in fits:
+            b = _under(s, r.shape, r.position, r.yaw, r.texture, r.source, bottom)
+            if supports(f, b, lib):
+                out.append((b, None))
+    for c, cand in enumerate(s.cands):
+        if -1 - c not in used and cand.shape in fits:
+            b = _under(s, cand.shape, cand.position, cand.yaw, cand.texture, -1 - c, bottom)
+            if supports(f, b, lib):
+                out.append((b, None))
+    if fits:
+        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), f.position, f.yaw))
+        textures = list(lib.textures)
+        out += [(_under(s, name, f.position, f.yaw, textures[0], source, bottom), textures) for name in fits]
+    return out
+
+
+def fill_gaps(s: "_Search", removed: list[HypBrick], tol: float = GAP_TOL, per_brick: int = 2) -> int:
+    """Rest the current (first-phase) hypothesis of ``s`` under gravity, filling gaps where that lowers the
+    cost (see the module docstring); commits the result and returns how many bricks it added. ``s.snap``
+    must already be None (gravity). At most ``per_brick`` offers are kept under one floating brick."""
+    base = list(s.cur)
+    s.commit(restack(base, s.library, None))
+    tried: dict[int, int] = {}
+    added = 0
+    while True:
+        g = gaps(base, s.library, tol)
+        todo = [i for i in np.argsort([b.position[2] for b in base], kind="stable")
+                if g[i] > tol and tried.get(id(base[i]), 0) < per_brick]
+        if not todo:
+            return added
+        i = int(todo[0])
+        tried[id(base[i])] = tried.get(id(base[i]), 0) + 1
+        best = (s.cur_cost, None)
+        mapping = list(range(len(base))) + [-1]
+        for b, textures in offers(s, base, i, float(g[i]), removed, tol):
+            trial = restack(base + [b], s.library, None)
+            if textures is None:
+                cost, pick = s.trial_cost(trial, mapping), b
+            else:
+                costs = s.trial_cost(trial, mapping, (len(trial) - 1, textures))
+                k = int(np.argmin(costs))
+                cost, pick = float(costs[k]), b.moved(texture=textures[k])
+            if cost < best[0] - 1e-6:
+                best = (cost, pick)
+        if best[1] is None:
+            tried[id(base[i])] = per_brick  # nothing fills it: gravity decides
+            continue
+        base = base + [best[1]]
+        s.commit(restack(base, s.library, None))
+        added += 1
