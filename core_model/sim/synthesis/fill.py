@@ -10,16 +10,18 @@ cost of the whole hypothesis after gravity (the same cost every other move is ju
 * a brick the search removed earlier whose footprint lies under it (its own network priors);
 * a query the network did not keep (``candidates``) whose footprint lies under it;
 * a new brick of every shape that fits in the gap (no taller than the gap plus ``tol``; not a prism,
-  whose ridge holds nothing) at the floating brick's x, y and yaw, in each of the library's textures: one
-  render per shape prices every texture. It has no network evidence: uniform shape and texture
+  whose ridge holds nothing) at the floating brick's x, y, at yaws 15 degrees apart over the shape's
+  symmetry period, in each of the library's textures: one render per pose prices every texture. It has no network evidence: uniform shape and texture
   probabilities, existence 0.5, no keypoints (:func:`filler_prediction`).
 
 An offer is kept only when it lowers the cost below the hypothesis in which gravity drops the tower. The
-search then refines the added brick like any other (position, yaw, shape, texture). No ground truth is read.
+search then refines the added brick like any other (position, yaw, texture; its shape among all that
+fit the gap). No ground truth is read.
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,14 +36,18 @@ if TYPE_CHECKING:
 
 #: A gap (world units) below this is a brick resting, not floating.
 GAP_TOL = 0.2
+#: Yaw step (degrees) of a new brick's offers, over its shape's symmetry period.
+YAW_STEP_DEG = 15.0
 
 
-def filler_prediction(library, num_views: int, position, yaw: float) -> PredictedBrick:
-    """The network's say on a brick it never proposed: nothing (uniform probabilities, existence 0.5, no
-    confident view), posed at ``position`` (3,) and ``yaw`` (radians)."""
-    ns, nt = len(library.shapes), len(library.textures)
-    shape, texture = next(iter(library.shapes)), next(iter(library.textures))
-    return PredictedBrick(shape=shape, texture=texture, shape_probs=np.full(ns, 1.0 / ns),
+def filler_prediction(library, num_views: int, position, yaw: float, shapes: list[str]) -> PredictedBrick:
+    """The network's say on a brick it never proposed: nothing (uniform probabilities over the ``shapes``
+    that fit the gap and over the textures, existence 0.5, no confident view), posed at ``position`` (3,)
+    and ``yaw`` (radians)."""
+    nt = len(library.textures)
+    sp = np.array([1.0 if name in shapes else 0.0 for name in library.shapes])
+    shape, texture = shapes[0], next(iter(library.textures))
+    return PredictedBrick(shape=shape, texture=texture, shape_probs=sp / sp.sum(),
                           texture_probs=np.full(nt, 1.0 / nt), keypoints=np.zeros((num_views, 2)),
                           confidence=np.zeros(num_views), view_yaw=np.full(num_views, float(yaw)),
                           position=np.asarray(position, float).copy(), yaw=float(yaw),
@@ -76,10 +82,22 @@ def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list
             if supports(f, b, lib):
                 out.append((b, None))
     if fits:
-        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), f.position, f.yaw))
+        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), f.position, f.yaw, fits))
         textures = list(lib.textures)
-        out += [(_under(s, name, f.position, f.yaw, textures[0], source, bottom), textures) for name in fits]
+        for name in fits:
+            for yaw in filler_yaws(lib.shapes[name].symmetry, f.yaw, s.lego):
+                out.append((_under(s, name, f.position, yaw, textures[0], source, bottom), textures))
     return out
+
+
+def filler_yaws(symmetry: int, yaw: float, lego: bool, step_deg: float = YAW_STEP_DEG) -> list[float]:
+    """Yaws (radians) to try for a new brick: ``yaw`` (the brick above's) and steps of ``step_deg`` over the
+    shape's symmetry period (none for a cylinder; LEGO: the quarter turns)."""
+    if symmetry == 0:
+        return [yaw]
+    period = 360.0 / symmetry
+    step = 90.0 if lego else step_deg
+    return [yaw + math.radians(k * step) for k in range(max(1, int(round(period / step))))]
 
 
 def fill_gaps(s: "_Search", removed: list[HypBrick], tol: float = GAP_TOL, per_brick: int = 2) -> int:
@@ -113,6 +131,24 @@ def fill_gaps(s: "_Search", removed: list[HypBrick], tol: float = GAP_TOL, per_b
         if best[1] is None:
             tried[id(base[i])] = per_brick  # nothing fills it: gravity decides
             continue
-        base = base + [best[1]]
-        s.commit(restack(base, s.library, None))
+        s.commit(restack(base + [best[1]], s.library, None))
+        b = polish(s, len(base), float(g[i]), tol)
+        bottom = float(base[i].position[2] - s.library.shapes[base[i].shape].height / 2)
+        base = base + [b.moved(position=[*b.position[:2], bottom - s.library.shapes[b.shape].height / 2])]
         added += 1
+
+
+def polish(s: "_Search", i: int, gap: float, tol: float = GAP_TOL, rounds: int = 2) -> HypBrick:
+    """Refine the added brick i of the current hypothesis (position, yaw), then try every shape that fits the
+    gap at every filler yaw where it now stands (a shape's best pose differs: a cube hidden under a tower
+    loses to a cylinder at a wrong yaw); repeat while a shape changes. Returns the brick as it ends."""
+    lib = s.library
+    fits = [name for name, sh in lib.shapes.items() if sh.height <= gap + tol and sh.kind != "prism"]
+    for _ in range(rounds):
+        s.refine_brick(i, {})
+        b = s.cur[i]
+        alts = [b.moved(shape=name, yaw=y) for name in fits for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego)
+                if name != b.shape]
+        if not s.try_replace(i, [moves.lego_seat(a, lib) for a in alts] if s.lego else alts):
+            break
+    return s.cur[i]

@@ -281,8 +281,9 @@ class _Search:
         def count(kind: str, n: int) -> None:
             tried[kind] = tried.get(kind, 0) + n
 
-        alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, self.p.shape_topk,
-                                                             self.p.shape_min_prob) if s_ != b.shape]
+        k = self.p.shape_topk if b.source >= -len(self.cands) else len(lib.shapes)  # a filler: every shape that fits
+        alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
+                if s_ != b.shape]
         if self.lego:
             alts = [moves.lego_seat(a, lib) for a in alts]
         count("shape", len(alts))
