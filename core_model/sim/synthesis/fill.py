@@ -68,7 +68,7 @@ def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list
     every texture name) for a new brick of each shape that fits."""
     lib, f = s.library, base[i]
     bottom = float(f.position[2] - lib.shapes[f.shape].height / 2)
-    fits = [name for name, sh in lib.shapes.items() if sh.height <= gap + tol and sh.kind != "prism"]
+    fits = fitting(lib, gap, tol)
     used = {b.source for b in base}
     out: list[tuple[HypBrick, list[str] | None]] = []
     for r in removed:
@@ -116,38 +116,49 @@ def fill_gaps(s: "_Search", removed: list[HypBrick], tol: float = GAP_TOL, per_b
             return added
         i = int(todo[0])
         tried[id(base[i])] = tried.get(id(base[i]), 0) + 1
-        best = (s.cur_cost, None)
-        mapping = list(range(len(base))) + [-1]
-        for b, textures in offers(s, base, i, float(g[i]), removed, tol):
-            trial = restack(base + [b], s.library, None)
-            if textures is None:
-                cost, pick = s.trial_cost(trial, mapping), b
-            else:
-                costs = s.trial_cost(trial, mapping, (len(trial) - 1, textures))
-                k = int(np.argmin(costs))
-                cost, pick = float(costs[k]), b.moved(texture=textures[k])
-            if cost < best[0] - 1e-6:
-                best = (cost, pick)
-        if best[1] is None:
+        best = best_offer(s, base, offers(s, base, i, float(g[i]), removed, tol))
+        if best is None:
             tried[id(base[i])] = per_brick  # nothing fills it: gravity decides
             continue
-        s.commit(restack(base + [best[1]], s.library, None))
-        b = polish(s, len(base), float(g[i]), tol)
+        s.commit(restack(base + [best], s.library, None))
+        b = polish(s, len(base), fitting(s.library, float(g[i]), tol))
         bottom = float(base[i].position[2] - s.library.shapes[base[i].shape].height / 2)
         base = base + [b.moved(position=[*b.position[:2], bottom - s.library.shapes[b.shape].height / 2])]
         added += 1
 
 
-def polish(s: "_Search", i: int, gap: float, tol: float = GAP_TOL, rounds: int = 2) -> HypBrick:
-    """Refine the added brick i of the current hypothesis (position, yaw), then try every shape that fits the
-    gap at every filler yaw where it now stands (a shape's best pose differs: a cube hidden under a tower
-    loses to a cylinder at a wrong yaw); repeat while a shape changes. Returns the brick as it ends."""
+def best_offer(s: "_Search", base: list[HypBrick], offered) -> HypBrick | None:
+    """The offer (brick, textures or None) whose addition to ``base``, rested by gravity, costs least, if
+    that is less than the current hypothesis of ``s``: the brick (in its best texture), else None."""
+    best = (s.cur_cost, None)
+    mapping = list(range(len(base))) + [-1]
+    for b, textures in offered:
+        trial = restack(base + [b], s.library, None)
+        if textures is None:
+            cost, pick = s.trial_cost(trial, mapping), b
+        else:
+            costs = s.trial_cost(trial, mapping, (len(trial) - 1, textures))
+            k = int(np.argmin(costs))
+            cost, pick = float(costs[k]), b.moved(texture=textures[k])
+        if cost < best[0] - 1e-6:
+            best = (cost, pick)
+    return best[1]
+
+
+def fitting(library, gap: float, tol: float = GAP_TOL) -> list[str]:
+    """The shapes that fit a gap (world units): no taller than ``gap + tol``, not a prism."""
+    return [name for name, sh in library.shapes.items() if sh.height <= gap + tol and sh.kind != "prism"]
+
+
+def polish(s: "_Search", i: int, shapes: list[str], rounds: int = 2) -> HypBrick:
+    """Refine the added brick i of the current hypothesis (position, yaw), then try each of ``shapes`` at every
+    filler yaw where it now stands (a shape's best pose differs: a cube hidden under a tower loses to a
+    cylinder at a wrong yaw); repeat while a shape changes. Returns the brick as it ends."""
     lib = s.library
-    fits = [name for name, sh in lib.shapes.items() if sh.height <= gap + tol and sh.kind != "prism"]
     for _ in range(rounds):
         s.refine_brick(i, {})
         b = s.cur[i]
-        alts = [b.moved(shape=name, yaw=y) for name in fits for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego)
+        alts = [b.moved(shape=name, yaw=y) for name in shapes for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego)
                 if name != b.shape]
         if not s.try_replace(i, [moves.lego_seat(a, lib) for a in alts] if s.lego else alts):
             break

@@ -39,7 +39,9 @@ from core_model.scene import Scene
 
 from . import moves
 from .evidence import Evidence, build_evidence
-from .fill import GAP_TOL, fill_gaps
+from .fill import fill_gaps
+from .scene_moves import scene_moves
+from .unexplained import explain
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
 from .score import SceneScorer
@@ -84,6 +86,8 @@ class RefineParams:
     """Queries the network did not keep, offered as bricks to add (``predict --refine`` builds them)."""
     ray_pairs: bool = True
     """First phase: try the point each pair of the network's views triangulates (one wrong keypoint)."""
+    explain: bool = True
+    """Gravity phase: add bricks where foreground agrees across views and no brick covers it (:mod:`.unexplained`)."""
     physics: bool = True
     """Play the result with the step player (whether it stands, what fell)."""
 
@@ -119,6 +123,10 @@ class _Search:
             return self.pred.bricks[b.source]
         c = -1 - b.source
         return self.cands[c] if c < len(self.cands) else self.fillers[c - len(self.cands)]
+
+    def seat(self, b: HypBrick) -> HypBrick:
+        """``b`` on the LEGO stud grid (unchanged for CLEVR)."""
+        return moves.lego_seat(b, self.library) if self.lego else b
 
     def add_filler(self, brick: PredictedBrick) -> int:
         """Register a brick the network never proposed; returns the source of hypothesis bricks made from it."""
@@ -344,44 +352,6 @@ class _Search:
         if any(x is not y for x, y in zip(out, self.cur)):
             self.commit(out)
 
-    def scene_moves(self) -> list[HypBrick]:
-        """Removals while one lowers the cost, then additions of candidates; returns the removed bricks."""
-        removed = []
-        while self.cur:
-            best = (self.cur_cost, None)
-            n = len(self.cur)
-            afloat = floating(self.cur, self.library) if self.snap is not None else 0.0
-            for i in range(n):
-                trial = self.restack(self.cur[:i] + self.cur[i + 1:])
-                if self.snap is not None and floating(trial, self.library) > afloat + GAP_TOL:
-                    continue  # the only support of others goes only under gravity, where the cost sees them fall
-                c = self.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
-                if c < best[0] - 1e-6:
-                    best = (c, i)
-            if best[1] is None:
-                break
-            i = best[1]
-            removed.append(self.cur[i])
-            self.commit(self.restack(self.cur[:i] + self.cur[i + 1:]))
-        used = {b.source for b in self.cur}
-        for _ in range(self.p.max_added):
-            best = (self.cur_cost, None)
-            base = self.cur
-            for c, cand in enumerate(self.cands):
-                if -1 - c in used:
-                    continue
-                trial = self.restack(base + [moves.start_brick(cand, -1 - c, self.library)])
-                self.cur = base  # the current hypothesis is the one without a candidate
-                cost = self.trial_cost(trial, list(range(len(base))) + [-1])
-                if cost < best[0] - 1e-6:
-                    best = (cost, trial)
-            if best[1] is None:
-                break
-            self.commit(best[1])
-            self.refine_brick(len(self.cur) - 1, {})
-            used.add(self.cur[-1].source)
-        return removed
-
 
 def _projection(cam) -> np.ndarray:
     """(3, 4) K [R | t]: world point (homogeneous) -> (u w, v w, w), w the depth along the optical axis."""
@@ -435,7 +405,9 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 s.fit_textures()
                 if s.cur_cost >= last - 1e-6:
                     break
-            removed += s.scene_moves()
+            removed += scene_moves(s)
+            if phase is None and p.explain:  # free-standing bricks the network missed
+                explain(s, p.max_added)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

@@ -1,0 +1,57 @@
+"""Scene moves of the search: remove the bricks no view supports, add the network's next queries.
+
+Each move is judged by the search's cost of the whole hypothesis (:class:`.search._Search`), like every
+other move; :mod:`.fill` and :mod:`.unexplained` add the bricks the network never proposed.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from . import moves
+from .fill import GAP_TOL
+from .hypothesis import HypBrick, floating
+
+if TYPE_CHECKING:
+    from .search import _Search
+
+
+def scene_moves(s: "_Search") -> list[HypBrick]:
+    """Removals while one lowers the cost, then additions of candidates (the network's next queries, each then
+    refined); commits each; returns the removed bricks. In the first phase a brick that alone holds others up
+    is not removed (their fall is seen only under gravity)."""
+    removed = []
+    while s.cur:
+        best = (s.cur_cost, None)
+        n = len(s.cur)
+        afloat = floating(s.cur, s.library) if s.snap is not None else 0.0
+        for i in range(n):
+            trial = s.restack(s.cur[:i] + s.cur[i + 1:])
+            if s.snap is not None and floating(trial, s.library) > afloat + GAP_TOL:
+                continue  # the only support of others goes only under gravity, where the cost sees them fall
+            c = s.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
+            if c < best[0] - 1e-6:
+                best = (c, i)
+        if best[1] is None:
+            break
+        i = best[1]
+        removed.append(s.cur[i])
+        s.commit(s.restack(s.cur[:i] + s.cur[i + 1:]))
+    used = {b.source for b in s.cur}
+    for _ in range(s.p.max_added):
+        best = (s.cur_cost, None)
+        base = s.cur
+        for c, cand in enumerate(s.cands):
+            if -1 - c in used:
+                continue
+            trial = s.restack(base + [moves.start_brick(cand, -1 - c, s.library)])
+            s.cur = base  # the current hypothesis is the one without a candidate
+            cost = s.trial_cost(trial, list(range(len(base))) + [-1])
+            if cost < best[0] - 1e-6:
+                best = (cost, trial)
+        if best[1] is None:
+            break
+        s.commit(best[1])
+        s.refine_brick(len(s.cur) - 1, {})
+        used.add(s.cur[-1].source)
+    return removed

@@ -1,0 +1,114 @@
+"""Add the bricks that observed foreground asks for: pixels that look like a brick and that no brick covers.
+
+The network's count is a guess too (issue #12): a brick it never proposed and that stands free (not under a
+tower: :mod:`.fill` handles those) leaves foreground that the hypothesis labels background, in every view
+that sees it. :func:`proposals` finds where on the ground that foreground agrees across views: each point of
+a grid on the ground (x, y every ``GRID`` units, at the half-heights of the library's shapes) projected into
+every working view scores the share of unexplained pixels around its projection; the best points, at least
+``SEPARATION`` apart, that at least two views support are proposed. :func:`explain` offers at each a new
+brick of every shape, at yaws 15 degrees apart, in every texture (one render prices every texture), keeps
+the one that lowers the cost most (the search's one cost, gravity included) and polishes it
+(:func:`.fill.polish`, every shape). Nothing of the scene's ground truth is read.
+
+"Unexplained" at a pixel: the hypothesis labels it background, and the per-pixel evidence says a brick of
+some texture explains it better than the background by more than ``MARGIN`` (cost units per pixel).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .fill import best_offer, filler_prediction, filler_yaws, polish
+from .hypothesis import HypBrick, restack
+
+if TYPE_CHECKING:
+    from .search import _Search
+
+#: Grid step on the ground (world units) and the least distance between two proposals.
+GRID, SEPARATION = 0.25, 1.0
+#: A pixel is unexplained where the background costs this much more than the best brick texture.
+MARGIN = 1.0
+#: Side (working pixels) of the window whose unexplained share scores a projected point.
+WINDOW = 5
+#: Least share of unexplained pixels in the window for a view to support a point; views needed.
+MIN_SHARE, MIN_VIEWS = 0.5, 2
+
+
+def unexplained(s: "_Search") -> np.ndarray:
+    """(K, h, w) bool: the current hypothesis' unexplained pixels (see the module docstring)."""
+    gain = s.ev.costs[:, 0] - s.ev.costs[:, 1:].min(axis=1)
+    return (s.cur_labels == 0) & (gain > MARGIN)
+
+
+def _share(mask: np.ndarray) -> np.ndarray:
+    """(K, h, w) share of unexplained pixels in the WINDOW x WINDOW box around each pixel."""
+    import cv2
+
+    return np.stack([cv2.blur(m.astype(np.float32), (WINDOW, WINDOW)) for m in mask])
+
+
+def proposals(s: "_Search", limit: int = 3) -> list[np.ndarray]:
+    """Up to ``limit`` ground points (x, y) where unexplained foreground agrees across views, best first."""
+    share = _share(unexplained(s))
+    if not share.any():
+        return []
+    lib = s.library
+    xy = np.array([b.position[:2] for b in s.cur]) if s.cur else np.zeros((1, 2))
+    lo, hi = np.clip(xy.min(axis=0) - 3.0, -10, 10), np.clip(xy.max(axis=0) + 3.0, -10, 10)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, GRID), np.arange(lo[1], hi[1] + 1e-9, GRID))
+    pts2 = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    best = np.zeros(len(pts2))
+    for z in sorted({round(sh.height / 2, 6) for sh in lib.shapes.values()}):
+        pts = np.concatenate([pts2, np.full((len(pts2), 1), z), np.ones((len(pts2), 1))], axis=1)
+        score = np.zeros(len(pts2))
+        views = np.zeros(len(pts2), int)
+        for k, cam in enumerate(s.ev.cameras):
+            uvw = pts @ s.P[k].T
+            ok = uvw[:, 2] > 0.05
+            u = np.floor(uvw[:, 0] / np.maximum(uvw[:, 2], 1e-9)).astype(int)
+            v = np.floor(uvw[:, 1] / np.maximum(uvw[:, 2], 1e-9)).astype(int)
+            ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            val = np.zeros(len(pts2))
+            val[ok] = share[k, v[ok], u[ok]]
+            score += val
+            views += val >= MIN_SHARE
+        best = np.maximum(best, np.where(views >= MIN_VIEWS, score, 0.0))
+    out: list[np.ndarray] = []
+    for i in np.argsort(-best, kind="stable"):
+        if best[i] <= 0 or len(out) >= limit:
+            break
+        if all(np.linalg.norm(pts2[i] - p) >= SEPARATION for p in out):
+            out.append(pts2[i])
+    return out
+
+
+def explain(s: "_Search", max_added: int = 3) -> int:
+    """Add, one at a time, the brick at a proposal that lowers the cost most (see the module docstring);
+    commits each; returns how many were added. ``s.snap`` must be None (gravity)."""
+    lib = s.library
+    shapes, textures = list(lib.shapes), list(lib.textures)
+    added = 0
+    tried: list[np.ndarray] = []
+    while added < max_added:
+        props = [p for p in proposals(s) if all(np.linalg.norm(p - q) >= GRID / 2 for q in tried)]
+        if not props:
+            return added
+        p = props[0]
+        tried.append(p)
+        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), [*p, 0.0], 0.0, shapes))
+        offered = []
+        for name in shapes:
+            h = lib.shapes[name].height
+            for yaw in filler_yaws(lib.shapes[name].symmetry, 0.0, s.lego):
+                b = HypBrick(name, textures[0], np.array([p[0], p[1], h / 2]), float(yaw), source)
+                offered.append((s.seat(b), textures))
+        base = list(s.cur)
+        pick = best_offer(s, base, offered)
+        if pick is None:
+            continue
+        s.commit(restack(base + [pick], lib, None))
+        polish(s, len(base), shapes)
+        added += 1
+    return added
