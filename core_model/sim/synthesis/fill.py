@@ -38,6 +38,8 @@ if TYPE_CHECKING:
 GAP_TOL = 0.2
 #: Yaw step (degrees) of a new brick's offers, over its shape's symmetry period.
 YAW_STEP_DEG = 15.0
+#: The finer yaw step (degrees) at which :func:`polish` tries the other shapes where the brick stands.
+POLISH_STEP_DEG = 7.5
 
 
 def filler_prediction(library, num_views: int, position, yaw: float, shapes: list[str]) -> PredictedBrick:
@@ -158,8 +160,8 @@ def polish(s: "_Search", i: int, shapes: list[str], rounds: int = 2) -> HypBrick
     for _ in range(rounds):
         s.refine_brick(i, {})
         b = s.cur[i]
-        alts = [b.moved(shape=name, yaw=y) for name in shapes for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego)
-                if name != b.shape]
+        alts = [b.moved(shape=name, yaw=y) for name in shapes
+                for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego, POLISH_STEP_DEG) if name != b.shape]
         if not s.try_replace(i, [moves.lego_seat(a, lib) for a in alts] if s.lego else alts):
             break
     return s.cur[i]

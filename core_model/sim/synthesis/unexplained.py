@@ -29,11 +29,11 @@ if TYPE_CHECKING:
 #: Grid step on the ground (world units) and the least distance between two proposals.
 GRID, SEPARATION = 0.25, 1.0
 #: A pixel is unexplained where the background costs this much more than the best brick texture.
-MARGIN = 1.0
-#: Side (working pixels) of the window whose unexplained share scores a projected point.
-WINDOW = 5
-#: Least share of unexplained pixels in the window for a view to support a point; views needed.
-MIN_SHARE, MIN_VIEWS = 0.5, 2
+MARGIN = 0.5
+#: Gaussian radius (working pixels) of the neighbourhood whose unexplained share scores a projected point.
+SIGMA = 3.0
+#: Least share for a view to support a point, and the views needed.
+MIN_SHARE, MIN_VIEWS = 0.4, 2
 
 
 def unexplained(s: "_Search") -> np.ndarray:
@@ -43,10 +43,12 @@ def unexplained(s: "_Search") -> np.ndarray:
 
 
 def _share(mask: np.ndarray) -> np.ndarray:
-    """(K, h, w) share of unexplained pixels in the WINDOW x WINDOW box around each pixel."""
+    """(K, h, w) the share of unexplained pixels around each pixel, Gaussian-weighted (``SIGMA`` working
+    pixels: about a unit brick's half width at the working resolution), so that a speckled silhouette (a
+    patterned texture fits its palette pixel by pixel) still scores, highest near its middle."""
     import cv2
 
-    return np.stack([cv2.blur(m.astype(np.float32), (WINDOW, WINDOW)) for m in mask])
+    return np.stack([cv2.GaussianBlur(m.astype(np.float32), (0, 0), SIGMA) for m in mask])
 
 
 def proposals(s: "_Search", limit: int = 3) -> list[np.ndarray]:

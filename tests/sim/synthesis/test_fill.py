@@ -84,3 +84,23 @@ def test_gaps_and_filler_yaws():
     assert len(filler_yaws(2, 0.0, lego=False)) == 12
     assert filler_yaws(0, 0.3, lego=False) == [0.3]
     assert len(filler_yaws(2, 0.0, lego=True)) == 2  # quarter turns within the period
+
+
+@pytest.mark.parametrize("name, missing", [("scene_000005", 4), ("scene_000003", 6)])
+def test_a_free_standing_brick_missing_is_added_where_the_photos_show_it(name, missing):
+    """A brick on the ground with nothing on it (scene_000005: a checker_red cube hidden in one view;
+    scene_000003: a checker_red pillar), absent from the prediction and the candidates, is added from the
+    foreground that no brick explains (core_model.sim.synthesis.unexplained), right in shape, texture and
+    place."""
+    scene = load_scene(SAMPLES / name)
+    lib = load_library(scene.library)
+    t = scene.bricks[missing]
+    assert not any(missing in e for e in scene.edges)  # free-standing
+    refined = refine_prediction(without(scene, lib, missing), scene, lib, candidates=[])
+    assert len(refined.bricks) == len(scene.bricks)
+    (k,) = refined.refinement["added"]
+    b = refined.bricks[k]
+    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
+    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    off = refine_prediction(without(scene, lib, missing), scene, lib, candidates=[], params=RefineParams(explain=False))
+    assert len(off.bricks) == len(scene.bricks) - 1  # without the proposals nothing adds it
