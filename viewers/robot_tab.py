@@ -281,10 +281,9 @@ class RobotTab:
         """Execute the next instruction, streaming frames paced to the chosen speed."""
         cell = self.cell
         frame_dt = cell.params.control_every * cell.params.time_step
-        s = cell.current
         self.frame_times.clear()
         self._remove("/robot/current")
-        self._at_target("/robot/current", s, color=HIGHLIGHT_RGB, wireframe=True, scale=1.06)
+        self._at_target("/robot/current", cell.next_step, color=HIGHLIGHT_RGB, wireframe=True, scale=1.06)
         pacer = RealTimePacer()
         last_sent = [-np.inf]
 
@@ -378,7 +377,8 @@ class RobotTab:
         self._stream(c.frame())
         with self.server.atomic():
             for s in range(len(c)):
-                state = "todo" if s >= c.current else ("" if c.verdicts[s].ok else "fail")
+                v = c.verdict_of(s)  # the cell may build the steps in another order (Cell.order)
+                state = "todo" if v is None else ("" if v.ok else "fail")
                 key = f"/robot/ghosts/step_{s}"
                 if self._ghost_state.get(s) == state:
                     continue
@@ -397,7 +397,7 @@ class RobotTab:
             s = c.current
             head = f"**{self.gui_sequence.value}**: step {s}/{len(c)}"
             if self.phase:
-                lines.append(f"{head} · executing step {s}: {self.phase}")
+                lines.append(f"{head} · executing step {c.next_step}: {self.phase}")
             elif s == 0:
                 lines.append(f"{head} · nothing built yet")
             else:

@@ -23,6 +23,9 @@ class Config:
     """Folder for one animated GIF per scene (an overview camera of the cell)."""
     refine: bool = False
     """predicted: refine the wrist-view prediction by synthesis (docs/synthesis.md), as predict --refine does."""
+    order: Literal["planned", "given"] = "planned"
+    """planned: build in an order of the instructions' support DAG that the hand can execute (the given order
+    wherever it can; report: executed_order); given: in the instructions' own order (docs/robot.md)."""
 
 
 def run(cfg: Config) -> int:
@@ -30,10 +33,12 @@ def run(cfg: Config) -> int:
     from core_model.io import atomic_write_json
     from core_model.sim.playback import report_json
     from core_model.sim.robot.assemble import AssembleInputError, assemble_path
+    from core_model.sim.robot.cell import CellParams
 
     check_report_paths(cfg.path, cfg.out, cfg.gif)
     try:
-        report = assemble_path(cfg.path, cfg.sequence, gif_dir=cfg.gif, progress=True, refine=cfg.refine)
+        report = assemble_path(cfg.path, cfg.sequence, CellParams(order=cfg.order), gif_dir=cfg.gif, progress=True,
+                               refine=cfg.refine)
     except AssembleInputError as e:
         raise UserError(str(e)) from None
     atomic_write_json(cfg.out, report_json(report))

@@ -94,6 +94,8 @@ def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth",
         perception = None
         if sequence == "truth":
             items = truth_sequence(scene)
+            at = {it.source: k for k, it in enumerate(items)}  # the scene's support graph, in steps
+            cell.edges = [(at[a], at[b]) for a, b in scene.edges if a in at and b in at]
         else:
             from .perception import perceive
 
@@ -103,7 +105,7 @@ def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth",
         end = replica(cell)
     finally:
         cell.close()
-    steps = [v.to_dict() for v in cell.verdicts]
+    steps = [v.to_dict() for v in sorted(cell.verdicts, key=lambda v: v.step)]
     first = next(({"step": v.step, "cause": v.cause, "detail": v.detail} for v in cell.verdicts if not v.ok), None)
     if first is None and not cell.items and scene.bricks:
         first = {"step": 0, "cause": "no_brick", "detail": "the sequence has no bricks"}
@@ -111,6 +113,7 @@ def assemble_scene(scene: Scene, library: BrickLibrary, sequence: str = "truth",
     success = bool(first is None and end["standing"] and end["matching"] is not False)
     return {"scene": scene.name, "sequence": sequence, "success": success, "steps_ok": steps_ok,
             "num_steps": len(cell.items), "num_target": len(scene.bricks), "first_failure": first,
+            "order": cell.params.order, "executed_order": [v.step for v in cell.verdicts],
             "replica": end, "perception": perception, "steps": steps, "physics_steps": cell.physics_steps,
             "sim_time_s": cell.sim_time_s, "time_s": time.perf_counter() - t0}
 

@@ -53,7 +53,7 @@ from ..stepping import Stepped
 from ..world import BrickWorld
 from . import scale as units
 from .execute import StepRunner
-from .panda import Panda
+from .panda import FINGERTIP_BELOW_M, Panda
 from .verdict import StepVerdict
 
 FrameCallback = Callable[["Cell", str], None]
@@ -83,6 +83,17 @@ class CellParams:
     """Physics steps per control tick (and per frame): 240 Hz / 4 = 60 frames per simulated second."""
     solver_iterations: int | None = None
     """None: 30, or the step player's 150 with LEGO stud connections."""
+    substeps: int | None = None
+    """PyBullet substeps per physics step (``numSubSteps``); None: 2 (the solver at 480 Hz), or 1 with LEGO
+    stud connections (the clutch locks the bricks). At 327 units/s^2 one 240 Hz step moves a free brick
+    0.006 units under gravity, 8 times the step player's (9.81 units/s^2 at 120 Hz): towers of unseen CLEVR
+    scenes that stand in the step player fell at 240 Hz when their bricks were merely dropped into place,
+    and stand with 2 substeps (docs/robot.md)."""
+    max_drop: float = 0.5
+    """Units: a grasp whose open hand would overlap a built brick at the place pose lets go of the brick at
+    most this high above its pose, its fingers above that brick (:meth:`~.execute.StepRunner._drop`) ..."""
+    drop_clearance: float = 0.05
+    """... by this much (units)."""
     clearance: float = 2.5
     """Carry height above everything on the way (units)."""
     transit_speed: float = 25.0
@@ -125,6 +136,12 @@ class CellParams:
     """Grasp candidates (axis, height, turn) planned per step before the first reachable one is taken
     even though the twin finds the arm too close to the structure on the way."""
     settle_steps: int = 360
+    order: str = "planned"
+    """``planned``: build in the order :func:`~.order.planned_order` finds (a linear extension of the
+    instructions' precedence DAG the hand can execute, the given order wherever it can); ``given``: in
+    the instructions' own order."""
+    order_clearance: float = 0.1
+    """Units: the planned order prefers grasps whose open hand keeps this far from the built bricks."""
     playback: PlaybackParams = field(default_factory=PlaybackParams)
     """The step player's tolerances (disturbance, settling, ``max_coordinate``, final hold)."""
     layout: CellLayout = field(default_factory=CellLayout)
@@ -172,9 +189,10 @@ class Cell(Stepped):
     (Detection Area, tray contents, replica check); without it the tray holds the items' own bricks."""
 
     def __init__(self, library: BrickLibrary, items: list[Item], params: CellParams | None = None, *,
-                 scene: Scene | None = None):
+                 scene: Scene | None = None, edges=()):
         self.library = library
         self.items = list(items)
+        self.edges = list(edges)
         self.params = p = params or CellParams()
         self.scene = scene
         self.connections = p.playback.connections if p.playback.connections is not None else library.kind == "lego"
@@ -182,6 +200,9 @@ class Cell(Stepped):
         iters = p.solver_iterations or (LEGO_SOLVER_ITERATIONS if self.connections else 30)
         self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
                                 time_step=p.time_step, solver_iterations=iters, lego_play=p.lego_play)
+        substeps = p.substeps or (1 if self.connections else 2)
+        if substeps > 1:
+            pb.setPhysicsEngineParameter(numSubSteps=substeps, physicsClientId=self.world.client)
         self.arm = Panda(self.world.client, scale=p.scale)
         self.arm.clearance = p.clearance_twin
         self.target_joints = self.arm.rest.copy()  # (9,) the joints last commanded
@@ -237,6 +258,42 @@ class Cell(Stepped):
     @property
     def done(self) -> bool:
         return self.current >= len(self.items)
+
+    @property
+    def items(self) -> list[Item]:
+        """The instructions; step s is ``items[s]`` whatever the order they are built in (:attr:`order`)."""
+        return self._items
+
+    @items.setter
+    def items(self, items: list[Item]) -> None:
+        self._items, self._order = list(items), None
+
+    @property
+    def order(self) -> list[int]:
+        """The instruction steps in the order they are (to be) executed: ``order[k]`` is built k-th
+        (``CellParams.order``; :mod:`.order`). ``edges`` given to the cell, (a, b) step pairs (the scene's
+        support graph), are kept as well as the geometric ones."""
+        if self._order is None:
+            if self.params.order == "given":
+                self._order = list(range(len(self._items)))
+            elif self.params.order == "planned":
+                from .order import planned_order
+
+                self._order = planned_order(self._items, self.library, max_opening=self.arm.max_opening,
+                                            margin=self.params.margin, tip_below=FINGERTIP_BELOW_M / self.params.scale,
+                                            clearance=self.params.order_clearance, given_edges=self.edges)
+            else:
+                raise ValueError(f"CellParams.order: expected planned or given, got {self.params.order!r}")
+        return self._order
+
+    @property
+    def next_step(self) -> int | None:
+        """The instruction step :meth:`forward` executes next (None at the end)."""
+        return self.order[self.current] if self.current < len(self._items) else None
+
+    def verdict_of(self, step: int) -> StepVerdict | None:
+        """The verdict of instruction ``step`` if it has been executed, else None."""
+        return next((v for v in self.verdicts if v.step == step), None)
 
     # -------------------------------------------------------------- frames and stepping
 
@@ -298,13 +355,15 @@ class Cell(Stepped):
         return next(s for s, _, h in self.tray if h == handle)
 
     def forward(self, on_frame: FrameCallback | None = None) -> StepVerdict | None:
-        """Execute the next instruction (step ``current``) and judge it; None at the end."""
+        """Execute the next instruction (:attr:`next_step`, the ``current``-th of :attr:`order`) and judge it;
+        None at the end. :attr:`verdicts` are in the order executed."""
         s = self.current
         if s >= len(self.items):
             return None
         if len(self._states) > s + 1:
             self._restore(s)
-        runner = StepRunner(self, s, self.items[s], on_frame)
+        step = self.order[s]
+        runner = StepRunner(self, step, self.items[step], on_frame)
         v = runner.run()
         self._constraints.append(runner.constraints)
         self.verdicts.append(v)

@@ -15,7 +15,7 @@ import numpy as np
 from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, yaw_from_quat
 
 from ..player import Item, rotation_error_deg
-from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options, hand_boxes,
+from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options, placed_hand_boxes,
                      plan_path)
 from .panda import FINGERTIP_BELOW_M, down_quaternion
 from .verdict import StepVerdict
@@ -66,10 +66,11 @@ class StepRunner:
         return bool(v.cause)
 
     def _obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """The built bricks as (size, centre, wxyz) boxes for the twin's collision check."""
-        w = self.cell.world
+        """The built bricks and the other bricks left in the tray as (size, centre, wxyz) boxes for the twin's
+        collision check."""
+        w, c = self.cell.world, self.cell
         out = []
-        for h in self.cell.built:
+        for h in c.built + [h for k, (_, _, h) in enumerate(c.tray) if k not in c.used and h != self.handle]:
             pos, quat = self.cell.brick_pose(h)
             out.append((np.asarray(w.shape_of(w.index(h)).size, float), pos, quat))
         return out
@@ -85,15 +86,24 @@ class StepRunner:
                                for h in self.cell.built + [t[2] for t in self.cell.tray]]
         return max(tops) + self.cell.params.clearance + gz + body_height(shape) / 2
 
-    def _choices(self, shape, brick_yaw: float, place_yaw: float, target_pos: np.ndarray, options: list[GraspOption]):
+    def _choices(self, shape, brick_pos: np.ndarray, brick_yaw: float, place_yaw: float, target_pos: np.ndarray,
+                 options: list[GraspOption]):
         """(overlap, option, rotation, grasp height) candidates, best first: the grasps whose hand sweeps the
-        least of the built structure at the place pose (:func:`~.motion.hand_boxes`), then the lowest grasp,
-        then the smallest turn of the brick in the hand (any yaw equivalent under the shape's symmetry)."""
+        least of the built structure at the place pose and of the other tray bricks at the pick
+        (:func:`~.motion.placed_hand_boxes`: a flat brick's hand can knock over a pillar beside it in the
+        tray), then the lowest grasp, then the smallest turn of the brick in the hand (any yaw equivalent
+        under the shape's symmetry)."""
         sym = shape.symmetry
         period = 2 * math.pi / sym if sym else math.pi / 2
         base = math.remainder(place_yaw - brick_yaw, 2 * math.pi) if sym else 0.0
         built = self._built_boxes()
+        w = self.cell.world
+        tray = [_aabb(w.world_vertices(w.index(h))) for k, (_, _, h) in enumerate(self.cell.tray)
+                if k not in self.cell.used and h != self.handle]
         tip = FINGERTIP_BELOW_M / self.cell.params.scale
+        margin = self.cell.params.margin
+        pick = {(opt, gz): boxes_overlap(placed_hand_boxes(brick_pos, brick_yaw, opt, gz, margin, tip), tray)
+                for opt in options for gz in grasp_heights(shape)}
         out = []
         for k in range(-2, 3):
             rot = base + k * period
@@ -101,11 +111,9 @@ class StepRunner:
                 continue
             for opt in options:
                 for gz in grasp_heights(shape):
-                    centre = target_pos + quat_to_matrix(quat_from_yaw(brick_yaw + rot)) @ opt.point(0.0)
-                    boxes = hand_boxes(centre, brick_yaw + rot, opt, opt.width + 2 * self.cell.params.margin,
-                                       target_pos[2] + gz, tip)
-                    out.append((round(boxes_overlap(boxes, built), 3), abs(opt.offset), gz, abs(rot), opt.width,
-                                opt, rot))
+                    boxes = placed_hand_boxes(target_pos, brick_yaw + rot, opt, gz, margin, tip)
+                    out.append((round(boxes_overlap(boxes, built) + pick[opt, gz], 3), abs(opt.offset), gz, abs(rot),
+                                opt.width, opt, rot))
         out.sort(key=lambda c: c[:5])
         return [(c[0], c[5], c[6], c[2]) for c in out]
 
@@ -205,7 +213,7 @@ class StepRunner:
         c.arm.set_obstacles(self._obstacles())
         plan = fallback = None
         why = ""
-        for tried, (overlap, opt, rot, gz) in enumerate(self._choices(shape, b_yaw, place_yaw, target_pos, options)):
+        for tried, (overlap, opt, rot, gz) in enumerate(self._choices(shape, b_pos, b_yaw, place_yaw, target_pos, options)):
             if tried >= p.max_plans:
                 break
             safe = self._safe_z(shape, gz, target_pos[2] + h_body / 2)
@@ -336,14 +344,14 @@ class StepRunner:
         pick = plan_path(c.arm, c.arm.joints(), (hp, hyaw), [
             Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.transit_speed, open_w),
             Waypoint(pick_pt + [0, 0, p.final_approach], pick_yaw, p.approach_speed, open_w),
-            Waypoint(pick_pt, pick_yaw, p.final_speed, open_w)], tick)
+            Waypoint(pick_pt, pick_yaw, p.final_speed, open_w)], tick, check=True)
         out = {"ok": False, "why": "", "collisions": [], "option": opt, "grasp_z": gz, "open": open_w, "closed": closed, "brick_yaw": b_yaw,
-               "rotation": rot, "pick_yaw": pick_yaw, "safe": safe}
+               "rotation": rot, "pick_yaw": pick_yaw, "safe": safe, "drop": self._drop(opt, b_yaw + rot, target_pos, gz)}
         if not pick.ok:
             out["why"] = f"the brick in the Brick Library is out of reach at {np.round(pick.unreachable, 2).tolist()}"
             return out
         lift = plan_path(c.arm, pick.joints[-1], (pick_pt, pick_yaw), [
-            Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.approach_speed, closed)], tick)
+            Waypoint(np.array([pick_pt[0], pick_pt[1], safe]), pick_yaw, p.approach_speed, closed)], tick, check=True)
         if not lift.ok:
             out["why"] = f"the lift is out of reach at {np.round(lift.unreachable, 2).tolist()}"
             return out
@@ -356,8 +364,24 @@ class StepRunner:
             out["why"] = f"the place pose is out of reach: waypoint {where} (Assembly Area coordinates)"
             return out
         out["ok"] = True
-        out["collisions"] = nominal.collisions
+        out["collisions"] = sorted(set(pick.collisions) | set(lift.collisions) | set(nominal.collisions))
         return out
+
+    def _drop(self, opt: GraspOption, yaw: float, target_pos: np.ndarray, gz: float) -> float:
+        """Units above its pose to let go of the brick so that the open hand clears the built bricks it would
+        overlap there (:func:`~.motion.placed_hand_boxes`): a neighbour flush on the finger axis and no lower
+        than the new brick (LEGO plates side by side); 0 when nothing overlaps or when more than
+        ``max_drop`` would be needed."""
+        p = self.cell.params
+        hand = placed_hand_boxes(target_pos, yaw, opt, gz, p.margin, FINGERTIP_BELOW_M / p.scale)
+        bodies = []  # the built bricks' collision bodies (LEGO studs are visual only)
+        for size, centre, quat in self._obstacles()[:len(self.cell.built)]:
+            corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size / 2
+            bodies.append(_aabb(corners @ quat_to_matrix(quat).T + centre))
+        need = [bhi[2] - lo[2] for lo, hi in hand for blo, bhi in bodies
+                if (np.minimum(hi, bhi) - np.maximum(lo, blo) > 1e-3).all()]
+        drop = max(need, default=0.0) + p.drop_clearance if need else 0.0
+        return drop if drop <= p.max_drop else 0.0
 
     def _plan_place(self, plan: dict, offset: np.ndarray, rel_yaw: float, target_pos: np.ndarray, safe: float,
                     start=None, check: bool = True):
@@ -373,7 +397,7 @@ class StepRunner:
         hand_yaw = plan["brick_yaw"] + plan["rotation"] - rel_yaw
         hand_yaw = nominal + math.remainder(hand_yaw - nominal, 2 * math.pi)
         R = quat_to_matrix(down_quaternion(hand_yaw))
-        hand_pos = target_pos + np.array([0, 0, p.release_gap]) - R @ offset
+        hand_pos = target_pos + np.array([0, 0, p.release_gap + plan["drop"]]) - R @ offset
         closed = plan["closed"]
         above = np.array([hand_pos[0], hand_pos[1], safe])
         carry = [Waypoint(above, hand_yaw, p.transit_speed, closed)]
@@ -397,10 +421,11 @@ class StepRunner:
                 if not found:
                     break
             hits |= set(found)
-        # guarded: on below the pose until the brick touches something (the structure may sit lower)
+        # guarded: on below the pose until the brick touches something (the structure may sit lower); a
+        # brick let go from higher up (``drop``) is not lowered further
         g = plan_path(c.arm, b.joints[-1], (hand_pos, hand_yaw),
                       [Waypoint(hand_pos - [0, 0, p.guard_depth], hand_yaw, p.guard_speed, closed)], tick)
         plan["n_guard"] = len(a) + len(b)
-        parts = [a, b] + ([g] if g.ok else [])
+        parts = [a, b] + ([g] if g.ok and not plan["drop"] else [])
         return Path(np.concatenate([x.joints for x in parts]), np.concatenate([x.openings for x in parts]),
                     collisions=sorted(hits))

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from core_model.geometry import quat_from_yaw, quat_to_matrix
 from core_model.library import Shape
 
 from .panda import Panda, down_quaternion
@@ -102,6 +103,15 @@ def hand_boxes(centre: np.ndarray, yaw: float, option: GraspOption, opening: flo
                grasp_z - tip_below, grasp_z + 1.3) for side in (-1.0, 1.0)]
     out.append(box(centre[:2], 3.47, 1.05, grasp_z + 1.3, grasp_z + 6.0))
     return out
+
+
+def placed_hand_boxes(target_pos: np.ndarray, brick_yaw: float, option: GraspOption, grasp_z: float, margin: float,
+                      tip_below: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`hand_boxes` of the hand, open ``margin`` units beyond the brick on each side, that holds a brick
+    with ``option`` at grasp height ``grasp_z`` above its centre when the brick sits at ``target_pos`` (3,)
+    with ``brick_yaw`` (the place pose: what the hand occupies as it sets the brick down and lets go)."""
+    centre = np.asarray(target_pos, dtype=np.float64) + quat_to_matrix(quat_from_yaw(brick_yaw)) @ option.point(0.0)
+    return hand_boxes(centre, brick_yaw, option, option.width + 2 * margin, float(target_pos[2]) + grasp_z, tip_below)
 
 
 def boxes_overlap(boxes: list[tuple[np.ndarray, np.ndarray]], others: list[tuple[np.ndarray, np.ndarray]]) -> float:

@@ -1,0 +1,98 @@
+"""The robot cell's build order (core_model/sim/robot/order.py): a linear extension of the instructions'
+support DAG that the hand can execute; the report stays per instruction step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_model.geometry import quat_from_yaw
+from core_model.graph import is_valid_order
+from core_model.library import load_library
+from core_model.scene import load_scene
+from core_model.sim.player import Item, truth_sequence
+from core_model.sim.robot.assemble import assemble_scene
+from core_model.sim.robot.cell import Cell, CellParams
+from core_model.sim.robot.order import Solid, planned_order, precedence_edges
+
+SAMPLES = Path(__file__).resolve().parents[3] / "sample_scenes" / "data"
+HAND = {"max_opening": 8 / 3, "margin": 0.25, "tip_below": 0.25}  # the Panda at 0.03 m per unit
+
+
+def _item(k: int, shape: str, xyz, yaw: float = 0.0, texture: str = "red") -> Item:
+    return Item(k, shape, texture, np.asarray(xyz, float), quat_from_yaw(yaw))
+
+
+def _boxed_in_cube() -> list[Item]:
+    """A cube given last between two pillars standing 0.03 units from it (0.9 mm): one beside its -x face,
+    one beside its +y face, so the fingers meet a pillar along either axis of the cube."""
+    return [_item(0, "pillar", (0.0, 0.0, 1.0), texture="blue"), _item(1, "pillar", (1.03, 1.03, 1.0), texture="green"),
+            _item(2, "cube", (1.03, 0.0, 0.5))]
+
+
+def test_the_planned_order_is_a_linear_extension_of_the_support_graph():
+    for kind, name in (("clevr", "scene_000004"), ("clevr", "scene_000007"), ("lego", "scene_000002")):
+        scene = load_scene(SAMPLES / kind / name)
+        lib = load_library(kind)
+        items = truth_sequence(scene)
+        at = {it.source: k for k, it in enumerate(items)}
+        edges = [(at[a], at[b]) for a, b in scene.edges]
+        order = planned_order(items, lib, given_edges=edges, **HAND)
+        assert is_valid_order(len(items), edges, order), (name, order)
+        assert is_valid_order(len(items), precedence_edges(items, lib, edges), order)
+
+
+def test_the_given_order_is_kept_where_the_hand_can_execute_it():
+    lib = load_library("clevr")
+    apart = [_item(k, "cube", (3.0 * k, 0.0, 0.5)) for k in range(4)] + [_item(4, "cube", (0.0, 0.0, 1.5))]
+    assert planned_order(apart, lib, **HAND) == [0, 1, 2, 3, 4]
+
+
+def test_a_brick_boxed_in_by_taller_neighbours_goes_first():
+    lib = load_library("clevr")
+    assert planned_order(_boxed_in_cube(), lib, **HAND) == [2, 0, 1]
+
+
+def test_a_brick_under_an_overhang_goes_before_the_overhang():
+    lego = load_library("lego")
+    items = [_item(0, "brick_2x2", (0.0, 0.0, 0.6)),  # the pier
+             _item(1, "plate_2x4", (1.0, 0.0, 1.4), yaw=np.pi / 2),  # on it, reaching over x = 1..3
+             _item(2, "plate_2x2", (2.0, 0.0, 0.2))]  # on the ground under the overhang, given after it
+    assert (2, 1) in precedence_edges(items, lego)  # not a support edge: the plate does not reach the overhang
+    assert planned_order(items, lego, **HAND) == [0, 2, 1]
+
+
+def test_solid_is_exact_for_a_turned_cube():
+    cube = Solid(_item(0, "cube", (0.0, 0.0, 0.5), yaw=0.3), load_library("clevr"))
+    # the face at x' = 0.5 crosses y = 0 at x = 0.5 / cos 0.3 = 0.523; the corner region near (0.6, 0.6) is outside
+    assert cube.hits(np.array([0.5, -0.1, 0.0]), np.array([1.0, 0.1, 1.0]))
+    assert not cube.hits(np.array([0.6, 0.6, 0.0]), np.array([1.0, 1.0, 1.0]))
+    assert not cube.hits(np.array([0.6, -0.1, 0.0]), np.array([1.0, 0.1, 1.0]))  # 0.554 at y = -0.1
+
+
+def test_a_boxed_in_cube_is_built_in_the_planned_order_not_the_given_one():
+    lib = load_library("clevr")
+    with Cell(lib, _boxed_in_cube(), CellParams(order="given")) as cell:
+        cell.goto(3)
+        given = cell.verdicts[-1]
+        assert given.step == 2 and given.cause == "collided", given.message()  # the fingers meet a pillar
+    with Cell(lib, _boxed_in_cube()) as cell:
+        assert cell.order == [2, 0, 1]
+        cell.goto(3)
+        assert [v.step for v in cell.verdicts] == [2, 0, 1]
+        assert all(v.ok for v in cell.verdicts), [v.message() for v in cell.verdicts]
+        assert cell.verdict_of(2) is cell.verdicts[0]
+
+
+def test_the_report_is_per_instruction_step_with_the_executed_order():
+    scene = load_scene(SAMPLES / "clevr" / "scene_000004")
+    lib = load_library("clevr")
+    planned = assemble_scene(scene, lib, "truth")
+    assert planned["order"] == "planned" and sorted(planned["executed_order"]) == list(range(len(scene.bricks)))
+    assert [s["step"] for s in planned["steps"]] == list(range(len(scene.bricks)))
+    given = assemble_scene(scene, lib, "truth", CellParams(order="given"))
+    assert given["executed_order"] == list(range(len(scene.bricks)))
+    with pytest.raises(ValueError, match="order"):
+        Cell(lib, truth_sequence(scene), CellParams(order="sideways")).order
