@@ -41,10 +41,11 @@ def distinct_yaws(yaws, symmetry: int, tol_deg: float = 5.0) -> list[float]:
     return out
 
 
-def yaw_candidates(b: HypBrick, net: PredictedBrick | None, library: BrickLibrary, lego: bool) -> list[float]:
-    """Yaws worth trying for ``b`` (its own first): each view's reading of the network (``view_yaw``), and
-    steps of 15 and 30 degrees and a quarter turn away (LEGO: the quarter turns), distinct modulo the
-    shape's symmetry."""
+def yaw_candidates(b: HypBrick, net: PredictedBrick | None, library: BrickLibrary, lego: bool,
+                   sweep_deg: float = 15.0) -> list[float]:
+    """Yaws worth trying for ``b`` (its own excluded): each view's reading of the network (``view_yaw``), a
+    quarter turn, and a sweep from its own yaw in steps of ``sweep_deg`` over the shape's symmetry period
+    (LEGO: the quarter turns), distinct modulo the symmetry."""
     shape = library.shapes[b.shape]
     if shape.symmetry == 0:
         return []
@@ -53,7 +54,8 @@ def yaw_candidates(b: HypBrick, net: PredictedBrick | None, library: BrickLibrar
     c = [b.yaw]
     if net is not None:
         c += [float(y) for y in net.view_yaw]
-    c += [b.yaw + math.radians(d) for d in (15, -15, 90)]
+    period = 360.0 / shape.symmetry
+    c += [b.yaw + math.radians(d) for d in (90.0, *np.arange(sweep_deg, period - 1e-6, sweep_deg))]
     return distinct_yaws(c, shape.symmetry, tol_deg=4.0)[1:]
 
 

@@ -60,6 +60,11 @@ class RefineParams:
     shape_min_prob: float = 0.05
     steps: tuple[float, ...] = (0.2, 0.1)
     """CLEVR position steps, coarse to fine."""
+    shape_yaws: bool = True
+    """CLEVR: a shape move also tries the other shape at the views' yaw readings and a 30-degree sweep."""
+    yaw_steps: tuple[float, ...] = (5.0, 2.5)
+    """CLEVR: after the yaw candidates (the views' readings and a 15-degree sweep), turns of these many
+    degrees while they help; the last one again after the position moves."""
     lego_radius: float = 1.5
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     w_shape: float = 30.0
@@ -292,6 +297,8 @@ class _Search:
         k = self.p.shape_topk if b.source >= -len(self.cands) else len(lib.shapes)  # a filler: every shape that fits
         alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
                 if s_ != b.shape]
+        if not self.lego and self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
+            alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, 30.0)]
         if self.lego:
             alts = [moves.lego_seat(a, lib) for a in alts]
         count("shape", len(alts))
@@ -300,12 +307,8 @@ class _Search:
         yaws = moves.yaw_candidates(b, net, lib, self.lego)
         alts = [moves.lego_seat(b.moved(yaw=y), lib) if self.lego else b.moved(yaw=y) for y in yaws]
         count("yaw", len(alts))
-        turned = self.try_replace(i, alts)
-        for _ in range(2 if turned and not self.lego and lib.shapes[b.shape].symmetry else 0):  # walk on, 10 deg
-            c = self.cur[i]
-            count("yaw", 2)
-            if not self.try_replace(i, [c.moved(yaw=c.yaw + d) for d in (math.radians(10), -math.radians(10))]):
-                break
+        self.try_replace(i, alts)
+        self.yaw_walk(i, count, self.p.yaw_steps)
         tower = resting_on(self.cur, lib, i)
         if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
             alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
@@ -335,6 +338,19 @@ class _Search:
                 if tower:
                     moved |= self.try_replace(i, moves.position_steps(self.cur[i], step), tower)
                 if not moved:
+                    break
+        self.yaw_walk(i, count, self.p.yaw_steps[:1])
+
+    def yaw_walk(self, i: int, count, steps: tuple[float, ...]) -> None:
+        """Turn brick i by +-each step (degrees, coarse to fine) while a turn lowers the cost (CLEVR; at most
+        twice per step): the sweep's grid leaves up to half its step."""
+        if self.lego or not self.library.shapes[self.cur[i].shape].symmetry:
+            return
+        for step in steps:
+            for _ in range(2):
+                c = self.cur[i]
+                count("yaw", 2)
+                if not self.try_replace(i, [c.moved(yaw=c.yaw + d) for d in (math.radians(step), -math.radians(step))]):
                     break
 
     def fit_textures(self) -> None:
