@@ -24,8 +24,7 @@ class Config:
     refine: bool = False
     """predicted: refine the wrist-view prediction by synthesis (docs/synthesis.md), as predict --refine does."""
     order: Literal["planned", "given"] = "planned"
-    """planned: build in an order of the instructions' support DAG that the hand can execute (the given order
-    wherever it can; report: executed_order); given: in the instructions' own order (docs/robot.md)."""
+    """planned: an order of the support DAG the hand can execute, the given one where it can; given: as given."""
 
 
 def run(cfg: Config) -> int:

@@ -6,6 +6,7 @@
 * :mod:`.cell` the steppable :class:`~.cell.Cell` (Detection Area, Brick Library tray, Assembly Area):
   one instruction per :meth:`~.cell.Cell.forward`, a frame callback per control tick, saved states;
 * :mod:`.execute` one step: find, plan, pick, carry, place, release, settle, judge;
+* :mod:`.order` the build order: a linear extension of the instructions' DAG the hand can execute;
 * :mod:`.verdict` per-step verdicts and the causes of failure;
 * :mod:`.assemble` headless assembly of scenes and datasets and its report (``neural-assembler assemble``).
 """

@@ -19,8 +19,10 @@ units, z up, the Panda's base at the origin facing +x):
 * the **Assembly Area** around :attr:`CellLayout.assembly`, an integer offset (so LEGO bricks keep the
   ground's stud grid): an instruction's pose p is built at p + assembly.
 
-Step s (:meth:`Cell.forward`) takes a brick of item s's shape and texture from the tray (none left: the
-step fails, ``no_brick``), plans the whole pick and place as Cartesian waypoints (:mod:`.motion`) and solves
+:meth:`Cell.forward` executes the next step of :attr:`Cell.order`: by default an order of the instructions'
+precedence DAG the hand can execute (:mod:`.order`), the given one wherever it can. Step s takes a brick
+of item s's shape and texture from the tray (none left: the step fails, ``no_brick``), plans the whole
+pick and place as Cartesian waypoints (:mod:`.motion`) and solves
 them before moving (``unreachable``: not attempted), then runs it under physics: approach from above, close
 the fingers with 20 N (friction only, no weld), lift, carry at a safe height, lower the brick to its pose,
 open, retreat, and let the world settle. LEGO clutch is the step player's: once the released brick is seated

@@ -15,8 +15,8 @@ import numpy as np
 from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, yaw_from_quat
 
 from ..player import Item, rotation_error_deg
-from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options, placed_hand_boxes,
-                     plan_path)
+from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options,
+                     placed_hand_boxes, plan_path)
 from .panda import FINGERTIP_BELOW_M, down_quaternion
 from .verdict import StepVerdict
 
@@ -230,7 +230,7 @@ class StepRunner:
             return
         safe = plan["safe"]
         opt = plan["option"]
-        v.grasp_axis, v.grasp_width = opt.axis, opt.width
+        v.grasp_axis, v.grasp_width, v.let_go_above = opt.axis, opt.width, p.release_gap + plan["drop"]
         before = {hh: c.brick_pose(hh) for hh in c.built}
         c.used.append(slot)
         # pick

@@ -107,8 +107,9 @@ def grasp_blockers(items: list[Item], library: BrickLibrary, max_opening: float,
     """Per item, (plain, near) lists of bitmasks over the items, one per grasp candidate: bit j set when the
     open hand's boxes of that grasp at the item's pose (:func:`~.motion.placed_hand_boxes`) overlap item
     j's body (:class:`Solid`; ``near``: the boxes grown by ``clearance`` units sideways: the fingertips
-    may pass just above the brick a new one sits on). Only the minimal masks are kept (a candidate blocked by a superset of another's
-    bricks adds nothing). An item without a grasp gets one mask with every other item set."""
+    may pass just above the brick a new one sits on). Only the minimal masks are kept (a candidate blocked
+    by a superset of another's bricks adds nothing). An item without a grasp gets one mask with every other
+    item set."""
     n = len(items)
     solids = [Solid(it, library) if _valid(it, library) else None for it in items]
     out = []
@@ -120,6 +121,7 @@ def grasp_blockers(items: list[Item], library: BrickLibrary, max_opening: float,
         options = grasp_options(shape, max_opening, margin)
         yaw = yaw_from_quat(np.asarray(it.quaternion, float) / np.linalg.norm(it.quaternion))
         sym = shape.symmetry
+        # the brick's yaws at the place (a cylinder keeps its tray yaw, 0, turned by quarter turns)
         yaws = [k_ * math.pi / 2 for k_ in range(2)] if sym == 0 else [yaw + 2 * math.pi * k_ / sym for k_ in range(sym)]
         plain, near = set(), set()
         pos = np.asarray(it.position, float)

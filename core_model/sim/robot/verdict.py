@@ -49,6 +49,9 @@ class StepVerdict:
     tray_slot: int | None = None
     grasp_axis: int | None = None
     grasp_width: float | None = None
+    let_go_above: float | None = None
+    """How far above its pose the brick was when the fingers opened (the place's ``release_gap``, or higher
+    where the open hand had to clear a neighbour); it may have been lowered further by the guarded move."""
     picked: bool = False
     carried: bool = False
     placed: bool = False

@@ -96,3 +96,17 @@ def test_the_report_is_per_instruction_step_with_the_executed_order():
     assert given["executed_order"] == list(range(len(scene.bricks)))
     with pytest.raises(ValueError, match="order"):
         Cell(lib, truth_sequence(scene), CellParams(order="sideways")).order
+
+
+def test_two_plates_side_by_side_the_second_let_go_above_the_first():
+    """Two LEGO plates of one height, flush on the only axis the hand can close along (a 2x4 plate is too
+    long across): whichever goes second has a finger over the first, so it is let go higher and seated."""
+    lego = load_library("lego")
+    items = [_item(0, "plate_1x4", (0.5, 0.0, 0.2), texture="white"), _item(1, "plate_2x4", (2.0, 0.0, 0.2))]
+    with Cell(lego, items) as cell:
+        cell.goto(2)
+        first, second = cell.verdicts
+        assert first.ok and second.ok, [v.message() for v in cell.verdicts]
+        assert first.let_go_above == pytest.approx(cell.params.release_gap)
+        assert 0.3 < second.let_go_above <= cell.params.max_drop + cell.params.release_gap
+        assert second.connected_to and second.position_error < 0.05  # seated on the ground's studs
