@@ -303,12 +303,8 @@ class _Search:
             alts = [moves.lego_seat(a, lib) for a in alts]
         count("shape", len(alts))
         self.try_replace(i, alts)
-        b = self.cur[i]
-        yaws = moves.yaw_candidates(b, net, lib, self.lego)
-        alts = [moves.lego_seat(b.moved(yaw=y), lib) if self.lego else b.moved(yaw=y) for y in yaws]
-        count("yaw", len(alts))
-        self.try_replace(i, alts)
-        self.yaw_walk(i, count, self.p.yaw_steps)
+        self.turn(i, net, count)
+        at = self.cur[i].position
         tower = resting_on(self.cur, lib, i)
         if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
             alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
@@ -339,7 +335,19 @@ class _Search:
                     moved |= self.try_replace(i, moves.position_steps(self.cur[i], step), tower)
                 if not moved:
                     break
-        self.yaw_walk(i, count, self.p.yaw_steps[:1])
+        if np.linalg.norm(self.cur[i].position - at) > self.p.steps[0]:  # turned where it was: turn again
+            self.turn(i, net, count)
+        else:
+            self.yaw_walk(i, count, self.p.yaw_steps[:1])
+
+    def turn(self, i: int, net: PredictedBrick, count) -> None:
+        """The yaw moves of brick i: the best of its yaw candidates, then the walk."""
+        b = self.cur[i]
+        yaws = moves.yaw_candidates(b, net, self.library, self.lego)
+        alts = [moves.lego_seat(b.moved(yaw=y), self.library) if self.lego else b.moved(yaw=y) for y in yaws]
+        count("yaw", len(alts))
+        self.try_replace(i, alts)
+        self.yaw_walk(i, count, self.p.yaw_steps)
 
     def yaw_walk(self, i: int, count, steps: tuple[float, ...]) -> None:
         """Turn brick i by +-each step (degrees, coarse to fine) while a turn lowers the cost (CLEVR; at most
