@@ -59,6 +59,11 @@ from .panda import FINGERTIP_BELOW_M, Panda
 from .verdict import StepVerdict
 
 FrameCallback = Callable[["Cell", str], None]
+CLEVR_SOLVER_ITERATIONS = 60
+"""Solver iterations of a cell without stud connections: with 2 substeps, 30 let two towers of unseen CLEVR
+scenes fall when their bricks were merely dropped into place (5.9 and 3.6 units); 60 held them (0.009 and
+0.011 units, as the step player), and the grasps behave as before (4 substeps instead: 3 bricks ended
+off target, turned, in 24 scenes of the tuning set that 2 substeps built)."""
 
 
 @dataclass
@@ -84,14 +89,14 @@ class CellParams:
     control_every: int = 4
     """Physics steps per control tick (and per frame): 240 Hz / 4 = 60 frames per simulated second."""
     solver_iterations: int | None = None
-    """None: 30, or the step player's 150 with LEGO stud connections."""
+    """None: :data:`CLEVR_SOLVER_ITERATIONS` (60), or the step player's 150 with LEGO stud connections."""
     substeps: int | None = None
     """PyBullet substeps per physics step (``numSubSteps``); None: 2 (the solver at 480 Hz), or 1 with LEGO
     stud connections (the clutch locks the bricks). At 327 units/s^2 one 240 Hz step moves a free brick
     0.006 units under gravity, 8 times the step player's (9.81 units/s^2 at 120 Hz): towers of unseen CLEVR
     scenes that stand in the step player fell at 240 Hz when their bricks were merely dropped into place,
-    and stand with 2 substeps (docs/robot.md)."""
-    max_drop: float = 0.5
+    and stand with 2 substeps and :data:`CLEVR_SOLVER_ITERATIONS` (docs/robot.md)."""
+    max_drop: float = 0.6
     """Units: a grasp whose open hand would overlap a built brick at the place pose lets go of the brick at
     most this high above its pose, its fingers above that brick (:meth:`~.execute.StepRunner._drop`) ..."""
     drop_clearance: float = 0.05
@@ -144,6 +149,9 @@ class CellParams:
     the instructions' own order."""
     order_clearance: float = 0.1
     """Units: the planned order prefers grasps whose open hand keeps this far from the built bricks."""
+    defer: int = 4
+    """Planned order: how many of the following steps may go before a step whose planned path the twin
+    finds too close to the structure (0: never reorder while building; see :meth:`Cell.forward`)."""
     playback: PlaybackParams = field(default_factory=PlaybackParams)
     """The step player's tolerances (disturbance, settling, ``max_coordinate``, final hold)."""
     layout: CellLayout = field(default_factory=CellLayout)
@@ -199,7 +207,7 @@ class Cell(Stepped):
         self.scene = scene
         self.connections = p.playback.connections if p.playback.connections is not None else library.kind == "lego"
         self.thresholds = Thresholds.for_library(library)
-        iters = p.solver_iterations or (LEGO_SOLVER_ITERATIONS if self.connections else 30)
+        iters = p.solver_iterations or (LEGO_SOLVER_ITERATIONS if self.connections else CLEVR_SOLVER_ITERATIONS)
         self.world = BrickWorld(library, gravity=units.gravity(p.scale), density=units.density(p.scale),
                                 time_step=p.time_step, solver_iterations=iters, lego_play=p.lego_play)
         substeps = p.substeps or (1 if self.connections else 2)
@@ -279,11 +287,14 @@ class Cell(Stepped):
             if self.params.order == "given":
                 self._order = list(range(len(self._items)))
             elif self.params.order == "planned":
-                from .order import planned_order
+                from .order import planned_order, precedence_edges
 
                 self._order = planned_order(self._items, self.library, max_opening=self.arm.max_opening,
                                             margin=self.params.margin, tip_below=FINGERTIP_BELOW_M / self.params.scale,
                                             clearance=self.params.order_clearance, given_edges=self.edges)
+                self._preds = {k: set() for k in range(len(self._items))}
+                for a, b in precedence_edges(self._items, self.library, self.edges):
+                    self._preds[b].add(a)
             else:
                 raise ValueError(f"CellParams.order: expected planned or given, got {self.params.order!r}")
         return self._order
@@ -358,14 +369,18 @@ class Cell(Stepped):
 
     def forward(self, on_frame: FrameCallback | None = None) -> StepVerdict | None:
         """Execute the next instruction (:attr:`next_step`, the ``current``-th of :attr:`order`) and judge it;
-        None at the end. :attr:`verdicts` are in the order executed."""
+        None at the end. :attr:`verdicts` are in the order executed.
+
+        With the planned order, a step whose every planned path brings some link of the arm within the
+        twin's clearance of the structure is put off: the next of the following ``defer`` steps whose bricks
+        below are all built and whose path is clear goes first (:attr:`order` is updated; none clear: the
+        step goes as planned)."""
         s = self.current
         if s >= len(self.items):
             return None
         if len(self._states) > s + 1:
             self._restore(s)
-        step = self.order[s]
-        runner = StepRunner(self, step, self.items[step], on_frame)
+        runner = self._choose(s, on_frame)
         v = runner.run()
         self._constraints.append(runner.constraints)
         self.verdicts.append(v)
@@ -374,6 +389,21 @@ class Cell(Stepped):
         self._states.append(self._save())
         return v
 
+
+    def _choose(self, s: int, on_frame: FrameCallback | None) -> StepRunner:
+        order = self.order
+        first = StepRunner(self, order[s], self.items[order[s]], on_frame)
+        if self.params.order != "planned" or self.params.defer < 1 or first.prepare() or first._prepared is None:
+            return first
+        done = set(order[:s])
+        for step in order[s + 1:s + 1 + self.params.defer]:
+            if self._preds[step] <= done:
+                runner = StepRunner(self, step, self.items[step], on_frame)
+                if runner.prepare():
+                    order.remove(step)
+                    order.insert(s, step)
+                    return runner
+        return first
 
     # -------------------------------------------------------------- saved states
 

@@ -177,26 +177,38 @@ class StepRunner:
         bp, bq = self.cell.brick_pose(self.handle)
         return quat_to_matrix(hq).T @ (bp - hp), yaw_from_quat(bq) - yaw_from_quat(hq)
 
+    def prepare(self) -> bool:
+        """Check the instruction and plan the whole step without moving anything (the twin only). True when
+        a plan was found whose path keeps every link clear of the structure in the twin (then :meth:`run`
+        executes it); a step that cannot be attempted gets its cause now."""
+        item = self.item
+        self.verdict = v = StepVerdict(step=self.s, source=item.source, shape=item.shape, texture=item.texture)
+        self._prepared = self._prepare(v)
+        return self._prepared is not None and not self._prepared["plan"]["collisions"]
+
     def run(self) -> StepVerdict:
-        c, item = self.cell, self.item
-        v = StepVerdict(step=self.s, source=item.source, shape=item.shape, texture=item.texture)
+        c = self.cell
+        if getattr(self, "verdict", None) is None:
+            self.prepare()
+        v = self.verdict
         t0, n0 = c.sim_time_s, c.physics_steps
         try:
-            self._run(v)
+            if self._prepared is not None:
+                self._execute(v, **self._prepared)
         finally:
             v.physics_steps, v.sim_time_s = c.physics_steps - n0, c.sim_time_s - t0
         return v
 
-    def _run(self, v: StepVerdict) -> None:
+    def _prepare(self, v: StepVerdict) -> dict | None:
         c, item, p = self.cell, self.item, self.cell.params
         if self._instruction_problem(v):
-            return
+            return None
         slot = c.take_slot(item.shape, item.texture)
         if slot is None:
             have = sum(1 for s, t, _ in c.tray if s == item.shape and t == item.texture)
             v.fail("no_brick", f"no {item.shape} {item.texture} left in the Brick Library ({have} held, "
                                f"{have} used)" if have else f"the Brick Library holds no {item.shape} {item.texture}")
-            return
+            return None
         v.tray_slot = slot
         self.handle = h = c.tray[slot][2]
         shape = c.library.shapes[item.shape]
@@ -206,7 +218,7 @@ class StepRunner:
         options = grasp_options(shape, c.arm.max_opening, p.margin)
         if not options:
             v.fail("unreachable", f"{item.shape} is wider than the hand opens ({c.arm.max_opening:.2f} units)")
-            return
+            return None
         b_pos, b_quat = c.brick_pose(h)
         b_yaw = yaw_from_quat(b_quat)
         h_body = body_height(shape)
@@ -227,7 +239,13 @@ class StepRunner:
         plan = plan or fallback
         if plan is None:
             v.fail("unreachable", why)
-            return
+            return None
+        return {"slot": slot, "plan": plan, "target_pos": target_pos, "q_target": q_target, "b_pos": b_pos}
+
+    def _execute(self, v: StepVerdict, slot: int, plan: dict, target_pos: np.ndarray, q_target: np.ndarray,
+                 b_pos: np.ndarray) -> None:
+        c, p, h = self.cell, self.cell.params, self.handle
+        shape = c.library.shapes[self.item.shape]
         safe = plan["safe"]
         opt = plan["option"]
         v.grasp_axis, v.grasp_width, v.let_go_above = opt.axis, opt.width, p.release_gap + plan["drop"]

@@ -160,11 +160,14 @@ def _level(i: int, built: int, blockers: list[tuple[list[int], list[int]]]) -> i
 
 
 def planned_order(items: list[Item], library: BrickLibrary, *, max_opening: float, margin: float, tip_below: float,
-                  clearance: float = 0.1, given_edges=(), beam: int = 256) -> list[int]:
+                  clearance: float = 0.1, given_edges=(), beam: int = 256, low_first: bool = True) -> list[int]:
     """The build order of ``items`` (a permutation of their indices, see the module docstring): a linear
     extension of :func:`precedence_edges` that, lexicographically, minimises the steps with every grasp
-    blocked, the steps with a grasp only within ``clearance`` of the structure, and the inversions against
-    the given order. Exact up to ``beam`` partial orders per length (a beam search beyond)."""
+    blocked, the steps with a grasp only within ``clearance`` of the structure, with ``low_first`` how
+    high the bricks built early sit (the sum over steps of the bottom height, in 0.05 units, times the
+    steps still to go: lower bricks first, so the structure rises layer by layer and the arm reaches down
+    past short neighbours), and the inversions against the given order. Exact up to ``beam`` partial
+    orders per length (a beam search beyond)."""
     n = len(items)
     if n <= 1:
         return list(range(n))
@@ -172,16 +175,18 @@ def planned_order(items: list[Item], library: BrickLibrary, *, max_opening: floa
     for a, b in precedence_edges(items, library, given_edges):
         preds[b] |= 1 << a
     blockers = grasp_blockers(items, library, max_opening, margin, tip_below, clearance)
-    layer: dict[int, tuple[tuple[int, int, int], list[int]]] = {0: ((0, 0, 0), [])}
-    for _ in range(n):
-        nxt: dict[int, tuple[tuple[int, int, int], list[int]]] = {}
+    bottom = [round((float(it.position[2]) - library.shapes[it.shape].height / 2) / 0.05) if low_first and
+              _valid(it, library) else 0 for it in items]
+    layer: dict[int, tuple[tuple[int, ...], list[int]]] = {0: ((0, 0, 0, 0), [])}
+    for k in range(n):
+        nxt: dict[int, tuple[tuple[int, ...], list[int]]] = {}
         for built, (cost, order) in layer.items():
             for i in range(n):
                 if built >> i & 1 or preds[i] & ~built:
                     continue
                 lv = _level(i, built, blockers)
                 skipped = sum(1 for j in range(i) if not built >> j & 1)
-                c = (cost[0] + (lv == 2), cost[1] + (lv == 1), cost[2] + skipped)
+                c = (cost[0] + (lv == 2), cost[1] + (lv == 1), cost[2] + (n - k) * bottom[i], cost[3] + skipped)
                 key = built | 1 << i
                 if key not in nxt or c < nxt[key][0]:
                     nxt[key] = (c, order + [i])

@@ -110,3 +110,25 @@ def test_two_plates_side_by_side_the_second_let_go_above_the_first():
         assert first.let_go_above == pytest.approx(cell.params.release_gap)
         assert 0.3 < second.let_go_above <= cell.params.max_drop + cell.params.release_gap
         assert second.connected_to and second.position_error < 0.05  # seated on the ground's studs
+
+
+def test_a_step_the_twin_finds_too_close_is_put_off_for_a_ready_one(monkeypatch):
+    """Forward: when every planned path of the next step comes too close to the structure in the twin, the
+    next step whose supports are built and whose path is clear goes first; a brick never before its support."""
+    from core_model.sim.robot import execute
+
+    real = execute.StepRunner.prepare
+    monkeypatch.setattr(execute.StepRunner, "prepare", lambda self: real(self) and self.s != 0)  # step 0: too close
+    lib = load_library("clevr")
+    apart = [_item(0, "cube", (0.0, 0.0, 0.5)), _item(1, "cube", (3.0, 0.0, 0.5), texture="blue")]
+    with Cell(lib, apart) as cell:
+        cell.goto(2)
+        assert cell.order == [1, 0] and [v.step for v in cell.verdicts] == [1, 0]
+        assert all(v.ok for v in cell.verdicts), [v.message() for v in cell.verdicts]
+    stacked = [_item(0, "cube", (0.0, 0.0, 0.5)), _item(1, "cube", (0.0, 0.0, 1.5), texture="blue")]
+    with Cell(lib, stacked) as cell:
+        cell.goto(1)
+        assert cell.order == [0, 1] and cell.verdicts[0].step == 0  # the cube on top waits for its support
+    with Cell(lib, apart, CellParams(defer=0)) as cell:
+        cell.goto(1)
+        assert cell.order == [0, 1]
