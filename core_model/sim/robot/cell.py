@@ -149,6 +149,8 @@ class CellParams:
     the instructions' own order."""
     order_clearance: float = 0.1
     """Units: the planned order prefers grasps whose open hand keeps this far from the built bricks."""
+    low_first: bool = True
+    """Planned order: lower bricks first where the hand allows (:func:`~.order.planned_order`)."""
     defer: int = 4
     """Planned order: how many of the following steps may go before a step whose planned path the twin
     finds too close to the structure (0: never reorder while building; see :meth:`Cell.forward`)."""
@@ -291,7 +293,8 @@ class Cell(Stepped):
 
                 self._order = planned_order(self._items, self.library, max_opening=self.arm.max_opening,
                                             margin=self.params.margin, tip_below=FINGERTIP_BELOW_M / self.params.scale,
-                                            clearance=self.params.order_clearance, given_edges=self.edges)
+                                            clearance=self.params.order_clearance, given_edges=self.edges,
+                                            low_first=self.params.low_first)
                 self._preds = {k: set() for k in range(len(self._items))}
                 for a, b in precedence_edges(self._items, self.library, self.edges):
                     self._preds[b].add(a)

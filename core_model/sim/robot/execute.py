@@ -17,7 +17,7 @@ from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, y
 from ..player import Item, rotation_error_deg
 from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options,
                      placed_hand_boxes, plan_path)
-from .panda import FINGERTIP_BELOW_M, down_quaternion
+from .panda import FINGER_JOINTS, FINGERTIP_BELOW_M, down_quaternion
 from .verdict import StepVerdict
 
 LINK_NAMES = {8: "hand", 9: "left finger", 10: "right finger"}
@@ -179,12 +179,15 @@ class StepRunner:
 
     def prepare(self) -> bool:
         """Check the instruction and plan the whole step without moving anything (the twin only). True when
-        a plan was found whose path keeps every link clear of the structure in the twin (then :meth:`run`
-        executes it); a step that cannot be attempted gets its cause now."""
+        a plan was found whose path keeps the arm, its hand included, clear of the structure in the twin
+        (then :meth:`run` executes it). The fingers do not count: they pass within the twin's clearance of
+        the brick a new one sits on at every stacked place. A step that cannot be attempted gets its cause
+        now."""
         item = self.item
         self.verdict = v = StepVerdict(step=self.s, source=item.source, shape=item.shape, texture=item.texture)
         self._prepared = self._prepare(v)
-        return self._prepared is not None and not self._prepared["plan"]["collisions"]
+        return self._prepared is not None and not any(link not in FINGER_JOINTS
+                                                      for link, _ in self._prepared["plan"]["collisions"])
 
     def run(self) -> StepVerdict:
         c = self.cell
