@@ -18,25 +18,8 @@ if TYPE_CHECKING:
 
 def scene_moves(s: "_Search") -> list[HypBrick]:
     """Removals while one lowers the cost, then additions of candidates (the network's next queries, each then
-    refined); commits each; returns the removed bricks. In the first phase a brick that alone holds others up
-    is not removed (their fall is seen only under gravity)."""
-    removed = []
-    while s.cur:
-        best = (s.cur_cost, None)
-        n = len(s.cur)
-        afloat = floating(s.cur, s.library) if s.snap is not None else 0.0
-        for i in range(n):
-            trial = s.restack(s.cur[:i] + s.cur[i + 1:])
-            if s.snap is not None and floating(trial, s.library) > afloat + GAP_TOL:
-                continue  # the only support of others goes only under gravity, where the cost sees them fall
-            c = s.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
-            if c < best[0] - 1e-6:
-                best = (c, i)
-        if best[1] is None:
-            break
-        i = best[1]
-        removed.append(s.cur[i])
-        s.commit(s.restack(s.cur[:i] + s.cur[i + 1:]))
+    refined); commits each; returns the removed bricks (:func:`remove_bricks`)."""
+    removed = remove_bricks(s)
     used = {b.source for b in s.cur}
     for _ in range(s.p.max_added):
         best = (s.cur_cost, None)
@@ -54,4 +37,27 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
         s.commit(best[1])
         s.refine_brick(len(s.cur) - 1, {})
         used.add(s.cur[-1].source)
+    return removed
+
+
+def remove_bricks(s: "_Search") -> list[HypBrick]:
+    """Remove, one at a time, the brick whose removal lowers the cost most, while one does; returns them. In the
+    first phase a brick that alone holds others up stays (their fall is seen only under gravity)."""
+    removed = []
+    while s.cur:
+        best = (s.cur_cost, None)
+        n = len(s.cur)
+        afloat = floating(s.cur, s.library) if s.snap is not None else 0.0
+        for i in range(n):
+            trial = s.restack(s.cur[:i] + s.cur[i + 1:])
+            if s.snap is not None and floating(trial, s.library) > afloat + GAP_TOL:
+                continue  # the only support of others goes only under gravity, where the cost sees them fall
+            c = s.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
+            if c < best[0] - 1e-6:
+                best = (c, i)
+        if best[1] is None:
+            break
+        i = best[1]
+        removed.append(s.cur[i])
+        s.commit(s.restack(s.cur[:i] + s.cur[i + 1:]))
     return removed

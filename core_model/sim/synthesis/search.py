@@ -40,7 +40,7 @@ from core_model.scene import Scene
 from . import moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import scene_moves
+from .scene_moves import remove_bricks, scene_moves
 from .unexplained import explain
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
@@ -91,6 +91,8 @@ class RefineParams:
     """Queries the network did not keep, offered as bricks to add (``predict --refine`` builds them)."""
     ray_pairs: bool = True
     """First phase: try the point each pair of the network's views triangulates (one wrong keypoint)."""
+    fill: bool = True
+    """Before gravity: fill the gap under a floating brick where that lowers the cost (:mod:`.fill`)."""
     explain: bool = True
     """Gravity phase: add bricks where foreground agrees across views and no brick covers it (:mod:`.unexplained`)."""
     physics: bool = True
@@ -419,7 +421,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None:  # gravity, gaps filled first: only the bricks it moves or adds are refined again
                 s.snap = None
                 was = {b.source: b for b in s.cur}
-                fill_gaps(s, removed)
+                fill_gaps(s, removed) if p.fill else s.commit(s.restack(s.cur))
                 todo = {b.source for b in s.cur if was.get(b.source) is not b}
             for _ in range(p.rounds):
                 last = s.cur_cost
@@ -430,8 +432,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 if s.cur_cost >= last - 1e-6:
                     break
             removed += scene_moves(s)
-            if phase is None and p.explain:  # free-standing bricks the network missed
-                explain(s, p.max_added)
+            if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
+                removed += remove_bricks(s)  # ... may leave others redundant
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures
