@@ -13,12 +13,13 @@ out. Here, for instruction items (their poses in scene coordinates, units):
 * :func:`grasp_blockers`: for every top grasp the cell may use on a brick at its pose (every axis, offset,
   height and yaw equivalent under the shape's symmetry, as :meth:`~.execute.StepRunner._choices` ranks
   them), which other bricks the open hand's boxes at the place pose (:func:`~.motion.placed_hand_boxes`)
-  would overlap, once plainly and once with the bricks grown by ``clearance`` on every side.
+  would overlap, once plainly and once with the boxes grown by ``clearance`` sideways.
 * :func:`planned_order`: a beam search over the down-sets of the DAG for the order with, lexicographically,
   the fewest steps whose every grasp is blocked by bricks already built, then the fewest steps that only
-  have grasps within ``clearance`` of the structure, then the fewest inversions against the given order
-  (Kendall distance): the given order is kept wherever the hand can execute it. So a brick goes before its
-  flush or taller neighbours on both finger axes, and an under-overhang brick before its overhang.
+  have grasps within ``clearance`` of the structure, then the lowest bricks first (the structure rises
+  layer by layer, so the arm reaches down past short neighbours), then the fewest inversions against the
+  given order (Kendall distance). So a brick goes before its flush or taller neighbours on both finger
+  axes, and an under-overhang brick before its overhang.
 
 Items whose shape is unknown or whose pose is not finite constrain nothing and block nothing: the cell
 reports them when their turn comes.
@@ -38,7 +39,6 @@ from core_model.library import BrickLibrary
 from ..player import Item
 from .motion import grasp_heights, grasp_options, placed_hand_boxes
 
-ORDERS = ("planned", "given")
 OVERLAP_EPS = 1e-3
 """Units of interpenetration below which a hand box and a brick count as apart (touching, rounding)."""
 
