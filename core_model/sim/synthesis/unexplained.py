@@ -1,10 +1,10 @@
 """Add the bricks that observed foreground asks for: pixels that look like a brick and that no brick covers.
 
-The network's count is a guess too (issue #12): a brick it never proposed and that stands free (not under a
-tower: :mod:`.fill` handles those) leaves foreground that the hypothesis labels background, in every view
-that sees it. :func:`proposals` finds where on the ground that foreground agrees across views: each point of
-a grid on the ground (x, y every ``GRID`` units, at the half-heights of the library's shapes) projected into
-every working view scores the share of unexplained pixels around its projection; the best points, at least
+The network's count is a guess too (issue #12): a brick it never proposed and that nothing rests on (one under a
+tower leaves a gap: :mod:`.fill` handles those) leaves foreground that the hypothesis labels background, in every view
+that sees it. :func:`proposals` finds where on the ground that foreground agrees across views: each seat of
+a grid (x, y every ``GRID`` units) on the ground and over the top of every brick, raised by the half-height
+of each of the library's shapes, projected into every working view scores the share of unexplained pixels around its projection; the best points, at least
 ``SEPARATION`` apart, that at least two views support are proposed. :func:`explain` offers at each a new
 brick of every shape, at yaws 15 degrees apart, in every texture (one render prices every texture), keeps
 the one that lowers the cost most (the search's one cost, gravity included) and polishes it
@@ -26,7 +26,7 @@ from .hypothesis import HypBrick, restack
 if TYPE_CHECKING:
     from .search import _Search
 
-#: Grid step on the ground (world units) and the least distance between two proposals.
+#: Grid step (world units) and the least distance in x, y between two proposals at one height.
 GRID, SEPARATION = 0.25, 1.0
 #: A pixel is unexplained where the background costs this much more than the best brick texture.
 MARGIN = 0.5
@@ -51,19 +51,34 @@ def _share(mask: np.ndarray) -> np.ndarray:
     return np.stack([cv2.GaussianBlur(m.astype(np.float32), (0, 0), SIGMA) for m in mask])
 
 
-def proposals(s: "_Search", limit: int = 3) -> list[np.ndarray]:
-    """Up to ``limit`` ground points (x, y) where unexplained foreground agrees across views, best first."""
-    share = _share(unexplained(s))
-    if not share.any():
-        return []
+def _seats(s: "_Search") -> tuple[np.ndarray, np.ndarray]:
+    """Candidate seats of a missing brick: (P, 2) x, y and (P,) the height its bottom would rest at: the
+    ground grid around the hypothesis, and a grid over each brick's footprint (1 unit beyond it) at its top."""
     lib = s.library
     xy = np.array([b.position[:2] for b in s.cur]) if s.cur else np.zeros((1, 2))
     lo, hi = np.clip(xy.min(axis=0) - 3.0, -10, 10), np.clip(xy.max(axis=0) + 3.0, -10, 10)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, GRID), np.arange(lo[1], hi[1] + 1e-9, GRID))
-    pts2 = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    pts, base = [np.stack([gx.ravel(), gy.ravel()], axis=1)], [np.zeros(gx.size)]
+    for b in s.cur:
+        sh = lib.shapes[b.shape]
+        r = 0.5 * float(np.hypot(*sh.size[:2])) + 0.5
+        g = np.arange(-r, r + 1e-9, GRID)
+        bx, by = np.meshgrid(b.position[0] + g, b.position[1] + g)
+        pts.append(np.stack([bx.ravel(), by.ravel()], axis=1))
+        base.append(np.full(bx.size, b.position[2] + sh.height / 2))
+    return np.concatenate(pts), np.concatenate(base)
+
+
+def proposals(s: "_Search", limit: int = 3) -> list[np.ndarray]:
+    """Up to ``limit`` seats (x, y, bottom height) where unexplained foreground agrees across views, best
+    first: on the ground or on the top of a brick of the hypothesis."""
+    share = _share(unexplained(s))
+    if not share.any():
+        return []
+    pts2, base = _seats(s)
     best = np.zeros(len(pts2))
-    for z in sorted({round(sh.height / 2, 6) for sh in lib.shapes.values()}):
-        pts = np.concatenate([pts2, np.full((len(pts2), 1), z), np.ones((len(pts2), 1))], axis=1)
+    for hh in sorted({round(sh.height / 2, 6) for sh in s.library.shapes.values()}):
+        pts = np.concatenate([pts2, (base + hh)[:, None], np.ones((len(pts2), 1))], axis=1)
         score = np.zeros(len(pts2))
         views = np.zeros(len(pts2), int)
         for k, cam in enumerate(s.ev.cameras):
@@ -77,12 +92,13 @@ def proposals(s: "_Search", limit: int = 3) -> list[np.ndarray]:
             score += val
             views += val >= MIN_SHARE
         best = np.maximum(best, np.where(views >= MIN_VIEWS, score, 0.0))
+    seats = np.concatenate([pts2, base[:, None]], axis=1)
     out: list[np.ndarray] = []
     for i in np.argsort(-best, kind="stable"):
         if best[i] <= 0 or len(out) >= limit:
             break
-        if all(np.linalg.norm(pts2[i] - p) >= SEPARATION for p in out):
-            out.append(pts2[i])
+        if all(np.linalg.norm(seats[i, :2] - p[:2]) >= SEPARATION or abs(seats[i, 2] - p[2]) > 0.1 for p in out):
+            out.append(seats[i])
     return out
 
 
@@ -94,17 +110,17 @@ def explain(s: "_Search", max_added: int = 3) -> int:
     added = 0
     tried: list[np.ndarray] = []
     while added < max_added:
-        props = [p for p in proposals(s) if all(np.linalg.norm(p - q) >= GRID / 2 for q in tried)]
+        props = [p for p in proposals(s, 3 + len(tried)) if all(np.linalg.norm(p - q) >= GRID / 2 for q in tried)]
         if not props:
             return added
         p = props[0]
         tried.append(p)
-        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), [*p, 0.0], 0.0, shapes))
+        source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), p, 0.0, shapes))
         offered = []
         for name in shapes:
             h = lib.shapes[name].height
             for yaw in filler_yaws(lib.shapes[name].symmetry, 0.0, s.lego):
-                b = HypBrick(name, textures[0], np.array([p[0], p[1], h / 2]), float(yaw), source)
+                b = HypBrick(name, textures[0], np.array([p[0], p[1], p[2] + h / 2]), float(yaw), source)
                 offered.append((s.seat(b), textures))
         base = list(s.cur)
         pick = best_offer(s, base, offered)
