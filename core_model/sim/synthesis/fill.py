@@ -10,7 +10,7 @@ cost of the whole hypothesis after gravity (the same cost every other move is ju
 * a brick the search removed earlier whose footprint lies under it (its own network priors);
 * a query the network did not keep (``candidates``) whose footprint lies under it;
 * a new brick of every shape that fits in the gap (no taller than the gap plus ``tol``; not a prism,
-  whose ridge holds nothing) at the floating brick's x, y, at yaws 15 degrees apart over the shape's
+  whose ridge holds nothing) at the floating brick's x, y, at yaws 30 degrees apart (``RefineParams.offer_yaw_deg``) over the shape's
   symmetry period, in each of the library's textures: one render per pose prices every texture. It has no network evidence: uniform shape and texture
   probabilities, existence 0.5, no keypoints (:func:`filler_prediction`).
 
@@ -36,8 +36,9 @@ if TYPE_CHECKING:
 
 #: A gap (world units) below this is a brick resting, not floating.
 GAP_TOL = 0.2
-#: Yaw step (degrees) of a new brick's offers, over its shape's symmetry period.
-YAW_STEP_DEG = 15.0
+#: Yaw step (degrees) of a new brick's offers over its shape's symmetry period (the search's default:
+#: ``RefineParams.offer_yaw_deg``).
+YAW_STEP_DEG = 30.0
 #: The finer yaw step (degrees) at which :func:`polish` tries the other shapes where the brick stands.
 POLISH_STEP_DEG = 7.5
 
@@ -87,7 +88,7 @@ def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list
         source = s.add_filler(filler_prediction(lib, len(s.scene.cameras), f.position, f.yaw, fits))
         textures = list(lib.textures)
         for name in fits:
-            for yaw in filler_yaws(lib.shapes[name].symmetry, f.yaw, s.lego):
+            for yaw in filler_yaws(lib.shapes[name].symmetry, f.yaw, s.lego, s.p.offer_yaw_deg):
                 out.append((_under(s, name, f.position, yaw, textures[0], source, bottom), textures))
     return out
 

@@ -62,9 +62,13 @@ class RefineParams:
     """CLEVR position steps, coarse to fine."""
     shape_yaws: bool = True
     """CLEVR: a shape move also tries the other shape at the views' yaw readings and a 30-degree sweep."""
-    yaw_steps: tuple[float, ...] = (5.0, 2.5)
-    """CLEVR: after the yaw candidates (the views' readings and a 15-degree sweep), turns of these many
-    degrees while they help; the last one again after the position moves."""
+    yaw_sweep: float = 30.0
+    """CLEVR: the yaw candidates sweep the shape's symmetry period in steps of this many degrees."""
+    offer_yaw_deg: float = 30.0
+    """Yaw step (degrees) of the new bricks offered by :mod:`.fill` and :mod:`.unexplained`."""
+    yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
+    """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
+    while they help; the first one again after the position moves."""
     lego_radius: float = 1.5
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     w_shape: float = 30.0
@@ -345,7 +349,7 @@ class _Search:
     def turn(self, i: int, net: PredictedBrick, count) -> None:
         """The yaw moves of brick i: the best of its yaw candidates, then the walk."""
         b = self.cur[i]
-        yaws = moves.yaw_candidates(b, net, self.library, self.lego)
+        yaws = moves.yaw_candidates(b, net, self.library, self.lego, self.p.yaw_sweep)
         alts = [moves.lego_seat(b.moved(yaw=y), self.library) if self.lego else b.moved(yaw=y) for y in yaws]
         count("yaw", len(alts))
         self.try_replace(i, alts)

@@ -6,7 +6,7 @@ that sees it. :func:`proposals` finds where on the ground that foreground agrees
 a grid (x, y every ``GRID`` units) on the ground and over the top of every brick, raised by the half-height
 of each of the library's shapes, projected into every working view scores the share of unexplained pixels around its projection; the best points, at least
 ``SEPARATION`` apart, that at least two views support are proposed. :func:`explain` offers at each a new
-brick of every shape, at yaws 15 degrees apart, in every texture (one render prices every texture), keeps
+brick of every shape, at yaws 30 degrees apart, in every texture (one render prices every texture), keeps
 the one that lowers the cost most (the search's one cost, gravity included) and polishes it
 (:func:`.fill.polish`, every shape). Nothing of the scene's ground truth is read.
 
@@ -119,7 +119,7 @@ def explain(s: "_Search", max_added: int = 3) -> int:
         offered = []
         for name in shapes:
             h = lib.shapes[name].height
-            for yaw in filler_yaws(lib.shapes[name].symmetry, 0.0, s.lego):
+            for yaw in filler_yaws(lib.shapes[name].symmetry, 0.0, s.lego, s.p.offer_yaw_deg):
                 b = HypBrick(name, textures[0], np.array([p[0], p[1], p[2] + h / 2]), float(yaw), source)
                 offered.append((s.seat(b), textures))
         base = list(s.cur)
