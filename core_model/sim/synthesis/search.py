@@ -8,20 +8,20 @@ The search (docs/synthesis.md) starts from the network's bricks, rests them on w
 (:func:`.hypothesis.restack`) and lowers the cost of the hypothesis by greedy moves, each one rendered at a
 low working resolution and scored against every view at once (:mod:`.evidence`):
 
-1. per brick, bottom-up: another shape among its top-k, another yaw (the views' own readings, small steps,
-   a quarter turn; distinct modulo the symmetry), x, y steps that halve (CLEVR) or stud-grid seats within a
+1. per brick, bottom-up: another shape among its top-k (at its own yaws), another yaw (the views' readings,
+   a sweep of the symmetry period, finer turns), x, y steps that halve (CLEVR) or stud-grid seats within a
    radius (LEGO: every brick sits on studs of the bricks below or on the ground grid);
 2. textures: for every brick, the texture whose colour and pattern explain its visible pixels best with the
    network's texture probability as a prior (no render needed);
-3. per scene: remove a brick whose removal lowers the cost (no view supports it), add a candidate (a query
-   the network did not keep) where it lowers the cost;
-4. physics: the support graph from the geometry plus the network's edge probabilities gives the order, and
-   the step player plays the result: whether it stands goes into the refinement record.
+3. per scene (:mod:`.scene_moves`): remove a brick no view supports, add a candidate (a query the network
+   did not keep); before gravity, fill the gap under a floating brick (:mod:`.fill`); under gravity, add
+   bricks where foreground no brick explains agrees across views (:mod:`.unexplained`);
+4. the result is kept only if it costs less than the network's bricks rested by gravity; the support graph
+   (geometry plus edge probabilities) gives the order; the step player plays it.
 
 The cost is the evidence's pixel cost plus priors in the same units (pixels of full disagreement at the
 working resolution): the network's shape and texture probabilities, its keypoints in confident views, a
-cost per brick, and interpenetration. No ground truth is read: the scene's cameras and photos, the
-library and the prediction only.
+cost per brick, interpenetration. No ground truth is read: cameras, photos, library and prediction only.
 """
 
 from __future__ import annotations
