@@ -55,6 +55,7 @@ from ..stepping import Stepped
 from ..world import BrickWorld
 from . import scale as units
 from .execute import StepRunner
+from .motion import boxes_overlap, grasp_heights, grasp_options, placed_hand_boxes
 from .panda import FINGERTIP_BELOW_M, Panda
 from .params import CLEVR_SOLVER_ITERATIONS, CellLayout, CellParams
 from .verdict import StepVerdict
@@ -79,21 +80,41 @@ class CellFrame:
     roles: list[str]
 
 
-def tray_layout(library: BrickLibrary, bricks: list[tuple[str, str]], layout: CellLayout) -> list[tuple[str, str, np.ndarray, float]]:
+def tray_layout(library: BrickLibrary, bricks: list[tuple[str, str]], layout: CellLayout, *,
+                max_opening: float | None = None, margin: float = 0.25, tip_below: float = 0.25,
+                clearance: float = 0.1) -> list[tuple[str, str, np.ndarray, float]]:
     """Tray slots (shape, texture, centre (3,), yaw) for ``bricks``, sorted by shape then texture, long side
-    along x, ``tray_gap`` apart, in rows of at most ``tray_length`` (see the module docstring)."""
+    along x, at least ``tray_gap`` apart, in rows of at most ``tray_length`` (see the module docstring).
+
+    With ``max_opening`` (units, the hand's), a slot is also moved on (in 0.25-unit steps along the row, then
+    to a new row) until the open hand of every top grasp the cell may use on either of two bricks
+    (:func:`~.motion.placed_hand_boxes` of every :func:`~.motion.grasp_options` axis and offset and every
+    :func:`~.motion.grasp_heights` height), grown by ``clearance`` sideways, keeps off the other's box: a
+    slab's end grasp, whose hand spans 3.5 units each way along the row, would otherwise knock over a
+    pillar beside it in the tray."""
     order = sorted(bricks, key=lambda b: (list(library.shapes).index(b[0]), b[1]))
     x0, y0 = layout.tray
-    out = []
+    out, placed = [], []  # placed: (body (lower, upper), hand boxes) of the slots so far
+    grow = np.array([clearance, clearance, 0.0])
     x, y, row_depth = x0, y0, 0.0
     for shape_name, texture in order:
         shape = library.shapes[shape_name]
         sx, sy, sz = (float(v) for v in shape.size)
         yaw = math.pi / 2 if sy > sx and shape.kind != "prism" else 0.0
         ex, ey = (sy, sx) if yaw else (sx, sy)
-        if x > x0 and x + ex > x0 + layout.tray_length:
-            x, y, row_depth = x0, y + row_depth + layout.tray_gap, 0.0
-        out.append((shape_name, texture, np.array([x + ex / 2, y + ey / 2, sz / 2]), yaw))
+        options = grasp_options(shape, max_opening, margin) if max_opening is not None else []
+        while True:
+            if x > x0 and x + ex > x0 + layout.tray_length:
+                x, y, row_depth = x0, y + row_depth + layout.tray_gap, 0.0
+            centre = np.array([x + ex / 2, y + ey / 2, sz / 2])
+            body = (np.array([x, y, 0.0]), np.array([x + ex, y + ey, sz]))
+            hand = [(lo - grow, hi + grow) for opt in options for gz in grasp_heights(shape)
+                    for lo, hi in placed_hand_boxes(centre, yaw, opt, gz, margin, tip_below)]
+            if not any(boxes_overlap(hand, [other]) or boxes_overlap(other_hand, [body]) for other, other_hand in placed):
+                break
+            x += 0.25
+        out.append((shape_name, texture, centre, yaw))
+        placed.append((body, hand))
         x += ex + layout.tray_gap
         row_depth = max(row_depth, ey)
     return out
@@ -136,7 +157,9 @@ class Cell(Stepped):
             needed = [(it.shape, it.texture) for it in self.items
                       if it.shape in library.shapes and it.texture in library.textures]
         self.tray: list[tuple[str, str, int]] = []  # (shape, texture, handle); the handle of a used slot stays
-        for shape, texture, centre, yaw in tray_layout(library, needed, p.layout):
+        for shape, texture, centre, yaw in tray_layout(library, needed, p.layout, max_opening=self.arm.max_opening,
+                                                       margin=p.margin, tip_below=FINGERTIP_BELOW_M / p.scale,
+                                                       clearance=p.order_clearance):
             h = self.world.add_brick(library.shapes[shape], library.textures[texture], centre, quat_from_yaw(yaw))
             # friction anchors: without them a resting stack creeps ~1 degree/s at this gravity (measured)
             pb.changeDynamics(h, -1, frictionAnchor=1, physicsClientId=self.world.client)
@@ -192,12 +215,13 @@ class Cell(Stepped):
             if self.params.order == "given":
                 self._order = list(range(len(self._items)))
             elif self.params.order == "planned":
-                from .order import planned_order, precedence_edges
+                from .order import grasp_blockers, planned_order, precedence_edges
 
-                self._order = planned_order(self._items, self.library, max_opening=self.arm.max_opening,
-                                            margin=self.params.margin, tip_below=FINGERTIP_BELOW_M / self.params.scale,
-                                            clearance=self.params.order_clearance, given_edges=self.edges,
-                                            low_first=self.params.low_first)
+                hand = dict(max_opening=self.arm.max_opening, margin=self.params.margin,
+                            tip_below=FINGERTIP_BELOW_M / self.params.scale, clearance=self.params.order_clearance)
+                self._blockers = grasp_blockers(self._items, self.library, **hand)
+                self._order = planned_order(self._items, self.library, **hand, given_edges=self.edges,
+                                            low_first=self.params.low_first, blockers=self._blockers)
                 self._preds = {k: set() for k in range(len(self._items))}
                 for a, b in precedence_edges(self._items, self.library, self.edges):
                     self._preds[b].add(a)
@@ -279,8 +303,9 @@ class Cell(Stepped):
 
         With the planned order, a step whose every planned path brings some link of the arm within the
         twin's clearance of the structure is put off: the next of the following ``defer`` steps whose bricks
-        below are all built and whose path is clear goes first (:attr:`order` is updated; none clear: the
-        step goes as planned)."""
+        below are all built, whose brick leaves the put-off step's grasps as free as they are
+        (:func:`~.order.grasp_level`: a brick its open hand would overlap must not go first) and whose path
+        is clear goes first (:attr:`order` is updated; none: the step goes as planned)."""
         s = self.current
         if s >= len(self.items):
             return None
@@ -301,9 +326,13 @@ class Cell(Stepped):
         first = StepRunner(self, order[s], self.items[order[s]], on_frame)
         if self.params.order != "planned" or self.params.defer < 1 or first.prepare() or first._prepared is None:
             return first
+        from .order import grasp_level
+
         done = set(order[:s])
+        built = sum(1 << k for k in done)
+        level = grasp_level(order[s], built, self._blockers)
         for step in order[s + 1:s + 1 + self.params.defer]:
-            if self._preds[step] <= done:
+            if self._preds[step] <= done and grasp_level(order[s], built | 1 << step, self._blockers) <= level:
                 runner = StepRunner(self, step, self.items[step], on_frame)
                 if runner.prepare():
                     order.remove(step)

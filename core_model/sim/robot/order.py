@@ -151,8 +151,10 @@ def _minimal(masks: set[int]) -> list[int]:
     return sorted(m for m in masks if not any(o != m and o & m == o for o in masks))
 
 
-def _level(i: int, built: int, blockers: list[tuple[list[int], list[int]]]) -> int:
-    """0: a grasp of item i keeps ``clearance`` from every built brick; 1: a grasp touches none; 2: none does."""
+def grasp_level(i: int, built: int, blockers: list[tuple[list[int], list[int]]]) -> int:
+    """How blocked item i's grasps are once the items of bitmask ``built`` stand (``blockers``:
+    :func:`grasp_blockers`): 0: a grasp keeps ``clearance`` from every built brick; 1: a grasp touches
+    none; 2: none does."""
     plain, near = blockers[i]
     if any(m & built == 0 for m in near):
         return 0
@@ -160,21 +162,24 @@ def _level(i: int, built: int, blockers: list[tuple[list[int], list[int]]]) -> i
 
 
 def planned_order(items: list[Item], library: BrickLibrary, *, max_opening: float, margin: float, tip_below: float,
-                  clearance: float = 0.1, given_edges=(), beam: int = 256, low_first: bool = True) -> list[int]:
+                  clearance: float = 0.1, given_edges=(), beam: int = 256, low_first: bool = True,
+                  blockers: list[tuple[list[int], list[int]]] | None = None) -> list[int]:
     """The build order of ``items`` (a permutation of their indices, see the module docstring): a linear
     extension of :func:`precedence_edges` that, lexicographically, minimises the steps with every grasp
     blocked, the steps with a grasp only within ``clearance`` of the structure, with ``low_first`` how
     high the bricks built early sit (the sum over steps of the bottom height, in 0.05 units, times the
     steps still to go: lower bricks first, so the structure rises layer by layer and the arm reaches down
     past short neighbours), and the inversions against the given order. Exact up to ``beam`` partial
-    orders per length (a beam search beyond)."""
+    orders per length (a beam search beyond). ``blockers``: :func:`grasp_blockers` of these items with these
+    hand settings, if already computed."""
     n = len(items)
     if n <= 1:
         return list(range(n))
     preds = [0] * n
     for a, b in precedence_edges(items, library, given_edges):
         preds[b] |= 1 << a
-    blockers = grasp_blockers(items, library, max_opening, margin, tip_below, clearance)
+    if blockers is None:
+        blockers = grasp_blockers(items, library, max_opening, margin, tip_below, clearance)
     bottom = [round((float(it.position[2]) - library.shapes[it.shape].height / 2) / 0.05) if low_first and
               _valid(it, library) else 0 for it in items]
     layer: dict[int, tuple[tuple[int, ...], list[int]]] = {0: ((0, 0, 0, 0), [])}
@@ -184,7 +189,7 @@ def planned_order(items: list[Item], library: BrickLibrary, *, max_opening: floa
             for i in range(n):
                 if built >> i & 1 or preds[i] & ~built:
                     continue
-                lv = _level(i, built, blockers)
+                lv = grasp_level(i, built, blockers)
                 skipped = sum(1 for j in range(i) if not built >> j & 1)
                 c = (cost[0] + (lv == 2), cost[1] + (lv == 1), cost[2] + (n - k) * bottom[i], cost[3] + skipped)
                 key = built | 1 << i

@@ -132,3 +132,24 @@ def test_a_step_the_twin_finds_too_close_is_put_off_for_a_ready_one(monkeypatch)
     with Cell(lib, apart, CellParams(defer=0)) as cell:
         cell.goto(1)
         assert cell.order == [0, 1]
+
+
+def test_a_put_off_step_is_not_overtaken_by_a_brick_that_blocks_its_grasps(monkeypatch):
+    """Forward: a step put off (here: always too close in the twin) lets a ready step go first only if that
+    brick leaves its grasps as free as they are. The cube boxed in by two pillars goes before the second
+    pillar, not after both (which left it no grasp: CLEVR 7601 scene_000011, where a slab beside a tower was
+    put off until the tower above its neighbour stood, and the hand pressed on it with 14 N)."""
+    from core_model.sim.robot import execute
+    from core_model.sim.robot.order import grasp_blockers, grasp_level
+
+    items = _boxed_in_cube()[2:] + _boxed_in_cube()[:2]  # the cube first, then the two pillars
+    blockers = grasp_blockers(items, load_library("clevr"), clearance=0.1, **HAND)
+    assert grasp_level(0, 0b000, blockers) == 0 and grasp_level(0, 0b110, blockers) == 2
+    real = execute.StepRunner.prepare
+    monkeypatch.setattr(execute.StepRunner, "prepare", lambda self: real(self) and self.s != 0)  # step 0: too close
+    with Cell(load_library("clevr"), items) as cell:
+        assert cell.order[0] == 0
+        cell.goto(3)
+        executed = [v.step for v in cell.verdicts]
+        assert executed.index(0) < 2, executed  # never after both pillars
+        assert all(v.ok for v in cell.verdicts), [v.message() for v in cell.verdicts]

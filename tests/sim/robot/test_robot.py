@@ -115,3 +115,31 @@ def test_the_cell_steps_streams_frames_and_goes_back(clevr):
         cell.goto(0)
         np.testing.assert_allclose(cell.frame().positions, start.positions, atol=1e-9)
         assert cell.verdicts == [] and cell.built == []
+
+
+def test_the_tray_leaves_every_grasp_clear_of_the_neighbouring_bricks(clevr):
+    """The Brick Library of CLEVR 7601 scene_000011: 2 units between a pillar and a slab let the slab's end
+    grasp (its hand spans 3.5 units each way along the row) knock the pillar over; every open hand of
+    every grasp of every tray brick now keeps off the other bricks, and bricks without such a conflict
+    keep the plain spacing (tray_gap)."""
+    from core_model.sim.robot.cell import CellLayout, tray_layout
+    from core_model.sim.robot.motion import boxes_overlap, grasp_heights, grasp_options, placed_hand_boxes
+
+    hand = {"max_opening": 8 / 3, "margin": 0.25, "tip_below": 0.25}
+    bricks = [("cube", "red")] * 5 + [("pillar", "blue"), ("slab", "red"), ("slab", "blue"), ("plate", "red"),
+                                      ("prism", "red")]
+    slots = tray_layout(clevr, bricks, CellLayout(), **hand)
+    bodies = []
+    for shape, _, centre, yaw in slots:
+        size = np.asarray(clevr.shapes[shape].size, float)
+        half = (size[[1, 0, 2]] if yaw else size) / 2
+        bodies.append((centre - half, centre + half))
+    for k, (shape, _, centre, yaw) in enumerate(slots):
+        s = clevr.shapes[shape]
+        for opt in grasp_options(s, hand["max_opening"], hand["margin"]):
+            for gz in grasp_heights(s):
+                boxes = placed_hand_boxes(centre, yaw, opt, gz, hand["margin"], hand["tip_below"])
+                others = bodies[:k] + bodies[k + 1:]
+                assert boxes_overlap(boxes, others) == 0, (shape, opt, gz)
+    cubes = [centre for shape, _, centre, _ in slots if shape == "cube"]
+    assert np.allclose(np.diff([c[0] for c in cubes]), 1.0 + CellLayout().tray_gap)
