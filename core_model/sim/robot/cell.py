@@ -15,7 +15,8 @@ units, z up, the Panda's base at the origin facing +x):
   their poses, shifted there; fixed bodies: it is looked at, never touched);
 * the **Brick Library**, a tray of the bricks the target is made of, on the ground from
   :attr:`CellLayout.tray`, sorted by shape then texture, long side along x, 2 units apart (room for a
-  finger on each side);
+  finger on each side) or further where the open hand of a grasp of one brick would meet another
+  (:func:`tray_layout`);
 * the **Assembly Area** around :attr:`CellLayout.assembly`, an integer offset (so LEGO bricks keep the
   ground's stud grid): an instruction's pose p is built at p + assembly.
 

@@ -27,6 +27,7 @@ class CellLayout:
     """The tray's corner nearest the base; bricks are laid out towards +x (rows of ``tray_length``) and +y."""
     tray_length: float = 14.0
     tray_gap: float = 2.0
+    """Units between neighbouring tray bricks at least (more where a grasp's open hand needs it)."""
     assembly: tuple[int, int] = (15, -9)
 
 
