@@ -62,7 +62,7 @@ def _under(s: "_Search", shape: str, xy, yaw: float, texture: str, source: int, 
     """A brick of ``shape`` at x, y whose top touches ``bottom`` (LEGO: seated on the stud grid)."""
     h = s.library.shapes[shape].height
     b = HypBrick(shape, texture, np.array([float(xy[0]), float(xy[1]), bottom - h / 2]), float(yaw), source)
-    return moves.lego_seat(b, s.library) if s.lego else b
+    return moves.seated(b, s.library)
 
 
 def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list[HypBrick],
@@ -163,6 +163,6 @@ def polish(s: "_Search", i: int, shapes: list[str], rounds: int = 2) -> HypBrick
         b = s.cur[i]
         alts = [b.moved(shape=name, yaw=y) for name in shapes
                 for y in filler_yaws(lib.shapes[name].symmetry, b.yaw, s.lego, POLISH_STEP_DEG) if name != b.shape]
-        if not s.try_replace(i, [moves.lego_seat(a, lib) for a in alts] if s.lego else alts):
+        if not s.try_replace(i, [moves.seated(a, lib) for a in alts]):
             break
     return s.cur[i]

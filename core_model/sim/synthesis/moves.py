@@ -105,7 +105,12 @@ def lego_position_candidates(b: HypBrick, library: BrickLibrary, radius: float) 
     return out
 
 
+def seated(b: HypBrick, library: BrickLibrary) -> HypBrick:
+    """``b`` on the stud grid for a LEGO library (:func:`lego_seat`), unchanged otherwise."""
+    return lego_seat(b, library) if library.kind == "lego" else b
+
+
 def start_brick(b: PredictedBrick, source: int, library: BrickLibrary) -> HypBrick:
     """The hypothesis brick the search starts from for the network's brick ``b``."""
-    h = HypBrick(b.shape, b.texture, np.asarray(b.position, np.float64).copy(), float(b.yaw), source)
-    return lego_seat(h, library) if library.kind == "lego" else h
+    return seated(HypBrick(b.shape, b.texture, np.asarray(b.position, np.float64).copy(), float(b.yaw), source),
+                  library)

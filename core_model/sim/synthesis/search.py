@@ -61,7 +61,7 @@ class RefineParams:
     steps: tuple[float, ...] = (0.2, 0.1)
     """CLEVR position steps, coarse to fine."""
     shape_yaws: bool = True
-    """CLEVR: a shape move also tries the other shape at the views' yaw readings and a 30-degree sweep."""
+    """CLEVR: a shape move also tries the other shape at the views' yaw readings and the ``yaw_sweep``."""
     yaw_sweep: float = 30.0
     """CLEVR: the yaw candidates sweep the shape's symmetry period in steps of this many degrees."""
     offer_yaw_deg: float = 30.0
@@ -134,10 +134,6 @@ class _Search:
             return self.pred.bricks[b.source]
         c = -1 - b.source
         return self.cands[c] if c < len(self.cands) else self.fillers[c - len(self.cands)]
-
-    def seat(self, b: HypBrick) -> HypBrick:
-        """``b`` on the LEGO stud grid (unchanged for CLEVR)."""
-        return moves.lego_seat(b, self.library) if self.lego else b
 
     def add_filler(self, brick: PredictedBrick) -> int:
         """Register a brick the network never proposed; returns the source of hypothesis bricks made from it."""
@@ -304,9 +300,8 @@ class _Search:
         alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
                 if s_ != b.shape]
         if not self.lego and self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
-            alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, 30.0)]
-        if self.lego:
-            alts = [moves.lego_seat(a, lib) for a in alts]
+            alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, self.p.yaw_sweep)]
+        alts = [moves.seated(a, lib) for a in alts]
         count("shape", len(alts))
         self.try_replace(i, alts)
         self.turn(i, net, count)
@@ -314,8 +309,7 @@ class _Search:
         tower = resting_on(self.cur, lib, i)
         if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
             alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
-            if self.lego:
-                alts = [moves.lego_seat(a, lib) for a in alts]
+            alts = [moves.seated(a, lib) for a in alts]
             count("position", len(alts))
             self.try_replace(i, alts)
         if self.snap is not None:  # heights are free in the first phase: each support level under it, or a step
@@ -350,7 +344,7 @@ class _Search:
         """The yaw moves of brick i: the best of its yaw candidates, then the walk."""
         b = self.cur[i]
         yaws = moves.yaw_candidates(b, net, self.library, self.lego, self.p.yaw_sweep)
-        alts = [moves.lego_seat(b.moved(yaw=y), self.library) if self.lego else b.moved(yaw=y) for y in yaws]
+        alts = [moves.seated(b.moved(yaw=y), self.library) for y in yaws]
         count("yaw", len(alts))
         self.try_replace(i, alts)
         self.yaw_walk(i, count, self.p.yaw_steps)
@@ -425,7 +419,10 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None:  # gravity, gaps filled first: only the bricks it moves or adds are refined again
                 s.snap = None
                 was = {b.source: b for b in s.cur}
-                fill_gaps(s, removed) if p.fill else s.commit(s.restack(s.cur))
+                if p.fill:
+                    fill_gaps(s, removed)
+                else:
+                    s.commit(s.restack(s.cur))
                 todo = {b.source for b in s.cur if was.get(b.source) is not b}
             for _ in range(p.rounds):
                 last = s.cur_cost

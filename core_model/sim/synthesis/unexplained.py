@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import moves
 from .fill import best_offer, filler_prediction, filler_yaws, polish
 from .hypothesis import HypBrick, restack
 
@@ -121,7 +122,7 @@ def explain(s: "_Search", max_added: int = 3) -> int:
             h = lib.shapes[name].height
             for yaw in filler_yaws(lib.shapes[name].symmetry, 0.0, s.lego, s.p.offer_yaw_deg):
                 b = HypBrick(name, textures[0], np.array([p[0], p[1], p[2] + h / 2]), float(yaw), source)
-                offered.append((s.seat(b), textures))
+                offered.append((moves.seated(b, lib), textures))
         base = list(s.cur)
         pick = best_offer(s, base, offered)
         if pick is None:
