@@ -294,14 +294,8 @@ class Player(Stepped):
             return f"shape {item.shape!r} is not in the {self.library.name} library: skipped"
         if item.texture not in self.library.textures:
             return f"texture {item.texture!r} is not in the {self.library.name} library: skipped"
-        p, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
-        if p.shape != (3,) or q.shape != (4,) or not (np.isfinite(p).all() and np.isfinite(q).all()):
-            return "position or rotation is not finite (NaN/inf): skipped"
-        if np.abs(p).max() > self.params.max_coordinate:
-            return f"position {np.round(p, 2).tolist()} is beyond ±{self.params.max_coordinate:g}: skipped"
-        if np.linalg.norm(q) < 1e-6:
-            return "rotation quaternion is zero: skipped"
-        return ""
+        bad = invalid_pose(item, self.params.max_coordinate)
+        return f"{bad}: skipped" if bad else ""
 
     def forward(self, on_frame: FrameCallback | None = None) -> Verdict | None:
         """Place the next brick (step ``current``) and simulate until it settles; None at the end.
@@ -407,6 +401,20 @@ class Player(Stepped):
             out["complete_rate"] = 100.0 * m["complete_rate"]
             out["matching"] = bool(m["per_scene_correct"])
         return out
+
+
+def invalid_pose(item: Item, max_coordinate: float = math.inf) -> str:
+    """Why ``item``'s pose cannot be built ("" when it can): not a finite (3,) position and (4,) quaternion,
+    a coordinate beyond ``max_coordinate`` (units), or a zero quaternion. The player, the robot cell and its
+    build order all judge poses by it."""
+    p, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
+    if p.shape != (3,) or q.shape != (4,) or not (np.isfinite(p).all() and np.isfinite(q).all()):
+        return "position or rotation is not finite (NaN/inf)"
+    if np.abs(p).max() > max_coordinate:
+        return f"position {np.round(p, 2).tolist()} is beyond ±{max_coordinate:g}"
+    if np.linalg.norm(q) < 1e-6:
+        return "rotation quaternion is zero"
+    return ""
 
 
 def rotation_error_deg(q_settled: np.ndarray, q_intended: np.ndarray, symmetry: int) -> float:

@@ -14,7 +14,7 @@ import numpy as np
 
 from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, yaw_from_quat
 
-from ..player import Item, rotation_error_deg
+from ..player import Item, invalid_pose, rotation_error_deg
 from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options,
                      placed_hand_boxes, plan_path)
 from .panda import FINGER_JOINTS, FINGERTIP_BELOW_M, down_quaternion
@@ -55,14 +55,8 @@ class StepRunner:
             v.fail("no_brick", f"shape {item.shape!r} is not in the {lib.name} library")
         elif item.texture not in lib.textures:
             v.fail("no_brick", f"texture {item.texture!r} is not in the {lib.name} library")
-        else:
-            pos, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
-            if pos.shape != (3,) or q.shape != (4,) or not (np.isfinite(pos).all() and np.isfinite(q).all()):
-                v.fail("bad_pose", "position or rotation is not finite (NaN/inf)")
-            elif np.abs(pos).max() > p.max_coordinate:
-                v.fail("bad_pose", f"position {np.round(pos, 2).tolist()} is beyond ±{p.max_coordinate:g}")
-            elif np.linalg.norm(q) < 1e-6:
-                v.fail("bad_pose", "rotation quaternion is zero")
+        elif bad := invalid_pose(item, p.max_coordinate):
+            v.fail("bad_pose", bad)
         return bool(v.cause)
 
     def _obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -36,7 +36,7 @@ from core_model.geometry import quat_to_matrix, yaw_from_quat
 from core_model.graph import MIN_OVERLAP, footprints, overlap_depth
 from core_model.library import BrickLibrary
 
-from ..player import Item
+from ..player import Item, invalid_pose
 from .motion import grasp_heights, grasp_options, placed_hand_boxes
 
 OVERLAP_EPS = 1e-3
@@ -44,9 +44,7 @@ OVERLAP_EPS = 1e-3
 
 
 def _valid(item: Item, library: BrickLibrary) -> bool:
-    pos, q = np.asarray(item.position, float), np.asarray(item.quaternion, float)
-    return (item.shape in library.shapes and pos.shape == (3,) and q.shape == (4,) and bool(np.isfinite(pos).all())
-            and bool(np.isfinite(q).all()) and float(np.linalg.norm(q)) > 1e-6)
+    return item.shape in library.shapes and not invalid_pose(item)
 
 
 class Solid:

@@ -73,6 +73,22 @@ def test_a_wrong_shape_is_reported_as_no_such_brick(clevr):
         assert v.cause == "no_brick" and "not in the clevr library" in v.detail
 
 
+def test_a_pose_that_cannot_be_built_is_reported_and_not_attempted(clevr):
+    """NaN, out-of-bounds and zero-rotation instructions get a bad_pose verdict with the player's reason
+    (core_model.sim.player.invalid_pose), in the planned order too, and the arm never moves."""
+    items = [_cube(clevr, (np.nan, 0.0, 0.5)), _cube(clevr, (1e9, 0.0, 0.5)), _cube(clevr, (0.0, 0.0, 0.5))]
+    items[2].quaternion = np.zeros(4)
+    with Cell(clevr, items) as cell:
+        joints = cell.arm.joints()
+        details = []
+        while (v := cell.forward()) is not None:
+            assert v.cause == "bad_pose" and not v.picked and v.physics_steps == 0
+            details.append(v.detail)
+        assert np.array_equal(cell.arm.joints(), joints)
+    assert sorted(details) == sorted(["position or rotation is not finite (NaN/inf)",
+                                      "position [1000000000.0, 0.0, 0.5] is beyond ±100", "rotation quaternion is zero"])
+
+
 def test_an_unreachable_pose_is_reported_and_not_attempted(clevr):
     with Cell(clevr, [_cube(clevr, (60.0, 0.0, 0.5))]) as cell:  # 1.8 m from the Assembly Area
         joints = cell.arm.joints()
