@@ -46,6 +46,8 @@ class StepRunner:
         self.seated = False
         self.links: list[int] = []  # steps the released brick was plugged onto (-1: the ground)
         self.handle = -1
+        self.verdict: StepVerdict | None = None  # set by prepare (the check and the plan), then run
+        self._prepared: dict | None = None  # the plan prepare found (None: the step cannot be attempted)
 
     # -------------------------------------------------------------- checks before moving
 
@@ -185,7 +187,7 @@ class StepRunner:
 
     def run(self) -> StepVerdict:
         c = self.cell
-        if getattr(self, "verdict", None) is None:
+        if self.verdict is None:
             self.prepare()
         v = self.verdict
         t0, n0 = c.sim_time_s, c.physics_steps
