@@ -105,6 +105,21 @@ def lego_position_candidates(b: HypBrick, library: BrickLibrary, radius: float) 
     return out
 
 
+def lego_shape_candidates(b: HypBrick, shapes: list[str], library: BrickLibrary, radius: float) -> list[HypBrick]:
+    """``b`` as each of ``shapes`` (its own included) at each distinct quarter turn, on every stud-grid seat
+    whose centre lies within ``radius`` studs of ``b``'s: a brick the network read as a 2x3 may be the 1x4
+    beside it. ``b`` itself is left out."""
+    out = []
+    for name in shapes:
+        for yaw in distinct_yaws([b.yaw, b.yaw + studs.QUARTER_TURN], library.shapes[name].symmetry):
+            base = lego_seat(b.moved(shape=name, yaw=yaw), library)
+            for c in (base, *lego_position_candidates(base, library, radius)):
+                if np.linalg.norm(c.position[:2] - b.position[:2]) <= radius + 1e-9 and not (
+                        name == b.shape and abs(wrap_angle(c.yaw - b.yaw)) < 1e-6 and np.allclose(c.position, b.position)):
+                    out.append(c)
+    return out
+
+
 def seated(b: HypBrick, library: BrickLibrary) -> HypBrick:
     """``b`` on the stud grid for a LEGO library (:func:`lego_seat`), unchanged otherwise."""
     return lego_seat(b, library) if library.kind == "lego" else b

@@ -40,7 +40,7 @@ from core_model.scene import Scene
 from . import moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import remove_bricks, scene_moves
+from .scene_moves import merge_bricks, remove_bricks, scene_moves
 from .unexplained import explain
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
@@ -70,6 +70,8 @@ class RefineParams:
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""
     lego_radius: float = 1.5
+    lego_shape_topk: int = 6
+    """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     w_shape: float = 30.0
     """Cost of -log(network shape probability)."""
@@ -297,8 +299,12 @@ class _Search:
             tried[kind] = tried.get(kind, 0) + n
 
         k = self.p.shape_topk if b.source >= -len(self.cands) else len(lib.shapes)  # a filler: every shape that fits
-        alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
-                if s_ != b.shape]
+        if self.lego:  # the shape, its turn and its seat together: a 1x4 read as a 2x3 lies half a stud off
+            tops = moves.top_shapes(net.shape_probs, lib, max(k, self.p.lego_shape_topk), 0.0)
+            alts = moves.lego_shape_candidates(b, tops, lib, 1.0)
+        else:
+            alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
+                    if s_ != b.shape]
         if not self.lego and self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
             alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, self.p.yaw_sweep)]
         alts = [moves.seated(a, lib) for a in alts]
@@ -435,6 +441,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             removed += scene_moves(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += remove_bricks(s)  # ... may leave others redundant
+                while merge_bricks(s):  # ... or two where one lies
+                    removed += remove_bricks(s)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures
