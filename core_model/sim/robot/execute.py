@@ -269,7 +269,7 @@ class StepRunner:
             self._hold(p.release_ticks, plan["open"], "release")
             return
         plan.setdefault("release_open", plan["open"])
-        n_carry = plan["n_carry"]
+        n_carry, n_guard_first = plan["n_carry"], plan["n_guard"]
         self._follow(Path(carry.joints[:n_carry], carry.openings[:n_carry]), "carry", squeeze=True)
         offset2, rel2 = self._brick_in_hand()
         v.slip = float(np.linalg.norm(offset2 - offset))
@@ -277,7 +277,13 @@ class StepRunner:
             v.fail("slipped", f"the brick moved {v.slip:.2f} in the hand while carried")
         else:
             v.carried = True
-            n_guard = plan["n_guard"]
+            # the carry's turn and accelerations move the brick in the hand a little (an end grasp of a 2x4
+            # turned it 1.4 degrees, which put its far end 0.04 units sideways, into a flush neighbour's
+            # 0.025 of play): the descent is aimed again, from the safe height, at where it sits now
+            again = self._plan_place(plan, offset2, rel2, target_pos, safe, check=False)
+            if again.ok:
+                carry, n_carry = again, 0
+            n_guard = plan["n_guard"] if again.ok else n_guard_first
             resting = lambda: c.touches_world(h)  # noqa: E731
             self._follow(Path(carry.joints[n_carry:n_guard], carry.openings[n_carry:n_guard]), "place",
                          squeeze=True, until=resting)
@@ -350,10 +356,23 @@ class StepRunner:
     # -------------------------------------------------------------- planning
 
     def _plan(self, opt: GraspOption, rot: float, b_pos, b_yaw: float, target_pos, gz: float, safe: float) -> dict:
-        """The nominal pick and place (brick centred in the hand): joint paths, or why not."""
+        """The nominal pick and place (brick centred in the hand): joint paths, or why not. The hand's yaw is
+        the one of the two equivalent ones (the parallel gripper turned half a turn swaps its fingers) nearer
+        the direction from the base to the brick, or the other when that path is out of reach: the wrist's
+        last joint turns +-170 degrees, and a hand left near that limit by the previous step could not turn
+        on the way to the tray (LEGO 7511 scene_000007, 7701 scene_000011)."""
+        first = _near(opt.hand_yaw(b_yaw), math.atan2(b_pos[1], b_pos[0]), math.pi)
+        out = self._plan_yaw(opt, rot, b_pos, b_yaw, target_pos, gz, safe, first)
+        if not out["ok"]:
+            other = self._plan_yaw(opt, rot, b_pos, b_yaw, target_pos, gz, safe, first + math.pi)
+            out = other if other["ok"] else out
+        return out
+
+    def _plan_yaw(self, opt: GraspOption, rot: float, b_pos, b_yaw: float, target_pos, gz: float, safe: float,
+                  pick_yaw: float) -> dict:
+        """:meth:`_plan` with the hand at ``pick_yaw`` (radians) over the tray brick."""
         c, p = self.cell, self.cell.params
         tick = p.control_every * p.time_step
-        pick_yaw = _near(opt.hand_yaw(b_yaw), math.atan2(b_pos[1], b_pos[0]), math.pi)
         open_w = opt.width + 2 * p.margin
         closed = opt.width - p.squeeze
         pick_pt = b_pos + quat_to_matrix(quat_from_yaw(b_yaw)) @ opt.point(gz)

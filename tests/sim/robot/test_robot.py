@@ -13,7 +13,7 @@ from core_model.library import load_library
 from core_model.scene import load_scene
 from core_model.sim.player import Item, truth_sequence
 from core_model.sim.robot.assemble import assemble_scene
-from core_model.sim.robot.cell import Cell
+from core_model.sim.robot.cell import Cell, CellParams
 from core_model.sim.robot.scale import DENSITY, GRAVITY, METRES_PER_UNIT
 
 SAMPLES = Path(__file__).resolve().parents[3] / "sample_scenes" / "data"
@@ -159,3 +159,47 @@ def test_the_tray_leaves_every_grasp_clear_of_the_neighbouring_bricks(clevr):
                 assert boxes_overlap(boxes, others) == 0, (shape, opt, gz)
     cubes = [centre for shape, _, centre, _ in slots if shape == "cube"]
     assert np.allclose(np.diff([c[0] for c in cubes]), 1.0 + CellLayout().tray_gap)
+
+
+def test_a_brick_held_at_its_end_is_aimed_again_after_the_carry():
+    """LEGO 7901 scene_000013, reduced to two bricks: a 2x4 brick set flush beside a 2x3 one (0.025 units of
+    play between them) can only be held 0.6 units from its end (fingers across it at the centre would enter
+    the 2x3). The carry's turn moves the brick in the hand by 0.05 units or more and turns it by a degree,
+    which put its far end onto the 2x3's edge: it ended 0.5 units up, turned 39 degrees. The descent is now
+    aimed again at where the brick sits in the hand after the carry."""
+    lego = load_library("lego")
+    items = [Item(0, "brick_2x3", "yellow", np.array([-2.0, 2.5, 0.6]), quat_from_yaw(np.pi)),
+             Item(1, "brick_2x4", "white", np.array([0.0, 1.0, 0.6]), quat_from_yaw(0.0))]
+    with Cell(lego, items, CellParams(order="given")) as cell:
+        assert cell.forward().ok
+        v = cell.forward()
+        assert v.slip > 2 * cell.params.lego_play  # the brick did move in the hand: the case this is about
+        assert v.ok, v.message()
+        assert v.position_error < 0.05 and v.connected_to == [-1]
+
+
+def test_a_wrist_left_at_its_limit_takes_the_brick_with_the_hand_turned_half_a_turn():
+    """The Panda's last joint turns +-2.97 rad. Left at -2.9 by the previous step (LEGO 7511 scene_000007,
+    7701 scene_000011), the hand cannot turn to the yaw nearest the base-to-brick direction on its way to the
+    tray; the other yaw, half a turn away, is the same grasp with the fingers swapped, and is taken."""
+    lego = load_library("lego")
+    items = [Item(0, "brick_1x2", "red", np.array([0.5, 0.0, 0.6]), quat_from_yaw(0.0))]
+    with Cell(lego, items) as cell:
+        q = cell.arm.rest.copy()
+        q[6] = -2.9
+        cell.arm.reset(q)
+        cell.world.step(1)
+        v = cell.forward()
+        assert v.ok, v.message()
+        # the hand went half a turn from the yaw tried first, which is out of reach from there
+        from core_model.sim.robot.execute import StepRunner, _near
+        cell.goto(0)
+        cell.arm.reset(q)
+        runner = StepRunner(cell, 0, items[0], None)
+        assert runner.prepare()
+        plan, b_pos = runner._prepared["plan"], runner._prepared["b_pos"]
+        yaw = _near(plan["option"].hand_yaw(plan["brick_yaw"]), np.arctan2(b_pos[1], b_pos[0]), np.pi)
+        assert abs(np.remainder(plan["pick_yaw"] - yaw, 2 * np.pi) - np.pi) < 1e-6
+        first = runner._plan_yaw(plan["option"], plan["rotation"], b_pos, plan["brick_yaw"],
+                                 runner._prepared["target_pos"], plan["grasp_z"], plan["safe"], yaw)
+        assert not first["ok"] and "out of reach" in first["why"]
