@@ -37,10 +37,10 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from . import moves
+from . import lego, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import merge_bricks, remove_bricks, scene_moves
+from .scene_moves import remove_bricks, scene_moves
 from .unexplained import explain
 from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
 from .physics import settle
@@ -299,17 +299,15 @@ class _Search:
             tried[kind] = tried.get(kind, 0) + n
 
         k = self.p.shape_topk if b.source >= -len(self.cands) else len(lib.shapes)  # a filler: every shape that fits
-        if self.lego:  # the shape, its turn and its seat together: a 1x4 read as a 2x3 lies half a stud off
-            tops = moves.top_shapes(net.shape_probs, lib, max(k, self.p.lego_shape_topk), 0.0)
-            alts = moves.lego_shape_candidates(b, tops, lib, 1.0)
+        if self.lego:
+            lego.shape_move(self, i, k, count)
         else:
             alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
                     if s_ != b.shape]
-        if not self.lego and self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
-            alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, self.p.yaw_sweep)]
-        alts = [moves.seated(a, lib) for a in alts]
-        count("shape", len(alts))
-        self.try_replace(i, alts)
+            if self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
+                alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, self.p.yaw_sweep)]
+            count("shape", len(alts))
+            self.try_replace(i, alts)
         self.turn(i, net, count)
         at = self.cur[i].position
         tower = resting_on(self.cur, lib, i)
@@ -325,12 +323,8 @@ class _Search:
                      if abs(z - b.position[2]) > 1e-6]
             count("height", len(alts))
             self.try_replace(i, alts)
-        if self.lego:  # every stud seat within the radius, at every level it can rest on
-            alts = [c.moved(position=[*c.position[:2], z])
-                    for c in moves.lego_position_candidates(self.cur[i], lib, self.p.lego_radius)
-                    for z in support_levels(self.cur, lib, i, c, resting_on(self.cur, lib, i))]
-            count("position", len(alts))
-            self.try_replace(i, alts)
+        if self.lego:
+            lego.seat_move(self, i, count)
             return
         for step in self.p.steps:
             for _ in range(2):  # walk while it helps: the brick alone, and with the tower on it
@@ -441,8 +435,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             removed += scene_moves(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += remove_bricks(s)  # ... may leave others redundant
-                while merge_bricks(s):  # ... or two where one lies
-                    removed += remove_bricks(s)
+                removed += lego.tidy(s, remove_bricks)  # ... or two where one lies
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

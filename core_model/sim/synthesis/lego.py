@@ -1,0 +1,158 @@
+"""LEGO moves of the search, on the stud grid (:mod:`core_model.studs`): every brick sits on studs of the
+bricks below or on the ground grid.
+
+* :func:`shape_move`: the shape, its quarter turn and its seat together (a 1x4 read as a 2x3 lies half a stud
+  off), among the network's top shapes;
+* :func:`seat_move`: every stud seat within a radius, at every level the brick can rest on;
+* :func:`merge_bricks`: two bricks side by side that together are one library brick become it (two 1x1
+  plates read where a 1x2 lies);
+* :func:`absorb_bricks`: a brick three plates tall takes the place of the plates of its colour it covers (a
+  brick read as a stack of plates).
+
+Each move is judged by the search's one cost (:class:`.search._Search`) and committed only if it lowers it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core_model import studs
+
+from . import moves
+from .hypothesis import HypBrick, resting_on, support_levels, supports
+
+if TYPE_CHECKING:
+    from .search import _Search
+
+#: Studs: the shape move's seats lie within this distance of the brick's centre.
+SHAPE_RADIUS = 1.0
+
+
+def shape_move(s: "_Search", i: int, k: int, count) -> None:
+    """Brick i as each of the network's top ``max(k, lego_shape_topk)`` shapes, at both quarter turns, on the
+    seats within :data:`SHAPE_RADIUS`; the best, if it lowers the cost."""
+    b = s.cur[i]
+    tops = moves.top_shapes(s.net(b).shape_probs, s.library, max(k, s.p.lego_shape_topk), 0.0)
+    alts = moves.lego_shape_candidates(b, tops, s.library, SHAPE_RADIUS)
+    count("shape", len(alts))
+    s.try_replace(i, alts)
+
+
+def seat_move(s: "_Search", i: int, count) -> None:
+    """Every stud seat of brick i within ``lego_radius`` of it, at every level it can rest on (its tower
+    excluded); the best, if it lowers the cost."""
+    lib = s.library
+    alts = [c.moved(position=[*c.position[:2], z])
+            for c in moves.lego_position_candidates(s.cur[i], lib, s.p.lego_radius)
+            for z in support_levels(s.cur, lib, i, c, resting_on(s.cur, lib, i))]
+    count("position", len(alts))
+    s.try_replace(i, alts)
+
+
+def _cells(b: HypBrick, s: "_Search") -> tuple[int, int, int, int]:
+    """(i0, j0, nx, ny): the stud cells [i0, i0 + nx) x [j0, j0 + ny) a LEGO brick covers."""
+    nx, ny = studs.turned_footprint(s.library.shapes[b.shape], b.yaw)
+    return round(b.position[0] - nx / 2), round(b.position[1] - ny / 2), nx, ny
+
+
+def _merged(a: HypBrick, b: HypBrick, s: "_Search") -> list[HypBrick]:
+    """The library bricks that cover exactly the cells of ``a`` and ``b`` (side by side, same bottom, same
+    height), in either brick's texture and source; [] when there is none."""
+    lib = s.library
+    ha, hb = lib.shapes[a.shape].height, lib.shapes[b.shape].height
+    if abs(ha - hb) > 1e-6 or abs(a.position[2] - b.position[2]) > 1e-3:
+        return []
+    (i0, j0, na, ma), (i1, j1, nb, mb) = _cells(a, s), _cells(b, s)
+    lo_i, lo_j = min(i0, i1), min(j0, j1)
+    nx, ny = max(i0 + na, i1 + nb) - lo_i, max(j0 + ma, j1 + mb) - lo_j
+    if nx * ny != na * ma + nb * mb or max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb):
+        return []  # not a rectangle, or the two overlap
+    centre = np.array([lo_i + nx / 2, lo_j + ny / 2, a.position[2]])
+    out = []
+    for name, shape in lib.shapes.items():
+        if abs(shape.height - ha) > 1e-6:
+            continue
+        for turn in (0.0, studs.QUARTER_TURN):
+            if studs.turned_footprint(shape, turn) == (nx, ny):
+                out += [x.moved(shape=name, yaw=turn, position=centre) for x in (a, b)]
+                break
+    return out
+
+
+def _best_trial(s: "_Search", trials: list[tuple[list[HypBrick], list[int]]]) -> bool:
+    """Commit the cheapest of ``trials`` ((bricks, mapping) pairs, see ``_Search.trial_cost``) if it lowers the
+    cost; whether one did."""
+    best = (s.cur_cost, None)
+    for bricks, mapping in trials:
+        c = s.trial_cost(s.restack(bricks), mapping)
+        if c < best[0] - 1e-6:
+            best = (c, bricks)
+    if best[1] is None:
+        return False
+    s.commit(s.restack(best[1]))
+    return True
+
+
+def merge_bricks(s: "_Search") -> int:
+    """LEGO: replace two bricks side by side by the one library brick that covers both while that lowers the
+    cost; commits each; returns how many merges were made."""
+    if not s.lego:
+        return 0
+    done = 0
+    while True:
+        n, trials = len(s.cur), []
+        for i in range(n):
+            for j in range(i + 1, n):
+                rest = [k for k in range(n) if k not in (i, j)]
+                trials += [([s.cur[k] for k in rest] + [m], rest + [-1]) for m in _merged(s.cur[i], s.cur[j], s)]
+        if not _best_trial(s, trials):
+            return done
+        done += 1
+
+
+def _covered(s: "_Search", c: HypBrick, i: int) -> list[int]:
+    """Indices of the bricks (not i) of ``c``'s texture whose volume ``c`` overlaps (footprints by at least
+    :data:`core_model.graph.MIN_OVERLAP`, height ranges by more than half a plate)."""
+    lib = s.library
+    lo, hi = c.position[2] - lib.shapes[c.shape].height / 2, c.position[2] + lib.shapes[c.shape].height / 2
+    out = []
+    for j, o in enumerate(s.cur):
+        h = lib.shapes[o.shape].height / 2
+        if j != i and o.texture == c.texture and min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 \
+                and supports(c, o, lib):
+            out.append(j)
+    return out
+
+
+def absorb_bricks(s: "_Search") -> int:
+    """LEGO: replace a brick by a taller one at the same bottom (each taller shape, both quarter turns, the
+    seats within a stud) that takes the place of the bricks of its colour it covers, while that lowers the
+    cost; commits each; returns how many were made."""
+    if not s.lego:
+        return 0
+    lib, done = s.library, 0
+    while True:
+        n, trials = len(s.cur), []
+        for i, b in enumerate(s.cur):
+            h = lib.shapes[b.shape].height
+            taller = [name for name, sh in lib.shapes.items() if sh.height > h + 1e-6]
+            for c in moves.lego_shape_candidates(b, taller, lib, SHAPE_RADIUS):
+                c = c.moved(position=[*c.position[:2], b.position[2] - h / 2 + lib.shapes[c.shape].height / 2])
+                gone = _covered(s, c, i)
+                if gone:
+                    keep = [k for k in range(n) if k not in gone]
+                    trials.append(([c if k == i else s.cur[k] for k in keep], keep))
+        if not _best_trial(s, trials):
+            return done
+        done += 1
+
+
+def tidy(s: "_Search", remove) -> list[HypBrick]:
+    """Merges and absorptions, each followed by ``remove(s)`` (the removals they may make worth it), while
+    either changes the hypothesis; returns the removed bricks."""
+    removed: list[HypBrick] = []
+    while merge_bricks(s) + absorb_bricks(s):
+        removed += remove(s)
+    return removed
