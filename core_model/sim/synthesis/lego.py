@@ -4,8 +4,8 @@ bricks below or on the ground grid.
 * :func:`shape_move`: the shape, its quarter turn and its seat together (a 1x4 read as a 2x3 lies half a stud
   off), among the network's top shapes;
 * :func:`seat_move`: every stud seat within a radius, at every level the brick can rest on;
-* :func:`merge_bricks`: two bricks side by side that together are one library brick become it (two 1x1
-  plates read where a 1x2 lies);
+* :func:`merge_bricks`: two bricks side by side become one library brick that covers both (two 1x1 plates
+  read where a 1x2 lies, two 1x2 plates where a 2x3 lies);
 * :func:`absorb_bricks`: a brick three plates tall takes the place of the plates of its colour it covers (a
   brick read as a stack of plates).
 
@@ -22,6 +22,7 @@ from core_model import studs
 
 from . import moves
 from .hypothesis import HypBrick, resting_on, support_levels, supports
+from .moves import distinct_yaws
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -58,26 +59,26 @@ def _cells(b: HypBrick, s: "_Search") -> tuple[int, int, int, int]:
 
 
 def _merged(a: HypBrick, b: HypBrick, s: "_Search") -> list[HypBrick]:
-    """The library bricks that cover exactly the cells of ``a`` and ``b`` (side by side, same bottom, same
-    height), in either brick's texture and source; [] when there is none."""
+    """The library bricks of the same height whose footprint, on some seat, covers the cells of both ``a`` and
+    ``b`` (side by side, same bottom, not overlapping), in either brick's texture and source."""
     lib = s.library
     ha, hb = lib.shapes[a.shape].height, lib.shapes[b.shape].height
     if abs(ha - hb) > 1e-6 or abs(a.position[2] - b.position[2]) > 1e-3:
         return []
     (i0, j0, na, ma), (i1, j1, nb, mb) = _cells(a, s), _cells(b, s)
-    lo_i, lo_j = min(i0, i1), min(j0, j1)
-    nx, ny = max(i0 + na, i1 + nb) - lo_i, max(j0 + ma, j1 + mb) - lo_j
-    if nx * ny != na * ma + nb * mb or max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb):
-        return []  # not a rectangle, or the two overlap
-    centre = np.array([lo_i + nx / 2, lo_j + ny / 2, a.position[2]])
+    if max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb):
+        return []  # the two overlap
+    lo_i, lo_j, hi_i, hi_j = min(i0, i1), min(j0, j1), max(i0 + na, i1 + nb), max(j0 + ma, j1 + mb)
     out = []
     for name, shape in lib.shapes.items():
         if abs(shape.height - ha) > 1e-6:
             continue
-        for turn in (0.0, studs.QUARTER_TURN):
-            if studs.turned_footprint(shape, turn) == (nx, ny):
-                out += [x.moved(shape=name, yaw=turn, position=centre) for x in (a, b)]
-                break
+        for turn in distinct_yaws([0.0, studs.QUARTER_TURN], shape.symmetry):
+            nx, ny = studs.turned_footprint(shape, turn)
+            for x0 in range(hi_i - nx, lo_i + 1):  # every seat whose cells contain both bricks'
+                for y0 in range(hi_j - ny, lo_j + 1):
+                    centre = [x0 + nx / 2, y0 + ny / 2, a.position[2]]
+                    out += [x.moved(shape=name, yaw=turn, position=centre) for x in (a, b)]
     return out
 
 
@@ -96,7 +97,7 @@ def _best_trial(s: "_Search", trials: list[tuple[list[HypBrick], list[int]]]) ->
 
 
 def merge_bricks(s: "_Search") -> int:
-    """LEGO: replace two bricks side by side by the one library brick that covers both while that lowers the
+    """LEGO: replace two bricks side by side by one library brick that covers both while that lowers the
     cost; commits each; returns how many merges were made."""
     if not s.lego:
         return 0
