@@ -229,7 +229,7 @@ class StepRunner:
                 break
             safe = self._safe_z(shape, gz, target_pos[2] + h_body / 2)
             cand = self._plan(opt, rot, b_pos, b_yaw, target_pos, gz, safe)
-            if cand["ok"] and not cand["collisions"]:
+            if cand["ok"] and not cand["collisions"] and cand["wrist_margin"] >= p.wrist_margin:
                 plan = cand
                 break
             if cand["ok"] and fallback is None:
@@ -358,14 +358,17 @@ class StepRunner:
     def _plan(self, opt: GraspOption, rot: float, b_pos, b_yaw: float, target_pos, gz: float, safe: float) -> dict:
         """The nominal pick and place (brick centred in the hand): joint paths, or why not. The hand's yaw is
         the one of the two equivalent ones (the parallel gripper turned half a turn swaps its fingers) nearer
-        the direction from the base to the brick, or the other when that path is out of reach: the wrist's
-        last joint turns +-170 degrees, and a hand left near that limit by the previous step could not turn
-        on the way to the tray (LEGO 7511 scene_000007, 7701 scene_000011)."""
+        the direction from the base to the brick, or the other when that path is out of reach or brings the
+        wrist's last joint (+-170 degrees) within ``CellParams.wrist_margin`` of its limit and the other keeps
+        it further: a hand left near that limit by the previous step could not turn on the way to the tray
+        (LEGO 7511 scene_000007, 7701 scene_000011), and a place planned at the limit was out of reach once
+        corrected for where the brick sat in the hand (LEGO lego2k5 scene_000038)."""
         first = _near(opt.hand_yaw(b_yaw), math.atan2(b_pos[1], b_pos[0]), math.pi)
         out = self._plan_yaw(opt, rot, b_pos, b_yaw, target_pos, gz, safe, first)
-        if not out["ok"]:
+        if not out["ok"] or out["wrist_margin"] < self.cell.params.wrist_margin:
             other = self._plan_yaw(opt, rot, b_pos, b_yaw, target_pos, gz, safe, first + math.pi)
-            out = other if other["ok"] else out
+            if other["ok"] and (not out["ok"] or other["wrist_margin"] > out["wrist_margin"]):
+                out = other
         return out
 
     def _plan_yaw(self, opt: GraspOption, rot: float, b_pos, b_yaw: float, target_pos, gz: float, safe: float,
@@ -401,6 +404,8 @@ class StepRunner:
             return out
         out["ok"] = True
         out["collisions"] = sorted(set(pick.collisions) | set(lift.collisions) | set(nominal.collisions))
+        wrist = np.concatenate([pick.joints[:, 6], lift.joints[:, 6], nominal.joints[:, 6]])
+        out["wrist_margin"] = float(min(wrist.min() - c.arm.lower[6], c.arm.upper[6] - wrist.max()))
         return out
 
     def _drop(self, opt: GraspOption, yaw: float, target_pos: np.ndarray, gz: float) -> float:

@@ -90,6 +90,11 @@ class CellParams:
     """Units a planned path must keep every link from the built structure in the kinematic twin."""
     collision_force_n: float = 0.5
     """An arm contact with the structure pressing at least this hard (newtons) is a collision."""
+    wrist_margin: float = 0.15
+    """Radians: a planned path whose wrist's last joint comes this close to its limit (+-2.97) is planned
+    again with the hand turned half a turn (the same grasp, fingers swapped), and the one further from the
+    limit is taken: corrected for where the brick sits in the hand, a place planned at the limit was out of
+    reach (:meth:`~.execute.StepRunner._plan`)."""
     max_plans: int = 8
     """Grasp candidates (axis, height, turn) planned per step before the first reachable one is taken
     even though the twin finds the arm too close to the structure on the way."""
