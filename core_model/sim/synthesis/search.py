@@ -37,12 +37,12 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from . import lego, moves
+from . import brick_moves, lego, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
 from .scene_moves import remove_bricks, scene_moves
 from .unexplained import explain
-from .hypothesis import HypBrick, floating, interpenetration, restack, resting_on, support_levels
+from .hypothesis import HypBrick, floating, interpenetration, restack
 from .physics import settle
 from .score import SceneScorer
 from .report import brick_record, hypothesis_prediction, refinement_record
@@ -66,11 +66,13 @@ class RefineParams:
     """CLEVR: the yaw candidates sweep the shape's symmetry period in steps of this many degrees."""
     offer_yaw_deg: float = 30.0
     """Yaw step (degrees) of the new bricks offered by :mod:`.fill` and :mod:`.unexplained`."""
+    reshape: bool = True
+    """The shape moves again after the position moves."""
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""
     lego_radius: float = 1.5
-    lego_shape_topk: int = 6
+    lego_shape_topk: int = 12
     """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     w_shape: float = 30.0
@@ -270,96 +272,32 @@ class _Search:
 
     # ------------------------------------------------------------------ moves
 
-    def try_replace(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> bool:
-        """Try the current hypothesis with brick i replaced by each candidate (the bricks ``carry`` move
-        along by the same x, y shift: the tower on brick i); commit the best if it lowers the cost."""
-        bricks = self.cur
-        best = (self.cur_cost, None)
-        ident = list(range(len(bricks)))
+    def best_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[float, list[HypBrick] | None]:
+        """(cost, bricks) of the cheapest hypothesis with brick i replaced by one of the candidates (the bricks
+        ``carry`` move along by the same x, y shift: the tower on brick i); (inf, None) without candidates."""
+        bricks, best = self.cur, (math.inf, None)
         for c in cands:
             trial = bricks[:i] + [c] + bricks[i + 1:]
             shift = np.array([*(c.position[:2] - bricks[i].position[:2]), 0.0])
             for j in carry:
                 trial[j] = trial[j].moved(position=trial[j].position + shift)
             trial = self.restack(trial)
-            cost = self.trial_cost(trial, ident)
+            cost = self.trial_cost(trial, list(range(len(bricks))))
             if cost < best[0] - 1e-6:
                 best = (cost, trial)
-        if best[1] is None:
+        return best
+
+    def try_replace(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> bool:
+        """:meth:`best_of`, committed if it lowers the cost; whether it did."""
+        cost, trial = self.best_of(i, cands, carry)
+        if trial is None or cost >= self.cur_cost - 1e-6:
             return False
-        self.commit(best[1])
+        self.commit(trial)
         return True
 
     def refine_brick(self, i: int, tried: dict) -> None:
-        """Shape, yaw and position moves of brick i of the current hypothesis (each kind: the best, if any)."""
-        lib, b = self.library, self.cur[i]
-        net = self.net(b)
-
-        def count(kind: str, n: int) -> None:
-            tried[kind] = tried.get(kind, 0) + n
-
-        k = self.p.shape_topk if b.source >= -len(self.cands) else len(lib.shapes)  # a filler: every shape that fits
-        if self.lego:
-            lego.shape_move(self, i, k, count)
-        else:
-            alts = [b.moved(shape=s_) for s_ in moves.top_shapes(net.shape_probs, lib, k, self.p.shape_min_prob)
-                    if s_ != b.shape]
-            if self.p.shape_yaws:  # another shape at its own best yaw (a cube is no cylinder turned)
-                alts += [a.moved(yaw=y) for a in alts for y in moves.yaw_candidates(a, net, lib, False, self.p.yaw_sweep)]
-            count("shape", len(alts))
-            self.try_replace(i, alts)
-        self.turn(i, net, count)
-        at = self.cur[i].position
-        tower = resting_on(self.cur, lib, i)
-        if self.snap is not None and self.p.ray_pairs:  # the points each pair of the network's views agree on
-            alts = moves.ray_pair_positions(self.cur[i], net, self.scene.cameras)
-            alts = [moves.seated(a, lib) for a in alts]
-            count("position", len(alts))
-            self.try_replace(i, alts)
-        if self.snap is not None:  # heights are free in the first phase: each support level under it, or a step
-            b = self.cur[i]
-            alts = [b.moved(position=b.position + [0.0, 0.0, dz]) for dz in (-0.25, 0.25)]
-            alts += [b.moved(position=[*b.position[:2], z]) for z in support_levels(self.cur, lib, i, b, tower)
-                     if abs(z - b.position[2]) > 1e-6]
-            count("height", len(alts))
-            self.try_replace(i, alts)
-        if self.lego:
-            lego.seat_move(self, i, count)
-            return
-        for step in self.p.steps:
-            for _ in range(2):  # walk while it helps: the brick alone, and with the tower on it
-                tower = resting_on(self.cur, lib, i)
-                count("position", 4 * (2 if tower else 1))
-                moved = self.try_replace(i, moves.position_steps(self.cur[i], step))
-                if tower:
-                    moved |= self.try_replace(i, moves.position_steps(self.cur[i], step), tower)
-                if not moved:
-                    break
-        if np.linalg.norm(self.cur[i].position - at) > self.p.steps[0]:  # turned where it was: turn again
-            self.turn(i, net, count)
-        else:
-            self.yaw_walk(i, count, self.p.yaw_steps[:1])
-
-    def turn(self, i: int, net: PredictedBrick, count) -> None:
-        """The yaw moves of brick i: the best of its yaw candidates, then the walk."""
-        b = self.cur[i]
-        yaws = moves.yaw_candidates(b, net, self.library, self.lego, self.p.yaw_sweep)
-        alts = [moves.seated(b.moved(yaw=y), self.library) for y in yaws]
-        count("yaw", len(alts))
-        self.try_replace(i, alts)
-        self.yaw_walk(i, count, self.p.yaw_steps)
-
-    def yaw_walk(self, i: int, count, steps: tuple[float, ...]) -> None:
-        """Turn brick i by +-each step (degrees, coarse to fine) while a turn lowers the cost (CLEVR; at most
-        twice per step): the sweep's grid leaves up to half its step."""
-        if self.lego or not self.library.shapes[self.cur[i].shape].symmetry:
-            return
-        for step in steps:
-            for _ in range(2):
-                c = self.cur[i]
-                count("yaw", 2)
-                if not self.try_replace(i, [c.moved(yaw=c.yaw + d) for d in (math.radians(step), -math.radians(step))]):
-                    break
+        """Shape, yaw and position moves of brick i (:func:`.brick_moves.refine_brick`)."""
+        brick_moves.refine_brick(self, i, tried)
 
     def fit_textures(self) -> None:
         """Every brick's texture: its visible pixels' cost under each texture plus the network's prior."""
