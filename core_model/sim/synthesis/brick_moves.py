@@ -93,8 +93,8 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
         turn(s, i, net, count)
     else:
         yaw_walk(s, i, count, s.p.yaw_steps[:1])
-    if s.p.reshape:  # the shapes again where it now lies (judged early, a wrong position favours others)
-        shape = s.cur[i].shape
+    if s.p.reshape and np.linalg.norm(s.cur[i].position - at) > s.p.reshape_after:  # the shapes again where it
+        shape = s.cur[i].shape  # now lies (judged early, a wrong position favours other shapes)
         shape_move(s, i, k, count)
         if s.cur[i].shape != shape:
             turn(s, i, net, count)

@@ -67,7 +67,9 @@ class RefineParams:
     offer_yaw_deg: float = 30.0
     """Yaw step (degrees) of the new bricks offered by :mod:`.fill` and :mod:`.unexplained`."""
     reshape: bool = True
-    """The shape moves again after the position moves."""
+    """The shape moves again after the position moves (CLEVR: only if these moved the brick by more than
+    ``reshape_after`` world units; the same accuracy on validation scenes at 0.15 as at 0, in less time)."""
+    reshape_after: float = 0.15
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""
