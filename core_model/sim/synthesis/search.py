@@ -8,12 +8,15 @@ The search (docs/synthesis.md) starts from the network's bricks, rests them on w
 (:func:`.hypothesis.restack`) and lowers the cost of the hypothesis by greedy moves, each one rendered at a
 low working resolution and scored against every view at once (:mod:`.evidence`):
 
-1. per brick, bottom-up: another shape among its top-k (at its own yaws), another yaw (the views' readings,
-   a sweep of the symmetry period, finer turns), x, y steps that halve (CLEVR) or stud-grid seats within a
-   radius (LEGO: every brick sits on studs of the bricks below or on the ground grid);
+1. per brick, bottom-up (:mod:`.brick_moves`; LEGO's own in :mod:`.lego`): another shape among its top-k
+   (at its own yaws; LEGO: every shape at both quarter turns on the seats within a stud), another yaw (the
+   views' readings, a sweep of the symmetry period, finer turns), x, y steps that halve (CLEVR) or
+   stud-grid seats within a radius (LEGO: every brick sits on studs of the bricks below or on the ground
+   grid), then the shapes again where it now lies;
 2. textures: for every brick, the texture whose colour and pattern explain its visible pixels best with the
    network's texture probability as a prior (no render needed);
-3. per scene (:mod:`.scene_moves`): remove a brick no view supports, add a candidate (a query the network
+3. per scene (:mod:`.scene_moves`): remove a brick no view supports, LEGO: merge two bricks side by side
+   into one, a brick in place of a stack of plates of its colour; add a candidate (a query the network
    did not keep); before gravity, fill the gap under a floating brick (:mod:`.fill`); under gravity, add
    bricks where foreground no brick explains agrees across views (:mod:`.unexplained`);
 4. the result is kept only if it costs less than the network's bricks rested by gravity; the support graph
