@@ -12,15 +12,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from core_model.geometry import quat_from_yaw, quat_to_matrix, rotation_angle, yaw_from_quat
+from core_model.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
 
-from ..player import Item, invalid_pose, rotation_error_deg
+from ..player import Item, invalid_pose
 from .motion import (GraspOption, Path, Waypoint, boxes_overlap, body_height, grasp_heights, grasp_options,
                      placed_hand_boxes, plan_path)
 from .panda import FINGER_JOINTS, FINGERTIP_BELOW_M, down_quaternion
-from .verdict import StepVerdict
-
-LINK_NAMES = {8: "hand", 9: "left finger", 10: "right finger"}
+from .verdict import StepVerdict, judge
 
 if TYPE_CHECKING:
     from .cell import Cell, FrameCallback
@@ -309,49 +307,13 @@ class StepRunner:
         c.sim_time_s += taken * p.time_step
         if not v.carried:
             return
-        self._judge(v, before, target_pos, q_target, shape)
+        judge(c, v, h, self.touched, self.links, before, target_pos, q_target, shape)
 
     def _settle_tick(self) -> None:
         self._seat()
         self.cell.phase = "settle"
         if self.on_frame is not None:
             self.on_frame(self.cell, "settle")
-
-    def _judge(self, v: StepVerdict, before: dict, target_pos: np.ndarray, q_target: np.ndarray, shape) -> None:
-        c, p = self.cell, self.cell.params.playback
-        pos, quat = c.brick_pose(self.handle)
-        v.position_error = float(np.linalg.norm(pos - target_pos))
-        v.rotation_error_deg = rotation_error_deg(quat, q_target, shape.symmetry)
-        v.drop = float(target_pos[2] - pos[2])
-        v.connected_to = list(self.links)
-        grazed = {t: d for t, d in self.touched.items() if t in c.built}
-        v.grazed = sorted(c.built_steps[c.built.index(t)] for t in grazed)
-        touched = {t: d for t, d in grazed.items() if d["force_n"] >= c.params.collision_force_n}
-        if touched:
-            v.collided_with = sorted(c.built_steps[c.built.index(t)] for t in touched)
-            links = sorted(set().union(*(d["links"] for d in touched.values())))
-            phases = sorted(set().union(*(d["phases"] for d in touched.values())))
-            force = max(d["force_n"] for d in touched.values())
-            names = ", ".join(LINK_NAMES.get(k, f"link {k}") for k in links)
-            v.fail("collided", f"the arm ({names}) touched the structure (step "
-                               f"{', '.join(map(str, v.collided_with))}) during {', '.join(phases)}, up to {force:.1f} N")
-        moves = []
-        for hh, (p0, q0) in before.items():
-            p1, q1 = c.brick_pose(hh)
-            moved, turned = float(np.linalg.norm(p1 - p0)), math.degrees(rotation_angle(q1, q0))
-            if moved > p.disturb_pos or turned > p.disturb_rot_deg:
-                v.disturbed.append(c.built_steps[c.built.index(hh)])
-                moves.append(f"step {v.disturbed[-1]} moved {moved:.2f}, turned {turned:.1f}°")
-        v.standing = not v.disturbed
-        if v.disturbed:
-            v.fail("toppled", "the structure moved: " + "; ".join(moves))
-        thr = c.thresholds
-        v.placed = bool(v.position_error <= thr.position and v.rotation_error_deg <= thr.rotation_deg)
-        if not v.placed:
-            if v.drop > thr.position:
-                v.fail("fell", f"it ended {v.drop:.2f} below its pose ({v.position_error:.2f} off)")
-            else:
-                v.fail("off_target", f"it rests {v.position_error:.2f} off, {v.rotation_error_deg:.1f}° turned")
 
     # -------------------------------------------------------------- planning
 

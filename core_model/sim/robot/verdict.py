@@ -26,11 +26,24 @@ first of these that fails is the step's :attr:`StepVerdict.cause`:
     the brick ended lower than its pose (released in the air, or fell off its support);
 ``off_target``
     it rests, but outside the position or rotation tolerance.
+
+:func:`judge` takes the last four from the physics once the structure has settled.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core_model.geometry import rotation_angle
+
+from ..player import rotation_error_deg
+
+if TYPE_CHECKING:
+    from .cell import Cell
 
 CAUSES = ("no_brick", "bad_pose", "unreachable", "not_picked", "slipped", "collided", "toppled", "fell",
           "off_target")
@@ -92,3 +105,50 @@ class StepVerdict:
         d["ok"] = self.ok
         d["message"] = self.message()
         return d
+
+
+LINK_NAMES = {8: "hand", 9: "left finger", 10: "right finger"}
+"""Panda links named in a ``collided`` detail."""
+
+
+def judge(c: "Cell", v: StepVerdict, handle: int, touched: dict, links: list[int], before: dict,
+          target_pos: np.ndarray, q_target: np.ndarray, shape) -> None:
+    """Judge a carried step of cell ``c`` once the structure settled: brick ``handle`` against the
+    instruction's pose (``target_pos`` (3,), cell coordinates, units; wxyz ``q_target``), the arm's contacts
+    with the built bricks (``touched``: handle -> {links, phases, force_n}) and the earlier bricks against
+    their poses ``before`` (handle -> (position, wxyz)); ``links``: the steps the brick was plugged onto
+    (-1: the ground)."""
+    p = c.params.playback
+    pos, quat = c.brick_pose(handle)
+    v.position_error = float(np.linalg.norm(pos - target_pos))
+    v.rotation_error_deg = rotation_error_deg(quat, q_target, shape.symmetry)
+    v.drop = float(target_pos[2] - pos[2])
+    v.connected_to = list(links)
+    grazed = {t: d for t, d in touched.items() if t in c.built}
+    v.grazed = sorted(c.built_steps[c.built.index(t)] for t in grazed)
+    pressed = {t: d for t, d in grazed.items() if d["force_n"] >= c.params.collision_force_n}
+    if pressed:
+        v.collided_with = sorted(c.built_steps[c.built.index(t)] for t in pressed)
+        arm_links = sorted(set().union(*(d["links"] for d in pressed.values())))
+        phases = sorted(set().union(*(d["phases"] for d in pressed.values())))
+        force = max(d["force_n"] for d in pressed.values())
+        names = ", ".join(LINK_NAMES.get(k, f"link {k}") for k in arm_links)
+        v.fail("collided", f"the arm ({names}) touched the structure (step "
+                           f"{', '.join(map(str, v.collided_with))}) during {', '.join(phases)}, up to {force:.1f} N")
+    moves = []
+    for hh, (p0, q0) in before.items():
+        p1, q1 = c.brick_pose(hh)
+        moved, turned = float(np.linalg.norm(p1 - p0)), math.degrees(rotation_angle(q1, q0))
+        if moved > p.disturb_pos or turned > p.disturb_rot_deg:
+            v.disturbed.append(c.built_steps[c.built.index(hh)])
+            moves.append(f"step {v.disturbed[-1]} moved {moved:.2f}, turned {turned:.1f}°")
+    v.standing = not v.disturbed
+    if v.disturbed:
+        v.fail("toppled", "the structure moved: " + "; ".join(moves))
+    thr = c.thresholds
+    v.placed = bool(v.position_error <= thr.position and v.rotation_error_deg <= thr.rotation_deg)
+    if not v.placed:
+        if v.drop > thr.position:
+            v.fail("fell", f"it ended {v.drop:.2f} below its pose ({v.position_error:.2f} off)")
+        else:
+            v.fail("off_target", f"it rests {v.position_error:.2f} off, {v.rotation_error_deg:.1f}° turned")
