@@ -76,23 +76,15 @@ HALVES = [("plate_1x1", [-0.5, 0.5, 1.4]), ("plate_1x1", [0.5, 0.5, 1.4])]
 PLATES = [("plate_1x2", [1.5, 1.0, z]) for z in (2.6, 3.0, 3.4)]
 
 
-def test_two_plates_where_one_lies_are_merged(world):
+@pytest.mark.parametrize("t, parts, move", [(SPLIT, HALVES, lego.merge_bricks), (STACKED, PLATES, lego.absorb_bricks)],
+                         ids=["two plates where one lies are merged", "a stack of plates where a brick lies is absorbed"])
+def test_the_move_rebuilds_the_brick(world, t, parts, move):
     scene, lib, renderer = world
-    s = search_of(mistaken(scene, lib, SPLIT, HALVES), scene, lib, renderer)
-    assert len(s.cur) == len(scene.bricks) + 1 and not has(s.cur, scene, SPLIT)
+    s = search_of(mistaken(scene, lib, t, parts), scene, lib, renderer)
+    assert len(s.cur) == len(scene.bricks) + len(parts) - 1 and not has(s.cur, scene, t)
     before = s.cur_cost
-    assert lego.merge_bricks(s) == 1
-    assert len(s.cur) == len(scene.bricks) and has(s.cur, scene, SPLIT)
-    assert s.cur_cost < before
-
-
-def test_a_stack_of_plates_where_a_brick_lies_is_absorbed(world):
-    scene, lib, renderer = world
-    s = search_of(mistaken(scene, lib, STACKED, PLATES), scene, lib, renderer)
-    assert len(s.cur) == len(scene.bricks) + 2 and not has(s.cur, scene, STACKED)
-    before = s.cur_cost
-    assert lego.absorb_bricks(s) == 1
-    assert len(s.cur) == len(scene.bricks) and has(s.cur, scene, STACKED)
+    assert move(s) == 1
+    assert len(s.cur) == len(scene.bricks) and has(s.cur, scene, t)
     assert s.cur_cost < before
 
 
