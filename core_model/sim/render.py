@@ -51,6 +51,10 @@ class Renderer(Protocol):
     def render(self, cameras: Sequence[Camera], bricks: Sequence[PlacedBrick]) -> RenderResult: ...
 
 
+#: Where an unused body waits: beyond the far plane (x, y, z, qx, qy, qz, qw).
+_PARKED = (1e7, 1e7, 1e7, 0.0, 0.0, 0.0, 1.0)
+
+
 class PyBulletRenderer:
     """Renders library meshes with PyBullet's TinyRenderer in its own DIRECT client.
 
@@ -69,6 +73,7 @@ class PyBulletRenderer:
         self._client = BulletClient(connection_mode=pb.DIRECT)
         self._visuals: dict[tuple[str, str], int] = {}
         self._pool: dict[tuple[str, str], list[int]] = {}
+        self._poses: dict[int, tuple[float, ...]] = {}  # body -> the pose last set (x, y, z, qx, qy, qz, qw)
 
     def _visual(self, shape: str, texture: str) -> int:
         key = (shape, texture)
@@ -91,17 +96,22 @@ class PyBulletRenderer:
                 pool.append(self._client.createMultiBody(baseMass=0, baseVisualShapeIndex=self._visual(*key)))
             used[key] = n + 1
             body = pool[n]
-            self._client.resetBasePositionAndOrientation(
-                body, np.asarray(b.position, float).tolist(), quat_xyzw(np.asarray(b.quaternion, float)))
+            pose = (*np.asarray(b.position, float).tolist(), *quat_xyzw(np.asarray(b.quaternion, float)))
+            if self._poses.get(body) != pose:  # a body already where it must be is not moved
+                self._client.resetBasePositionAndOrientation(body, list(pose[:3]), list(pose[3:]))
+                self._poses[body] = pose
             ids.append(body)
         for key, pool in self._pool.items():  # park unused bodies beyond the far plane
             for body in pool[used.get(key, 0):]:
-                self._client.resetBasePositionAndOrientation(body, [1e7, 1e7, 1e7], [0, 0, 0, 1])
+                if self._poses.get(body) != _PARKED:
+                    self._client.resetBasePositionAndOrientation(body, list(_PARKED[:3]), list(_PARKED[3:]))
+                    self._poses[body] = _PARKED
         return ids
 
     def render(self, cameras: Sequence[Camera], bricks: Sequence[PlacedBrick]) -> RenderResult:
         ids = self._bodies(bricks)
-        lut = {body: i + 1 for i, body in enumerate(ids)}
+        lookup = np.zeros(max(ids, default=0) + 2, np.int32)  # body id -> brick index + 1
+        lookup[ids] = np.arange(1, len(ids) + 1, dtype=np.int32)
         masks, depths, rgbs = [], [], []
         for cam in cameras:
             view, proj = gl_matrices(cam.K, cam.world_from_camera, cam.width, cam.height, NEAR, FAR)
@@ -109,10 +119,8 @@ class PyBulletRenderer:
                 cam.width, cam.height, viewMatrix=view, projectionMatrix=proj,
                 renderer=self._pb.ER_TINY_RENDERER, lightDirection=[0.3, 0.4, 1.0], shadow=0)
             seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
-            mask = np.zeros((h, w), np.int32)
-            for body, idx in lut.items():
-                mask[(seg & ((1 << 24) - 1)) == body] = idx
-            mask[seg < 0] = 0
+            body = seg & ((1 << 24) - 1)
+            mask = np.where((seg >= 0) & (body < len(lookup)), lookup[np.minimum(body, len(lookup) - 1)], 0).astype(np.int32)
             z = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
             depth = (FAR * NEAR / (FAR - (FAR - NEAR) * z)).astype(np.float32)
             depth[mask == 0] = np.inf

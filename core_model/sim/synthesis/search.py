@@ -128,7 +128,7 @@ class _Search:
         self.renders = 0
         self.label_texture = next(iter(library.textures))
         self._priors: dict[int, tuple[HypBrick, float]] = {}
-        self._corner_cache: dict[int, tuple[HypBrick, np.ndarray]] = {}
+        self._box_cache: dict[int, tuple[HypBrick, list]] = {}
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])
@@ -199,30 +199,28 @@ class _Search:
         self.cur_cost = float(self.cur_pix + self._rest(bricks))
         return self.cur_cost
 
-    def _box(self, b: HypBrick, k: int) -> tuple[int, int, int, int] | None:
-        """Pixel box [x0, x1) x [y0, y1) of brick ``b`` in working view k (None: outside the view)."""
-        cam = self.ev.cameras[k]
-        corners = self._corners(b)
-        uvw = corners @ self.P[k, :, :3].T + self.P[k, :, 3]
-        if np.any(uvw[:, 2] <= 0.05):
-            return 0, 0, cam.width, cam.height
-        uvz = uvw / uvw[:, 2:]
-        x0, y0 = np.floor(uvz[:, :2].min(axis=0)).astype(int) - 1
-        x1, y1 = np.ceil(uvz[:, :2].max(axis=0)).astype(int) + 2
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
-        return (int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None
-
-    def _corners(self, b: HypBrick) -> np.ndarray:
-        """(8, 3) world corners of the brick's bounding box (cached per brick object)."""
-        hit = self._corner_cache.get(id(b))
+    def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
+        """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
+        the view; the whole view when a corner lies behind the camera). Cached per brick object."""
+        hit = self._box_cache.get(id(b))
         if hit is not None and hit[0] is b:
             return hit[1]
         lo, hi = self.library.shapes[b.shape].mesh.bounds
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         c, s_ = math.cos(b.yaw), math.sin(b.yaw)
-        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        out = corners @ R.T + b.position
-        self._corner_cache[id(b)] = (b, out)
+        corners = corners @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) + b.position
+        uvw = np.einsum("kij,nj->kni", self.P[:, :, :3], corners) + self.P[:, None, :, 3]  # (K, 8, 3)
+        out: list[tuple[int, int, int, int] | None] = []
+        for k, cam in enumerate(self.ev.cameras):
+            if np.any(uvw[k, :, 2] <= 0.05):
+                out.append((0, 0, cam.width, cam.height))
+                continue
+            uv = uvw[k, :, :2] / uvw[k, :, 2:]
+            x0, y0 = np.floor(uv.min(axis=0)).astype(int) - 1
+            x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 2
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+            out.append((int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None)
+        self._box_cache[id(b)] = (b, out)
         return out
 
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
@@ -240,7 +238,7 @@ class _Search:
         changed += [b for i, b in enumerate(cur) if i not in kept]
         cams, boxes = [], []
         for k, cam in enumerate(self.ev.cameras):
-            bs = [bx for bx in (self._box(b, k) for b in changed) if bx is not None]
+            bs = [bx for bx in (self._boxes(b)[k] for b in changed) if bx is not None]
             if not bs:
                 continue
             x0, y0 = min(b[0] for b in bs), min(b[1] for b in bs)
@@ -261,13 +259,18 @@ class _Search:
         pix = np.full(len(luts), self.cur_pix)
         if boxes:
             self.renders += 1
-            plain = [b.moved(texture=self.label_texture) for b in trial]
-            crops = self.renderer.render(cams, plain).masks if trial else [np.zeros((c.height, c.width)) for c in cams]
+            # only the bricks whose box meets a crop can show in it: the others are not drawn
+            inside = [j for j, b in enumerate(trial) if any(
+                bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
+                for (k, X0, Y0, X1, Y1), bx in ((box, self._boxes(b)[box[0]]) for box in boxes))]
+            to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
+            plain = [trial[j].moved(texture=self.label_texture) for j in inside]
+            crops = self.renderer.render(cams, plain).masks if plain else [np.zeros((c.height, c.width)) for c in cams]
             lut_cur = np.concatenate([[0], self._textures(cur) + 1])
             for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
                 table = self.ev.costs[k, :, y0:y1, x0:x1]
                 old = np.take_along_axis(table, lut_cur[self.cur_labels[k, y0:y1, x0:x1]][None], 0).sum()
-                crop = np.asarray(crop, np.int64)
+                crop = to_trial[np.asarray(crop, np.int64)]
                 for v, lut in enumerate(luts):
                     pix[v] += float(np.take_along_axis(table, lut[crop][None], 0).sum() - old)
         if vary is None:
