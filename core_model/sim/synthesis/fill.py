@@ -36,9 +36,6 @@ if TYPE_CHECKING:
 
 #: A gap (world units) below this is a brick resting, not floating.
 GAP_TOL = 0.2
-#: Yaw step (degrees) of a new brick's offers over its shape's symmetry period (the search's default:
-#: ``RefineParams.offer_yaw_deg``).
-YAW_STEP_DEG = 30.0
 #: The finer yaw step (degrees) at which :func:`polish` tries the other shapes where the brick stands.
 POLISH_STEP_DEG = 7.5
 
@@ -93,7 +90,7 @@ def offers(s: "_Search", base: list[HypBrick], i: int, gap: float, removed: list
     return out
 
 
-def filler_yaws(symmetry: int, yaw: float, lego: bool, step_deg: float = YAW_STEP_DEG) -> list[float]:
+def filler_yaws(symmetry: int, yaw: float, lego: bool, step_deg: float) -> list[float]:
     """Yaws (radians) to try for a new brick: ``yaw`` (the brick above's) and steps of ``step_deg`` over the
     shape's symmetry period (none for a cylinder; LEGO: the quarter turns)."""
     if symmetry == 0:

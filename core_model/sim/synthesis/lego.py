@@ -20,7 +20,6 @@ from core_model import studs
 
 from . import moves
 from .hypothesis import HypBrick, resting_on, support_levels, supports
-from .moves import distinct_yaws
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -71,7 +70,7 @@ def _merged(a: HypBrick, b: HypBrick, s: "_Search") -> list[HypBrick]:
     for name, shape in lib.shapes.items():
         if abs(shape.height - ha) > 1e-6:
             continue
-        for turn in distinct_yaws([0.0, studs.QUARTER_TURN], shape.symmetry):
+        for turn in moves.distinct_yaws([0.0, studs.QUARTER_TURN], shape.symmetry):
             nx, ny = studs.turned_footprint(shape, turn)
             for x0 in range(hi_i - nx, lo_i + 1):  # every seat whose cells contain both bricks'
                 for y0 in range(hi_j - ny, lo_j + 1):

@@ -1,5 +1,5 @@
-"""Scene moves of the search: remove the bricks no view supports, add the network's next queries (LEGO:
-then :func:`.lego.merge_bricks`).
+"""Scene moves of the search: remove the bricks no view supports (LEGO: then the merges and absorptions of
+:func:`.lego.tidy`), add the network's next queries.
 
 Each move is judged by the search's cost of the whole hypothesis (:class:`.search._Search`), like every
 other move; :mod:`.fill` and :mod:`.unexplained` add the bricks the network never proposed.
@@ -64,4 +64,3 @@ def remove_bricks(s: "_Search") -> list[HypBrick]:
         removed.append(s.cur[i])
         s.commit(s.restack(s.cur[:i] + s.cur[i + 1:]))
     return removed
-

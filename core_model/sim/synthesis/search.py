@@ -73,13 +73,14 @@ class RefineParams:
     """The shape moves again after the position moves (CLEVR: only if these moved the brick by more than
     ``reshape_after`` world units; the same accuracy on validation scenes at 0.15 as at 0, in less time)."""
     reshape_after: float = 0.15
+    """World units (see ``reshape``)."""
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""
     lego_radius: float = 1.5
+    """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     lego_shape_topk: int = 12
     """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
-    """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     w_shape: float = 30.0
     """Cost of -log(network shape probability)."""
     w_texture: float = 15.0

@@ -81,10 +81,10 @@ def test_gaps_and_filler_yaws():
     aside = HypBrick("cube", "red", np.array([5.0, 0.0, 0.5]), 0.0, 2)
     assert gaps([ground, high, aside], lib).tolist() == pytest.approx([0.0, 1.0, 0.0])
     assert len(filler_yaws(4, 0.0, lego=False, step_deg=15.0)) == 6  # 0..75 degrees by 15
-    assert len(filler_yaws(4, 0.0, lego=False)) == 3  # the default step: 30 degrees
+    assert len(filler_yaws(4, 0.0, lego=False, step_deg=RefineParams().offer_yaw_deg)) == 3  # the search's default: 30
     assert len(filler_yaws(2, 0.0, lego=False, step_deg=15.0)) == 12
-    assert filler_yaws(0, 0.3, lego=False) == [0.3]
-    assert len(filler_yaws(2, 0.0, lego=True)) == 2  # quarter turns within the period
+    assert filler_yaws(0, 0.3, lego=False, step_deg=15.0) == [0.3]
+    assert len(filler_yaws(2, 0.0, lego=True, step_deg=15.0)) == 2  # quarter turns within the period, whatever the step
 
 
 @pytest.mark.parametrize("name, missing", [("scene_000005", 4), ("scene_000003", 6)])
