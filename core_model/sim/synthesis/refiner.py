@@ -18,6 +18,7 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
+from .labels import labeller
 from .search import RefineParams, refine_prediction
 
 
@@ -35,17 +36,9 @@ def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction,
     return [b for b in more.bricks if b.query not in kept][:extra]
 
 
-def box_proxy(library: BrickLibrary) -> BrickLibrary:
-    """``library`` with every LEGO shape's mesh replaced by its body box (no studs), for fast label renders."""
-    import trimesh
-
-    shapes = {name: dataclasses.replace(sh, mesh=trimesh.creation.box(extents=sh.size)) if sh.kind == "lego" else sh
-              for name, sh in library.shapes.items()}
-    return dataclasses.replace(library, shapes=shapes)
-
-
 class Refiner:
-    """Refines predictions of one library with one renderer (PyBullet's, in its own DIRECT client)."""
+    """Refines predictions of one library with one renderer of the results (PyBullet's, in its own DIRECT
+    client) and one labeller of the hypotheses (:mod:`.labels`, its layer cache shared by the scenes)."""
 
     def __init__(self, library: BrickLibrary, params: RefineParams | None = None):
         from ..render import PyBulletRenderer
@@ -53,17 +46,17 @@ class Refiner:
         self.library = library
         self.params = params or RefineParams()
         self.renderer = PyBulletRenderer(library)
-        self.labels = PyBulletRenderer(box_proxy(library)) if library.kind == "lego" else self.renderer
+        self.labeller = labeller(library, self.params.labels)  # one layer cache for every scene
 
     def refine(self, pred: Prediction, scene: Scene, raw=None) -> Prediction:
         """The refined prediction (``raw``, the network's outputs for ``scene``, gives the candidates)."""
         cands = candidate_bricks(raw, scene, self.library, pred, self.params.candidates) if raw is not None else []
         return refine_prediction(pred, scene, self.library, params=self.params, candidates=cands,
-                                 renderer=self.renderer, label_renderer=self.labels)
+                                 renderer=self.renderer, labeller=self.labeller)
 
     def close(self) -> None:
         self.renderer.close()
-        self.labels.close()
+        self.labeller.close()
 
     def __del__(self):
         try:

@@ -29,7 +29,6 @@ cost per brick, interpenetration. No ground truth is read: cameras, photos, libr
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
 from .scene_moves import remove_bricks, scene_moves
 from .unexplained import explain
+from .labels import labeller as make_labeller
 from .hypothesis import HypBrick, floating, interpenetration, restack
 from .physics import settle
 from .score import SceneScorer
@@ -57,6 +57,10 @@ class RefineParams:
 
     scale: float = 0.5
     """Working resolution as a fraction of the photos'."""
+    labels: str = "raster"
+    """What draws the hypotheses during the search (:mod:`.labels`): ``"raster"``, the numpy renderer with a
+    layer per brick cached (LEGO: bricks without studs, :func:`.labels.box_proxy`), or ``"tiny"``,
+    TinyRenderer (the result's renderer, a frame per crop)."""
     rounds: int = 1
     """Passes of per-brick moves per phase (a second pass gained nothing on validation scenes)."""
     shape_topk: int = 3
@@ -117,12 +121,12 @@ class _Search:
     """The state of one scene's search: evidence, renderer, priors, counters."""
 
     def __init__(self, pred: Prediction, scene: Scene, library: BrickLibrary, params: RefineParams,
-                 candidates: list[PredictedBrick], renderer):
+                 candidates: list[PredictedBrick], labeller):
         self.pred, self.scene, self.library, self.p = pred, scene, library, params
         self.lego = library.kind == "lego"
         self.cands = candidates
         self.fillers: list[PredictedBrick] = []  # bricks the network never proposed (:mod:`.fill`)
-        self.renderer = renderer
+        self.labeller = labeller  # :mod:`.labels`: draws the hypotheses
         self.ev: Evidence = build_evidence(scene, library, pred.masks, params.scale)
         self.scorer = SceneScorer.from_scene(scene, library, pred)
         self.tex_index = {t: i for i, t in enumerate(library.textures)}
@@ -152,14 +156,14 @@ class _Search:
 
     # ------------------------------------------------------------------ cost
 
-    def labels(self, bricks: list[HypBrick], cameras=None) -> np.ndarray:
-        """(K, h, w) int64 labels of ``bricks`` in ``cameras`` (default: the working views)."""
-        cams = self.ev.cameras if cameras is None else cameras
+    def labels(self, bricks: list[HypBrick]) -> np.ndarray:
+        """(K, h, w) int64 labels of ``bricks`` in the working views."""
+        cams = self.ev.cameras
         self.renders += 1
         if not bricks:
             return np.zeros((len(cams), cams[0].height, cams[0].width), np.int64)
         plain = [b.moved(texture=self.label_texture) for b in bricks]  # labels do not depend on the texture
-        return np.stack(self.renderer.render(cams, plain).masks).astype(np.int64)
+        return np.stack(self.labeller.full(cams, plain)).astype(np.int64)
 
     def prior(self, b: HypBrick) -> float:
         """The network's say on one brick, in cost units (cached per brick object)."""
@@ -237,18 +241,11 @@ class _Search:
         changed += [cur[mapping[j]] for j, b in enumerate(trial) if mapping[j] >= 0 and b is not cur[mapping[j]]]
         kept = set(m for m in mapping if m >= 0)
         changed += [b for i, b in enumerate(cur) if i not in kept]
-        cams, boxes = [], []
-        for k, cam in enumerate(self.ev.cameras):
+        boxes = []
+        for k in range(len(self.ev.cameras)):
             bs = [bx for bx in (self._boxes(b)[k] for b in changed) if bx is not None]
-            if not bs:
-                continue
-            x0, y0 = min(b[0] for b in bs), min(b[1] for b in bs)
-            x1, y1 = max(b[2] for b in bs), max(b[3] for b in bs)
-            K = np.array(cam.K, dtype=np.float64)
-            K[0, 2] -= x0
-            K[1, 2] -= y0
-            cams.append(dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0))
-            boxes.append((k, x0, y0, x1, y1))
+            if bs:
+                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
         lut_new = np.concatenate([[0], self._textures(trial) + 1])
         luts = [lut_new]
         if vary is not None:
@@ -266,7 +263,8 @@ class _Search:
                 for (k, X0, Y0, X1, Y1), bx in ((box, self._boxes(b)[box[0]]) for box in boxes))]
             to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
             plain = [trial[j].moved(texture=self.label_texture) for j in inside]
-            crops = self.renderer.render(cams, plain).masks if plain else [np.zeros((c.height, c.width)) for c in cams]
+            crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
+                     else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
             lut_cur = np.concatenate([[0], self._textures(cur) + 1])
             for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
                 table = self.ev.costs[k, :, y0:y1, x0:x1]
@@ -331,7 +329,7 @@ def _projection(cam) -> np.ndarray:
 
 def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, params: RefineParams | None = None,
                       candidates: list[PredictedBrick] | None = None, renderer=None,
-                      label_renderer=None) -> Prediction:
+                      labeller=None) -> Prediction:
     """The refined prediction of ``scene`` (see the module docstring); ``pred`` is left unchanged.
 
     Args:
@@ -342,20 +340,21 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
         renderer: anything with ``render(cameras, bricks) -> RenderResult`` (default: a
             :class:`core_model.sim.render.PyBulletRenderer` of the library, closed at the end): the
             result's masks.
-        label_renderer: what renders the hypotheses during the search (default: ``renderer``; LEGO:
-            better one of :func:`.refiner.box_proxy`, whose bricks have no studs: 10x faster, the same labels but
-            for the studs' few pixels).
+        labeller: what draws the hypotheses during the search (:mod:`.labels`; default: as
+            ``params.labels`` says, :func:`.labels.labeller`, closed at the end).
     Returns a new :class:`Prediction` whose ``refinement`` holds the record (docs/format.md).
     """
     t0 = time.perf_counter()
     p = params or RefineParams()
-    own = renderer is None
+    own, own_labeller = renderer is None, labeller is None
     if own:
         from ..render import PyBulletRenderer
 
         renderer = PyBulletRenderer(library)
+    if own_labeller:
+        labeller = make_labeller(library, p.labels)
     try:
-        s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], label_renderer or renderer)
+        s = _Search(pred, scene, library, p, list(candidates or [])[: p.candidates], labeller)
         start = [moves.start_brick(b, i, library) for i, b in enumerate(pred.bricks)]
         s.commit(s.restack(start))
         s.fit_textures()
@@ -403,3 +402,5 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
     finally:
         if own:
             renderer.close()
+        if own_labeller:
+            labeller.close()

@@ -13,10 +13,9 @@ import pytest
 from core_model.library import load_library
 from core_model.prediction import Prediction
 from core_model.scene import load_scene
-from core_model.sim.render import PyBulletRenderer
 from core_model.sim.synthesis import lego
 from core_model.sim.synthesis.moves import start_brick
-from core_model.sim.synthesis.refiner import box_proxy
+from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.search import RefineParams, _Search, refine_prediction
 from tests.sim.synthesis.test_search import network_brick
 
@@ -54,9 +53,9 @@ def mistaken(scene, lib, t: int, parts: list[tuple[str, list[float]]]):
 def world():
     scene = load_scene(SCENE)
     lib = load_library(scene.library)
-    renderer = PyBulletRenderer(box_proxy(lib))
-    yield scene, lib, renderer
-    renderer.close()
+    labels = labeller(lib, RefineParams().labels)
+    yield scene, lib, labels
+    labels.close()
 
 
 def search_of(pred, scene, lib, renderer) -> _Search:
@@ -99,6 +98,6 @@ def test_merging_does_not_join_bricks_of_another_height(world):
 @pytest.mark.parametrize("t, parts", [(SPLIT, HALVES), (STACKED, PLATES)], ids=["merge", "absorb"])
 def test_the_refinement_rebuilds_the_brick(world, t, parts):
     scene, lib, renderer = world
-    refined = refine_prediction(mistaken(scene, lib, t, parts), scene, lib, label_renderer=renderer)
+    refined = refine_prediction(mistaken(scene, lib, t, parts), scene, lib)
     assert len(refined.bricks) == len(scene.bricks)
     assert has(refined.bricks, scene, t)

@@ -1,0 +1,120 @@
+"""What draws the search's hypotheses: instance labels of whole working views, and of crops of them.
+
+The search (:mod:`.search`) prices a move by re-rendering only the boxes the move can change
+(``crops``), and the hypothesis it keeps in whole (``full``). Two labellers share that interface:
+
+* :class:`RasterLabels` (the default, ``RefineParams.labels = "raster"``): the numpy renderer of
+  :mod:`.raster`. Each brick's layer (its depth alone in one working view) is cached by (view, shape,
+  pose), so a crop costs one new layer per moved brick and a composite by minimum depth of the layers
+  that meet it; a TinyRenderer frame is drawn whole for every crop. Its labels agree with TinyRenderer's
+  pixel for pixel but where a face edge passes within float error of a pixel centre (docs/synthesis.md).
+* :class:`TinyLabels` (``"tiny"``): any renderer with ``render(cameras, bricks)``, e.g.
+  :class:`core_model.sim.render.PyBulletRenderer`, given cameras cropped to the boxes.
+
+Labels are brick index + 1 in the list given, 0 the background; textures do not matter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+
+from core_model.library import BrickLibrary
+from core_model.scene import Camera
+
+from .raster import Rasterizer, View
+
+Box = tuple[int, int, int, int, int]
+"""(k, x0, y0, x1, y1): columns x0:x1 and rows y0:y1 of working view k."""
+
+
+def box_proxy(library: BrickLibrary) -> BrickLibrary:
+    """``library`` with every LEGO shape's mesh replaced by its body box (no studs), for fast label renders:
+    the same labels but for the studs' few pixels."""
+    import trimesh
+
+    shapes = {name: dataclasses.replace(sh, mesh=trimesh.creation.box(extents=sh.size)) if sh.kind == "lego" else sh
+              for name, sh in library.shapes.items()}
+    return dataclasses.replace(library, shapes=shapes)
+
+
+def labeller(library: BrickLibrary, kind: str):
+    """The labeller ``RefineParams.labels`` names, of ``library`` (LEGO: of its :func:`box_proxy`):
+    ``"raster"`` or ``"tiny"`` (a PyBulletRenderer of its own; close it)."""
+    shapes = box_proxy(library) if library.kind == "lego" else library
+    if kind == "raster":
+        return RasterLabels(shapes)
+    if kind == "tiny":
+        from ..render import PyBulletRenderer
+
+        return TinyLabels(PyBulletRenderer(shapes))
+    raise ValueError(f"labels: expected 'raster' or 'tiny', got {kind!r}")
+
+
+def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:
+    """``cam`` seeing only its pixels [x0, x1) x [y0, y1) (the principal point shifted)."""
+    K = np.array(cam.K, dtype=np.float64)
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    return dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0)
+
+
+class TinyLabels:
+    """Labels from a renderer with ``render(cameras, bricks) -> masks`` (TinyRenderer: a frame per crop)."""
+
+    def __init__(self, renderer):
+        self.renderer = renderer
+
+    def full(self, cameras: Sequence[Camera], bricks: Sequence) -> list[np.ndarray]:
+        return list(self.renderer.render(cameras, bricks).masks)
+
+    def crops(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence) -> list[np.ndarray]:
+        cams = [crop_camera(cameras[k], x0, y0, x1, y1) for k, x0, y0, x1, y1 in boxes]
+        return list(self.renderer.render(cams, bricks).masks)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class RasterLabels:
+    """Labels from the cached layers of a :class:`.raster.Rasterizer` (one per library, shared by scenes:
+    its cache is keyed by view)."""
+
+    def __init__(self, library: BrickLibrary, cache_size: int = 20000):
+        self.rasterizer = Rasterizer(library, cache_size=cache_size)
+        self._views: dict[int, tuple[Camera, View]] = {}
+
+    def _view(self, cam: Camera) -> View:
+        hit = self._views.get(id(cam))
+        if hit is None or hit[0] is not cam:
+            if len(self._views) > 256:
+                self._views.clear()
+            hit = self._views[id(cam)] = (cam, View.of(cam))
+        return hit[1]
+
+    def full(self, cameras: Sequence[Camera], bricks: Sequence) -> list[np.ndarray]:
+        return self.crops(cameras, [(k, 0, 0, c.width, c.height) for k, c in enumerate(cameras)], bricks)
+
+    def crops(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence) -> list[np.ndarray]:
+        ks = sorted({box[0] for box in boxes})
+        rows = dict(zip(ks, self.rasterizer.layers([self._view(cameras[k]) for k in ks], bricks)))
+        out = []
+        for k, x0, y0, x1, y1 in boxes:
+            depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
+            mask = np.zeros((y1 - y0, x1 - x0), np.int32)
+            for i, lay in enumerate(rows[k]):
+                a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y1), max(lay.x0, x0), min(lay.x1, x1)
+                if a0 >= a1 or b0 >= b1:
+                    continue
+                d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
+                sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
+                closer = d < depth[sl]
+                depth[sl][closer] = d[closer]
+                mask[sl][closer] = i + 1
+            out.append(mask)
+        return out
+
+    def close(self) -> None:
+        """Nothing to release (the interface of the PyBullet renderers)."""
