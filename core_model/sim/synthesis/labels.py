@@ -83,7 +83,7 @@ class RasterLabels:
     its cache is keyed by view)."""
 
     def __init__(self, library: BrickLibrary, cache_size: int = 20000):
-        self.rasterizer = Rasterizer(library, cache_size=cache_size)
+        self.rasterizer = Rasterizer(library, cache_size=cache_size, shade=False)  # labels need depth only
         self._views: dict[int, tuple[Camera, View]] = {}
 
     def _view(self, cam: Camera) -> View:
@@ -111,8 +111,8 @@ class RasterLabels:
                 d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
                 sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
                 closer = d < depth[sl]
-                depth[sl][closer] = d[closer]
-                mask[sl][closer] = i + 1
+                np.copyto(depth[sl], d, where=closer)
+                np.copyto(mask[sl], i + 1, where=closer)
             out.append(mask)
         return out
 

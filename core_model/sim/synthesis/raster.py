@@ -39,6 +39,7 @@ as the ground of the generators' world does. ``RasterRenderer`` wraps all this i
 
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Sequence
@@ -49,15 +50,11 @@ from core_model.geometry import quat_to_matrix
 from core_model.library import BrickLibrary, Shape, load_library
 from core_model.scene import Camera
 
-from .. import gl
+from .cast import AMBIENT, DIFFUSE, LIGHT_DIRECTION, NEAR, _cast_convex, _cast_mesh, _shade
 
-NEAR = 0.05
-"""Nearest depth rendered, world units (as :data:`core_model.sim.render.NEAR`)."""
-LIGHT_DIRECTION = np.asarray(gl.LIGHT_DIRECTION) / np.linalg.norm(gl.LIGHT_DIRECTION)
-"""Unit direction towards the light, world frame: the brick world's default light."""
-AMBIENT, DIFFUSE = gl.LIGHT_AMBIENT, gl.LIGHT_DIFFUSE
-"""Shade = min(1, AMBIENT + DIFFUSE * max(0, n . light)), n the outward normal: the brick world's TinyRenderer
-lighting (its photos and these colours differ by a median of 1 grey level on the bundled samples)."""
+__all__ = ["AMBIENT", "DIFFUSE", "LIGHT_DIRECTION", "NEAR", "Layer", "RasterRenderer", "RasterResult", "Rasterizer", "View",
+           "render_layer", "render_layers", "sees_ground"]
+
 _PLANE_DECIMALS = 7
 
 
@@ -98,6 +95,12 @@ class View:
         cfw = np.linalg.inv(wfc)
         key = K.tobytes() + cfw.tobytes() + np.array([w, h]).tobytes()
         return cls(K, cfw, w, h, key, np.linalg.inv(K), wfc.copy())
+
+    @functools.cached_property
+    def ground_depth(self) -> np.ndarray:
+        """(h, w) float64 depth at which the ray through each pixel centre meets the ground z = 0 (inf:
+        never), computed once per view."""
+        return _ground_depth(self, np.arange(self.width)[None] + 0.5, np.arange(self.height)[:, None] + 0.5)
 
     @property
     def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -146,14 +149,15 @@ def _parts(shape: Shape) -> list[_Part]:
 @dataclass(frozen=True)
 class Layer:
     """One brick rendered alone in one view: inside the box rows ``y0:y1``, columns ``x0:x1``,
-    ``depth`` (h, w) float32 (inf = not covered) and ``shade`` (h, w) float32. Empty: y0 == y1."""
+    ``depth`` (h, w) float32 (inf = not covered) and ``shade`` (h, w) float32 (None: rendered for the depth
+    only). Empty: y0 == y1."""
 
     y0: int
     y1: int
     x0: int
     x1: int
     depth: np.ndarray
-    shade: np.ndarray
+    shade: np.ndarray | None
 
     @property
     def empty(self) -> bool:
@@ -172,66 +176,11 @@ def _box(uv: np.ndarray, view: View) -> tuple[int, int, int, int]:
     return y0, y1, x0, x1
 
 
-def _cast_convex(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndarray, boxes: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Entry depth (P, H, W) (inf = miss) and face shade (P, H, W) of the rays through the pixels of each
-    piece's box ``boxes[p] = (y0, y1, x0, x1)`` (padded to the largest, H x W); piece p is the half-spaces
-    ``n[p] . x <= e[p]`` ((P, F, 3), (P, F), camera frame) seen through ``Kinv[p]`` (P, 3, 3), its faces
-    shaded ``shade[p]`` (P, F)."""
-    # float32 from here: depths of a few world units, so about 1e-6 of relative error
-    coef = (n @ Kinv).astype(np.float32)  # n . (Kinv [u, v, 1]) = coef . [u, v, 1]
-    H, W = int((boxes[:, 1] - boxes[:, 0]).max()), int((boxes[:, 3] - boxes[:, 2]).max())
-    u = (boxes[:, 2:3] + np.arange(W) + 0.5).astype(np.float32)  # (P, W)
-    v = (boxes[:, 0:1] + np.arange(H) + 0.5).astype(np.float32)  # (P, H)
-    den = (u[:, None, :, None] * coef[:, None, None, :, 0] + v[:, :, None, None] * coef[:, None, None, :, 1]
-           + coef[:, None, None, :, 2])  # (P, H, W, F)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bound = e.astype(np.float32)[:, None, None, :] / den
-    # den < 0: the ray enters the half-space there; den > 0: leaves it; den == 0 (parallel): the camera's
-    # side decides, e / 0 = -inf (outside: never inside) or +inf (inside: no bound), as the where's keep
-    lower = np.where(den < 0, bound, -np.inf)
-    upper = np.where(den > 0, bound, np.where(den == 0, bound, np.inf))
-    face = lower.argmax(axis=-1)
-    t_in = np.maximum(np.take_along_axis(lower, face[..., None], -1)[..., 0], NEAR)
-    depth = np.where(t_in <= upper.min(axis=-1), t_in, np.inf)
-    return depth, np.take_along_axis(shade, face.reshape(len(n), -1), 1).reshape(face.shape)
-
-
-def _cast_mesh(tri: np.ndarray, tri_world: np.ndarray, Kinv: np.ndarray, box: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_cast_convex` for one triangle soup, ``tri`` (T, 3, 3) in the camera frame (``tri_world``
-    in the world frame, for the shading), in one box: nearest ray/triangle hit (Moller-Trumbore).
-    Returns (1, h, w) arrays."""
-    y0, y1, x0, x1 = (int(b) for b in box)
-    vv, uu = np.mgrid[y0:y1, x0:x1]
-    rays = np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5, np.ones(uu.size)], axis=1) @ Kinv.T
-    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    p = np.cross(rays[:, None, :], e2[None])  # (P, T, 3)
-    det = np.einsum("ptk,tk->pt", p, e1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        bu = np.einsum("ptk,tk->pt", p, -a) * inv
-        q = np.cross(-a, e1)  # (T, 3)
-        bv = np.einsum("pk,tk->pt", rays, q) * inv
-        tt = np.einsum("tk,tk->t", e2, q)[None] * inv
-    hit = (np.abs(det) > 1e-12) & (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (tt >= NEAR)
-    tt = np.where(hit, tt, np.inf)
-    face = tt.argmin(axis=1)
-    normals = np.cross(tri_world[:, 1] - tri_world[:, 0], tri_world[:, 2] - tri_world[:, 0])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    shape = (1, y1 - y0, x1 - x0)
-    return tt[np.arange(len(rays)), face].reshape(shape), _shade(normals)[face].reshape(shape)
-
-
-def _shade(normals_world: np.ndarray) -> np.ndarray:
-    """Lambert factor of world-frame outward unit normals (..., 3) under :data:`LIGHT_DIRECTION`."""
-    return np.minimum(1.0, AMBIENT + DIFFUSE * np.maximum(normals_world @ LIGHT_DIRECTION, 0.0)).astype(np.float32)
-
-
 def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.ndarray, View]],
-                  ground: bool = True) -> list[Layer]:
+                  ground: bool = True, shade: bool = True) -> list[Layer]:
     """Layers of bricks of one shape (its ``parts``), each alone: ``poses[m] = (position (3,), quaternion
-    (4,) wxyz, view)``. All pieces of all poses that share a plane count are cast in one array operation."""
+    (4,) wxyz, view)``. All pieces of all poses that share a plane count are cast in one array operation.
+    ``shade=False``: depth only (the layers' ``shade`` None)."""
     M = len(poses)
     R_wb = np.stack([quat_to_matrix(np.asarray(q, dtype=np.float64)) for _, q, _ in poses])  # (M, 3, 3)
     cfw = np.stack([v.camera_from_world for _, _, v in poses])
@@ -268,13 +217,14 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             continue
         y0, y1, x0, x1 = int(bi[:, 0].min()), int(bi[:, 1].max()), int(bi[:, 2].min()), int(bi[:, 3].max())
         layers.append(Layer(y0, y1, x0, x1, np.full((y1 - y0, x1 - x0), np.inf, np.float32),
-                            np.zeros((y1 - y0, x1 - x0), np.float32)))
+                            np.zeros((y1 - y0, x1 - x0), np.float32) if shade else None))
     for part, m, sidx, boxes in todo:
         if part.triangles is None:
             n = np.einsum("pij,pfj->pfi", R[m], part.normals[sidx])  # (P, F, 3) camera frame
             e = part.offsets[sidx] + np.einsum("pfi,pi->pf", n, t[m])
-            shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx]))
-            d, sh = _cast_convex(n, e, np.stack([poses[i][2].Kinv for i in m]), shade, boxes)
+            face_shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx])) if shade else None
+            d, sh = _cast_convex(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes)
+            sh = [None] * len(m) if sh is None else sh
         else:
             i = int(m[0])  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
             d, sh = zip(*[_cast_mesh(part.triangles @ R[j].T + t[j], part.triangles @ R_wb[j].T, poses[j][2].Kinv, b)
@@ -283,18 +233,19 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
         for i, (by0, by1, bx0, bx1), ds, ss in zip(m, boxes, d, sh):
             lay = layers[i]
             h, w = by1 - by0, bx1 - bx0
-            sub_d = lay.depth[by0 - lay.y0:by1 - lay.y0, bx0 - lay.x0:bx1 - lay.x0]
-            closer = ds[:h, :w] < sub_d
-            sub_d[closer] = ds[:h, :w][closer]
-            lay.shade[by0 - lay.y0:by1 - lay.y0, bx0 - lay.x0:bx1 - lay.x0][closer] = ss[:h, :w][closer]
+            rows, cols = slice(by0 - lay.y0, by1 - lay.y0), slice(bx0 - lay.x0, bx1 - lay.x0)
+            closer = ds[:h, :w] < lay.depth[rows, cols]
+            np.copyto(lay.depth[rows, cols], ds[:h, :w], where=closer)
+            if shade:
+                np.copyto(lay.shade[rows, cols], ss[:h, :w], where=closer)
     if ground:
         for (_, _, view), lay in zip(poses, layers):
             if lay.empty:
                 continue
-            under = _ground_depth(view, np.arange(lay.x0, lay.x1)[None] + 0.5, np.arange(lay.y0, lay.y1)[:, None] + 0.5)
-            under = under < lay.depth
-            lay.depth[under] = np.inf
-            lay.shade[under] = 0.0
+            under = view.ground_depth[lay.y0:lay.y1, lay.x0:lay.x1] < lay.depth
+            np.copyto(lay.depth, np.inf, where=under)
+            if shade:
+                np.copyto(lay.shade, 0.0, where=under)
     return layers
 
 
@@ -352,14 +303,18 @@ class Rasterizer:
         library: a :class:`BrickLibrary` or a bundled library name.
         ground: hide what lies below the ground plane z = 0.
         cache_size: layers kept (least recently used dropped first).
+        shade: keep the layers' face shade; False: their depth only (about a third less work a layer; what
+            :mod:`.labels` needs), and :meth:`render` refuses.
     """
 
-    def __init__(self, library: BrickLibrary | str, *, ground: bool = True, cache_size: int = 4096):
+    def __init__(self, library: BrickLibrary | str, *, ground: bool = True, cache_size: int = 4096,
+                 shade: bool = True):
         self.library = load_library(library) if isinstance(library, str) else library
         self.ground = ground
+        self.shade = shade
         self.cache_size = cache_size
         self._parts: dict[str, list[_Part]] = {}
-        self._cache: OrderedDict[bytes, Layer] = OrderedDict()
+        self._cache: OrderedDict[tuple[bytes, str, bytes], Layer] = OrderedDict()
         self._colours = {name: np.asarray(t.color, dtype=np.float32) * 255.0
                          for name, t in self.library.textures.items()}
         self.layers_rendered = 0
@@ -374,10 +329,10 @@ class Rasterizer:
         """``[k][i]``: the layer of ``bricks[i]`` (.shape, .position, .quaternion) in ``views[k]``; those not
         in the cache are rendered together, one batch per shape."""
         poses = [(np.asarray(b.position, dtype=np.float64), np.asarray(b.quaternion, dtype=np.float64)) for b in bricks]
-        keys = [[v.key + b.shape.encode() + p.tobytes() + q.tobytes() for b, (p, q) in zip(bricks, poses)]
-                for v in views]
-        found: dict[bytes, Layer] = {}
-        missing: dict[str, dict[bytes, tuple]] = {}
+        pose_keys = [p.tobytes() + q.tobytes() for p, q in poses]
+        keys = [[(v.key, b.shape, pk) for b, pk in zip(bricks, pose_keys)] for v in views]
+        found: dict[tuple, Layer] = {}
+        missing: dict[str, dict[tuple, tuple]] = {}
         for view, row in zip(views, keys):
             for key, b, (p, q) in zip(row, bricks, poses):
                 hit = self._cache.get(key)
@@ -387,7 +342,7 @@ class Rasterizer:
                 elif key not in found:
                     missing.setdefault(b.shape, {})[key] = (p, q, view)
         for shape, todo in missing.items():
-            for key, lay in zip(todo, render_layers(self.parts(shape), list(todo.values()), self.ground)):
+            for key, lay in zip(todo, render_layers(self.parts(shape), list(todo.values()), self.ground, self.shade)):
                 found[key] = self._cache[key] = lay
                 self.layers_rendered += 1
         while len(self._cache) > self.cache_size:
@@ -400,6 +355,8 @@ class Rasterizer:
 
     def render(self, views: Sequence[View], bricks: Sequence, *, colour: bool = True) -> RasterResult:
         """Labels, depth, shade (and colour) of ``bricks`` in every view; label i + 1 = ``bricks[i]``."""
+        if not self.shade:
+            raise ValueError("render: this Rasterizer keeps depth only (shade=False); use layers()")
         masks, depths, rgbs, shades = [], [], [], []
         for view, row in zip(views, self.layers(views, bricks)):
             depth = np.full((view.height, view.width), np.inf, np.float32)

@@ -1,0 +1,77 @@
+"""The raster's fast paths give exactly what the plain formulation gives (the search's costs depend on it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core_model.scene import load_scene
+from core_model.sim.synthesis.cast import NEAR, _cast_convex
+from core_model.sim.synthesis.raster import Rasterizer, View, render_layers
+from tests.fixtures.scenes import SAMPLES
+
+
+def _reference_cast(n, e, Kinv, shade, boxes):
+    """The plain formulation (planes on the last axis), pixel by pixel of each piece's own box."""
+    out = []
+    for p in range(len(n)):
+        y0, y1, x0, x1 = boxes[p]
+        coef = (n[p] @ Kinv[p]).astype(np.float32)
+        u = (x0 + np.arange(x1 - x0) + 0.5).astype(np.float32)
+        v = (y0 + np.arange(y1 - y0) + 0.5).astype(np.float32)
+        den = u[None, :, None] * coef[:, 0] + v[:, None, None] * coef[:, 1] + coef[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = e[p].astype(np.float32) / den
+        lower = np.where(den < 0, bound, -np.inf)
+        upper = np.where(den > 0, bound, np.where(den == 0, bound, np.inf))
+        face = lower.argmax(axis=-1)
+        t_in = np.maximum(np.take_along_axis(lower, face[..., None], -1)[..., 0], NEAR)
+        out.append((np.where(t_in <= upper.min(axis=-1), t_in, np.inf), shade[p][face]))
+    return out
+
+
+def test_cast_convex_matches_the_plain_formulation_bit_for_bit():
+    rng = np.random.default_rng(0)
+    ras = Rasterizer("clevr")
+    for shape in ras.library.shapes:
+        for part in ras.parts(shape):
+            if part.triangles is not None:
+                continue
+            P = 5
+            R = np.linalg.qr(rng.normal(size=(P, 3, 3)))[0]
+            t = np.column_stack([rng.normal(0, 0.3, (P, 2)), rng.uniform(3, 8, P)])
+            sidx = rng.integers(0, len(part.normals), P)
+            n = np.einsum("pij,pfj->pfi", R, part.normals[sidx])
+            e = part.offsets[sidx] + np.einsum("pfi,pi->pf", n, t)
+            K = np.array([[120.0, 0, 40], [0, 120, 35], [0, 0, 1]])
+            Kinv = np.repeat(np.linalg.inv(K)[None], P, 0)
+            shade = rng.uniform(0.2, 1, (P, n.shape[1])).astype(np.float32)
+            centre = (t @ K.T)[:, :2] / t[:, 2:]  # the piece's centre in pixels: boxes of several sizes around it
+            x0, y0 = (centre - rng.integers(1, 20, (P, 2))).astype(int).T
+            boxes = np.column_stack([y0, y0 + rng.integers(2, 40, P), x0, x0 + rng.integers(2, 40, P)])
+            depth, sh = _cast_convex(n, e, Kinv, shade, boxes)
+            alone, _ = _cast_convex(n, e, Kinv, None, boxes)
+            for p, (d_ref, s_ref) in enumerate(_reference_cast(n, e, Kinv, shade, boxes)):
+                h, w = d_ref.shape
+                assert np.array_equal(depth[p, :h, :w], d_ref) and np.array_equal(alone[p, :h, :w], d_ref)
+                hit = np.isfinite(d_ref)
+                assert hit.any()
+                assert np.array_equal(sh[p, :h, :w][hit], s_ref[hit])
+
+
+@pytest.mark.parametrize("lib", ["clevr", "lego"])
+def test_depth_only_layers_and_batches_match_single_full_layers(lib):
+    scene = load_scene(sorted((SAMPLES / lib).glob("scene_*"))[0])
+    full, depth_only = Rasterizer(lib), Rasterizer(lib, shade=False)
+    views = [View.of(c, scale=0.5) for c in scene.cameras]
+    batch = depth_only.layers(views, scene.bricks)
+    with_shade = full.layers(views, scene.bricks)
+    for k, view in enumerate(views):
+        for i, b in enumerate(scene.bricks):
+            one = render_layers(full.parts(b.shape), [(b.position, b.quaternion, view)])[0]
+            for lay in (batch[k][i], with_shade[k][i]):
+                assert (lay.y0, lay.y1, lay.x0, lay.x1) == (one.y0, one.y1, one.x0, one.x1)
+                assert np.array_equal(lay.depth, one.depth)
+            assert batch[k][i].shade is None and np.array_equal(with_shade[k][i].shade, one.shade)
+    with pytest.raises(ValueError, match="depth only"):
+        depth_only.render(views, scene.bricks)
