@@ -188,16 +188,21 @@ def footprint(center_xy, size_xy, yaw: float, *, round_: bool = False) -> np.nda
     return local @ np.array([[c, s], [-s, c]]) + np.asarray(center_xy, dtype=np.float64)[None, :2]
 
 
-def overlap_depth(a: np.ndarray, b: np.ndarray) -> float:
+def edge_normals(poly: np.ndarray) -> np.ndarray:
+    """(M, 2) unit normals of a convex polygon's (M, 2) edges, edge m from vertex m to m + 1: the polygon's
+    separating-axis candidates for :func:`overlap_depth`."""
+    e = np.roll(poly, -1, axis=0) - poly
+    ax = np.stack([-e[:, 1], e[:, 0]], 1)
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    return ax
+
+
+def overlap_depth(a: np.ndarray, b: np.ndarray, axes: np.ndarray | None = None) -> float:
     """Penetration depth (world units) of two convex polygons (M, 2): the smallest overlap of their
     projections over the separating-axis candidates (every edge normal of both); <= 0 when they are
-    apart or only touch."""
-    axes = []
-    for poly in (a, b):
-        e = np.roll(poly, -1, axis=0) - poly
-        axes.append(np.stack([-e[:, 1], e[:, 0]], 1))
-    ax = np.concatenate(axes)
-    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    apart or only touch. ``axes``: those candidates, ``concatenate([edge_normals(a), edge_normals(b)])``,
+    when the caller keeps them (the same result)."""
+    ax = np.concatenate([edge_normals(a), edge_normals(b)]) if axes is None else axes
     pa, pb = a @ ax.T, b @ ax.T
     return float(np.min(np.minimum(pa.max(0), pb.max(0)) - np.maximum(pa.min(0), pb.min(0))))
 

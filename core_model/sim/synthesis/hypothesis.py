@@ -13,13 +13,14 @@ generated resting, and whether they *stand* is decided later by the step player 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from core_model.geometry import quat_from_yaw, wrap_angle
-from core_model.graph import MIN_OVERLAP, footprint, overlap_depth
+from core_model.graph import MIN_OVERLAP, edge_normals, footprint, overlap_depth
 from core_model.library import BrickLibrary
 
 
@@ -38,6 +39,11 @@ class HypBrick:
         """(4,) w, x, y, z of the upright brick turned by ``yaw``."""
         return quat_from_yaw(self.yaw)
 
+    @functools.cached_property
+    def footprint_key(self) -> tuple[str, float, float, float]:
+        """(shape, x, y, yaw): what the brick's footprint depends on (a key of the overlap caches)."""
+        return self.shape, float(self.position[0]), float(self.position[1]), self.yaw
+
     def moved(self, **kw) -> "HypBrick":
         """A copy with some fields replaced (``position`` copied to a float64 array, ``yaw`` wrapped)."""
         if "position" in kw:
@@ -47,35 +53,46 @@ class HypBrick:
         return replace(self, **kw)
 
 
-#: Footprints and pairwise overlaps of brick objects (a search asks for the same pairs thousands of times:
-#: a move changes one brick). Keyed by id, the objects kept alongside so an id is never reused meanwhile.
-_POLYGONS: dict[int, tuple[HypBrick, np.ndarray]] = {}
-_OVERLAPS: dict[tuple[int, int], tuple[HypBrick, HypBrick, float]] = {}
+#: Footprints (with their edge normals) and pairwise overlaps, keyed by value: (id of the library,
+#: :attr:`HypBrick.footprint_key`); a search asks for the same pairs thousands of times (a move changes one
+#: brick; restacking changes only heights). The libraries are kept alongside so that an id is never reused.
+_POLYGONS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_OVERLAPS: dict[tuple, float] = {}
+_LIBRARIES: dict[int, BrickLibrary] = {}
 _CACHE_LIMIT = 200_000
 
 
-def _polygon(b: HypBrick, library: BrickLibrary) -> np.ndarray:
-    hit = _POLYGONS.get(id(b))
-    if hit is not None and hit[0] is b:
-        return hit[1]
+def _polygon(b: HypBrick, library: BrickLibrary) -> tuple[np.ndarray, np.ndarray]:
+    """(footprint polygon (M, 2), its :func:`core_model.graph.edge_normals`) of ``b``."""
+    key = (id(library), b.footprint_key)
+    hit = _POLYGONS.get(key)
+    if hit is not None:
+        return hit
+    if _LIBRARIES.get(id(library)) is not library:
+        if len(_LIBRARIES) >= 16:  # libraries come and go (tests): forget them all, and what came of them
+            _LIBRARIES.clear()
+            _POLYGONS.clear()
+            _OVERLAPS.clear()
+        _LIBRARIES[id(library)] = library
     s = library.shapes[b.shape]
     poly = footprint(b.position[:2], s.size[:2], b.yaw, round_=s.kind == "cylinder")
     if len(_POLYGONS) > _CACHE_LIMIT:
         _POLYGONS.clear()
-    _POLYGONS[id(b)] = (b, poly)
-    return poly
+    hit = _POLYGONS[key] = (poly, edge_normals(poly))
+    return hit
 
 
 def _overlap(a: HypBrick, b: HypBrick, library: BrickLibrary) -> float:
-    """:func:`core_model.graph.overlap_depth` of the two bricks' footprints (cached per pair of objects)."""
-    key = (id(a), id(b))
-    hit = _OVERLAPS.get(key)
-    if hit is not None and hit[0] is a and hit[1] is b:
-        return hit[2]
-    d = overlap_depth(_polygon(a, library), _polygon(b, library))
+    """:func:`core_model.graph.overlap_depth` of the two bricks' footprints (cached per pair of footprints)."""
+    key = (id(library), a.footprint_key, b.footprint_key)
+    d = _OVERLAPS.get(key)
+    if d is not None:
+        return d
+    (pa, na), (pb, nb) = _polygon(a, library), _polygon(b, library)
+    d = overlap_depth(pa, pb, np.concatenate([na, nb]))
     if len(_OVERLAPS) > _CACHE_LIMIT:
         _OVERLAPS.clear()
-    _OVERLAPS[key] = (a, b, d)
+    _OVERLAPS[key] = d
     return d
 
 
@@ -191,10 +208,9 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
         return 0.0
     h = np.array([library.shapes[b.shape].height for b in bricks])
     z = np.array([b.position[2] for b in bricks])
-    near = _near_pairs(bricks, library)
+    top, bottom = z + h / 2, z - h / 2
+    share = np.minimum(top[:, None], top[None]) - np.maximum(bottom[:, None], bottom[None]) > 1e-3
     total = 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            if near[i, j] and min(z[i] + h[i] / 2, z[j] + h[j] / 2) - max(z[i] - h[i] / 2, z[j] - h[j] / 2) > 1e-3:
-                total += max(0.0, _overlap(bricks[i], bricks[j], library))
+    for i, j in zip(*np.nonzero(np.triu(_near_pairs(bricks, library) & share, 1))):  # pairs i < j, row by row
+        total += max(0.0, _overlap(bricks[i], bricks[j], library))
     return total
