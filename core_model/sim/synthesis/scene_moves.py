@@ -13,6 +13,7 @@ from . import moves
 from .fill import GAP_TOL
 from .hypothesis import HypBrick, floating
 from .lego import tidy
+from .stacks import fuse_stacks
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -23,6 +24,7 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
     refined); commits each; returns the removed bricks (:func:`remove_bricks`)."""
     removed = remove_bricks(s)
     removed += tidy(s, remove_bricks)
+    removed += fuse_stacks(s, remove_bricks)
     used = {b.source for b in s.cur}
     for _ in range(s.p.max_added):
         best = (s.cur_cost, None)

@@ -67,6 +67,12 @@ class RefineParams:
     shape_min_prob: float = 0.05
     steps: tuple[float, ...] = (0.2, 0.1)
     """CLEVR position steps, coarse to fine."""
+    fuse_tol: float = 0.3
+    """CLEVR: a brick and the one on it may become one brick whose height is within this of theirs together
+    (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
+    joint: float = 0.0
+    joint_step: float = 0.15
+    joint_yaw: float = 30.0
     shape_yaws: bool = True
     """CLEVR: a shape move also tries the other shape at the views' yaw readings and the ``yaw_sweep``."""
     yaw_sweep: float = 30.0
