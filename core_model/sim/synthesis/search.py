@@ -212,26 +212,30 @@ class _Search:
 
     def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
         """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
-        the view; the whole view when a corner lies behind the camera). Cached per brick object."""
+        the view; the whole view when a corner lies behind the camera). Cached per brick object (with the
+        brick as :meth:`labels` draws it, in the label texture) and per shape and pose."""
         hit = self._box_cache.get(id(b))
         if hit is not None and hit[0] is b:
             return hit[1]
-        lo, hi = self.library.shapes[b.shape].mesh.bounds
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        c, s_ = math.cos(b.yaw), math.sin(b.yaw)
-        corners = corners @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) + b.position
-        uvw = np.einsum("kij,nj->kni", self.P[:, :, :3], corners) + self.P[:, None, :, 3]  # (K, 8, 3)
-        out: list[tuple[int, int, int, int] | None] = []
-        for k, cam in enumerate(self.ev.cameras):
-            if np.any(uvw[k, :, 2] <= 0.05):
-                out.append((0, 0, cam.width, cam.height))
-                continue
-            uv = uvw[k, :, :2] / uvw[k, :, 2:]
-            x0, y0 = np.floor(uv.min(axis=0)).astype(int) - 1
-            x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 2
-            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
-            out.append((int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None)
-        self._box_cache[id(b)] = (b, out)
+        pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
+        out = self._box_cache.get(pose)
+        if out is None:
+            lo, hi = self.library.shapes[b.shape].mesh.bounds
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            c, s_ = math.cos(b.yaw), math.sin(b.yaw)
+            corners = corners @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) + b.position
+            uvw = np.einsum("kij,nj->kni", self.P[:, :, :3], corners) + self.P[:, None, :, 3]  # (K, 8, 3)
+            behind = (uvw[:, :, 2] <= 0.05).any(axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = np.where(behind[:, None, None], 0.0, uvw[:, :, :2] / uvw[:, :, 2:])
+            size = np.array([[cam.width, cam.height] for cam in self.ev.cameras])  # (K, 2)
+            x0, y0 = np.maximum(np.floor(uv.min(axis=1)).astype(int) - 1, 0).T
+            x1, y1 = np.minimum(np.ceil(uv.max(axis=1)).astype(int) + 2, size).T
+            out = [(0, 0, int(w), int(h)) if far else (int(a), int(c), int(d), int(e)) if d > a and e > c else None
+                   for far, (w, h), a, c, d, e in zip(behind, size, x0, y0, x1, y1)]
+            self._box_cache[pose] = out
+        plain = b if b.texture == self.label_texture else b.moved(texture=self.label_texture)
+        self._box_cache[id(b)] = (b, out, plain)
         return out
 
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
@@ -247,9 +251,10 @@ class _Search:
         changed += [cur[mapping[j]] for j, b in enumerate(trial) if mapping[j] >= 0 and b is not cur[mapping[j]]]
         kept = set(m for m in mapping if m >= 0)
         changed += [b for i, b in enumerate(cur) if i not in kept]
+        changed_boxes = [self._boxes(b) for b in changed]
         boxes = []
         for k in range(len(self.ev.cameras)):
-            bs = [bx for bx in (self._boxes(b)[k] for b in changed) if bx is not None]
+            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
             if bs:
                 boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
         lut_new = np.concatenate([[0], self._textures(trial) + 1])
@@ -264,20 +269,27 @@ class _Search:
         if boxes:
             self.renders += 1
             # only the bricks whose box meets a crop can show in it: the others are not drawn
-            inside = [j for j, b in enumerate(trial) if any(
-                bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
-                for (k, X0, Y0, X1, Y1), bx in ((box, self._boxes(b)[box[0]]) for box in boxes))]
+            inside = []
+            for j, b in enumerate(trial):
+                own = self._boxes(b)
+                if any(bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
+                       for bx, (_, X0, Y0, X1, Y1) in ((own[box[0]], box) for box in boxes)):
+                    inside.append(j)
             to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
-            plain = [trial[j].moved(texture=self.label_texture) for j in inside]
+            plain = [self._box_cache[id(trial[j])][2] for j in inside]  # in the label texture
             crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
                      else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
-            lut_cur = np.concatenate([[0], self._textures(cur) + 1])
+            # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
+            h, w = self.ev.costs.shape[2:]
+            lut_cur = (np.concatenate([[0], self._textures(cur) + 1]) * (h * w))
+            luts = [lut * (h * w) for lut in luts]
             for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
-                table = self.ev.costs[k, :, y0:y1, x0:x1]
-                old = np.take_along_axis(table, lut_cur[self.cur_labels[k, y0:y1, x0:x1]][None], 0).sum()
+                table = self.ev.costs[k]
+                at = np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)
+                old = np.take(table, lut_cur[self.cur_labels[k, y0:y1, x0:x1]] + at).sum()
                 crop = to_trial[np.asarray(crop, np.int64)]
                 for v, lut in enumerate(luts):
-                    pix[v] += float(np.take_along_axis(table, lut[crop][None], 0).sum() - old)
+                    pix[v] += float(np.take(table, lut[crop] + at).sum() - old)
         if vary is None:
             return float(pix[0] + self._rest(trial))
         return np.array([pix[v] + self._rest([*trial[:vary[0]], trial[vary[0]].moved(texture=t), *trial[vary[0] + 1:]])
