@@ -58,8 +58,28 @@ class HypBrick:
 #: brick; restacking changes only heights). The libraries are kept alongside so that an id is never reused.
 _POLYGONS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _OVERLAPS: dict[tuple, float] = {}
+_RADII: dict[tuple[int, str], float] = {}
 _LIBRARIES: dict[int, BrickLibrary] = {}
 _CACHE_LIMIT = 200_000
+
+
+def _known(library: BrickLibrary) -> None:
+    """Keep ``library`` while the caches hold entries keyed by its id."""
+    if _LIBRARIES.get(id(library)) is not library:
+        if len(_LIBRARIES) >= 16:  # libraries come and go (tests): forget them all, and what came of them
+            for cache in (_LIBRARIES, _POLYGONS, _OVERLAPS, _RADII):
+                cache.clear()
+        _LIBRARIES[id(library)] = library
+
+
+def _radius(shape: str, library: BrickLibrary) -> float:
+    """Radius (world units) of the circle circumscribing the shape's footprint."""
+    key = (id(library), shape)
+    r = _RADII.get(key)
+    if r is None:
+        _known(library)
+        r = _RADII[key] = 0.5 * math.hypot(*library.shapes[shape].size[:2])
+    return r
 
 
 def _polygon(b: HypBrick, library: BrickLibrary) -> tuple[np.ndarray, np.ndarray]:
@@ -68,12 +88,7 @@ def _polygon(b: HypBrick, library: BrickLibrary) -> tuple[np.ndarray, np.ndarray
     hit = _POLYGONS.get(key)
     if hit is not None:
         return hit
-    if _LIBRARIES.get(id(library)) is not library:
-        if len(_LIBRARIES) >= 16:  # libraries come and go (tests): forget them all, and what came of them
-            _LIBRARIES.clear()
-            _POLYGONS.clear()
-            _OVERLAPS.clear()
-        _LIBRARIES[id(library)] = library
+    _known(library)
     s = library.shapes[b.shape]
     poly = footprint(b.position[:2], s.size[:2], b.yaw, round_=s.kind == "cylinder")
     if len(_POLYGONS) > _CACHE_LIMIT:
@@ -104,10 +119,11 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
 
 def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> np.ndarray:
     """(N, N) bool: the footprints' circumscribed circles overlap (a cheap test before overlap_depth)."""
-    xy = np.array([b.position[:2] for b in bricks])
-    r = np.array([0.5 * math.hypot(*library.shapes[b.shape].size[:2]) for b in bricks])
-    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-    return d < r[:, None] + r[None]
+    keys = [b.footprint_key for b in bricks]
+    x, y = np.array([k[1] for k in keys]), np.array([k[2] for k in keys])
+    r = np.array([_radius(b.shape, library) for b in bricks])
+    dx, dy = x[:, None] - x[None], y[:, None] - y[None]
+    return np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
 
 
 def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = None,
@@ -126,12 +142,13 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
         return []
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
-    near = _near_pairs(bricks, library)
+    near = _near_pairs(bricks, library).tolist()
     order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
     tops: dict[int, float] = {}
     out = list(bricks)
     for i in order:
-        under = [0.0] + [top for j, top in tops.items() if near[i, j] and _overlap(bricks[i], bricks[j], library) >= min_overlap]
+        row = near[i]
+        under = [0.0] + [top for j, top in tops.items() if row[j] and _overlap(bricks[i], bricks[j], library) >= min_overlap]
         if snap is None:
             z0 = max(under)
         else:
@@ -169,9 +186,10 @@ def gaps(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> np
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
-    near = _near_pairs(bricks, library)
+    near = _near_pairs(bricks, library).tolist()
+    tops, bottoms = tops.tolist(), bottoms.tolist()
     for i in range(len(bricks)):
-        under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i, j] and tops[j] <= bottoms[i] + tol
+        under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i][j] and tops[j] <= bottoms[i] + tol
                          and _overlap(bricks[i], bricks[j], library) >= MIN_OVERLAP]
         gap = bottoms[i] - max(under)
         out[i] = gap if gap > tol else 0.0

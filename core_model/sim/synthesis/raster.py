@@ -207,17 +207,7 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             todo.append((part, m, sidx, boxes[m, sidx]))
     if not todo:
         return [_EMPTY] * M
-    allm = np.concatenate([m for _, m, _, _ in todo])
-    allb = np.concatenate([b for _, _, _, b in todo])
-    layers: list[Layer] = []
-    for i in range(M):
-        bi = allb[allm == i]
-        if not len(bi):
-            layers.append(_EMPTY)
-            continue
-        y0, y1, x0, x1 = int(bi[:, 0].min()), int(bi[:, 1].max()), int(bi[:, 2].min()), int(bi[:, 3].max())
-        layers.append(Layer(y0, y1, x0, x1, np.full((y1 - y0, x1 - x0), np.inf, np.float32),
-                            np.zeros((y1 - y0, x1 - x0), np.float32) if shade else None))
+    cast = []  # (item index per piece, boxes, depth, shade) per part
     for part, m, sidx, boxes in todo:
         if part.triangles is None:
             n = np.einsum("pij,pfj->pfi", R[m], part.normals[sidx])  # (P, F, 3) camera frame
@@ -225,19 +215,35 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             face_shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx])) if shade else None
             d, sh = _cast_convex(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes)
             sh = [None] * len(m) if sh is None else sh
-        else:
-            i = int(m[0])  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
+        else:  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
             d, sh = zip(*[_cast_mesh(part.triangles @ R[j].T + t[j], part.triangles @ R_wb[j].T, poses[j][2].Kinv, b)
                           for j, b in zip(m, boxes)])
             d, sh = [x[0] for x in d], [x[0] for x in sh]
-        for i, (by0, by1, bx0, bx1), ds, ss in zip(m, boxes, d, sh):
-            lay = layers[i]
-            h, w = by1 - by0, bx1 - bx0
-            rows, cols = slice(by0 - lay.y0, by1 - lay.y0), slice(bx0 - lay.x0, bx1 - lay.x0)
-            closer = ds[:h, :w] < lay.depth[rows, cols]
-            np.copyto(lay.depth[rows, cols], ds[:h, :w], where=closer)
-            if shade:
-                np.copyto(lay.shade[rows, cols], ss[:h, :w], where=closer)
+        cast.append((m, boxes, d, sh))
+    layers: list[Layer] = [_EMPTY] * M
+    if len(todo) == 1 and len(todo[0][0].vertices) == 1:  # one piece a pose (a box, a cylinder): it is the layer
+        for i, (by0, by1, bx0, bx1), ds, ss in zip(*cast[0]):
+            depth = ds[:by1 - by0, :bx1 - bx0].copy()
+            layers[i] = Layer(int(by0), int(by1), int(bx0), int(bx1), depth,
+                              np.where(depth < np.inf, ss[:by1 - by0, :bx1 - bx0], np.float32(0)) if shade else None)
+    else:  # the pieces' union: per pixel the nearest
+        allm = np.concatenate([m for _, m, _, _ in todo])
+        allb = np.concatenate([b for _, _, _, b in todo])
+        for i in range(M):
+            bi = allb[allm == i]
+            if len(bi):
+                y0, y1, x0, x1 = int(bi[:, 0].min()), int(bi[:, 1].max()), int(bi[:, 2].min()), int(bi[:, 3].max())
+                layers[i] = Layer(y0, y1, x0, x1, np.full((y1 - y0, x1 - x0), np.inf, np.float32),
+                                  np.zeros((y1 - y0, x1 - x0), np.float32) if shade else None)
+        for m, boxes, d, sh in cast:
+            for i, (by0, by1, bx0, bx1), ds, ss in zip(m, boxes, d, sh):
+                lay = layers[i]
+                h, w = by1 - by0, bx1 - bx0
+                rows, cols = slice(by0 - lay.y0, by1 - lay.y0), slice(bx0 - lay.x0, bx1 - lay.x0)
+                closer = ds[:h, :w] < lay.depth[rows, cols]
+                np.copyto(lay.depth[rows, cols], ds[:h, :w], where=closer)
+                if shade:
+                    np.copyto(lay.shade[rows, cols], ss[:h, :w], where=closer)
     if ground:
         for (_, _, view), lay in zip(poses, layers):
             if lay.empty:
