@@ -80,6 +80,8 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
         if s.p.reshape:  # the shapes again on the seat it now has (judged early, a wrong seat favours others)
             lego.shape_move(s, i, k, count)
         return
+    if s.p.joint > 0:
+        joint_move(s, i, count)
     for step in s.p.steps:
         for _ in range(2):  # walk while it helps: the brick alone, and with the tower on it
             tower = resting_on(s.cur, lib, i)
@@ -98,6 +100,24 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
         shape_move(s, i, k, count)
         if s.cur[i].shape != shape:
             turn(s, i, net, count)
+
+
+def joint_move(s: "_Search", i: int, count) -> None:
+    """CLEVR: brick i on a grid of x, y offsets (within ``joint`` world units, ``joint_step`` apart) at each
+    yaw of its symmetry period ``joint_yaw`` degrees apart, judged together (the brick with the tower on it
+    moved along): a brick turned and shifted both is a local minimum of the one-coordinate moves."""
+    b, lib = s.cur[i], s.library
+    sym = lib.shapes[b.shape].symmetry
+    offs = np.arange(-s.p.joint, s.p.joint + 1e-9, s.p.joint_step)
+    if sym == 0:
+        yaws = [b.yaw]
+    else:
+        period = 360.0 / sym
+        yaws = moves.distinct_yaws([b.yaw + math.radians(d) for d in np.arange(0.0, period - 1e-6, s.p.joint_yaw)], sym, 1.0)
+    alts = [b.moved(position=b.position + [dx, dy, 0.0], yaw=y) for y in yaws for dx in offs for dy in offs
+            if dx or dy or y != yaws[0]]
+    count("position", len(alts))
+    s.try_replace(i, alts, resting_on(s.cur, lib, i))
 
 
 def turn(s: "_Search", i: int, net: PredictedBrick, count) -> None:

@@ -70,7 +70,10 @@ class RefineParams:
     fuse_tol: float = 0.3
     """CLEVR: a brick and the one on it may become one brick whose height is within this of theirs together
     (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
-    joint: float = 0.0
+    joint: float = 0.15
+    """CLEVR: before the position steps, the joint move (:func:`.brick_moves.joint_move`): x, y offsets
+    within this many world units, ``joint_step`` apart, at yaws ``joint_yaw`` degrees apart over the shape's
+    symmetry period, all together (0: none). 80 CLEVR val scenes, with the fuse move: 32 -> 34 right."""
     joint_step: float = 0.15
     joint_yaw: float = 30.0
     shape_yaws: bool = True
