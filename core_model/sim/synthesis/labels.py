@@ -11,12 +11,18 @@ The search (:mod:`.search`) prices a move by re-rendering only the boxes the mov
 * :class:`TinyLabels` (``"tiny"``): any renderer with ``render(cameras, bricks)``, e.g.
   :class:`core_model.sim.render.PyBulletRenderer`, given cameras cropped to the boxes.
 
-Labels are brick index + 1 in the list given, 0 the background; textures do not matter.
+:meth:`RasterLabels.crops_over` is :meth:`~RasterLabels.crops` for a caller that passes the same bricks
+again and again with a few changed (the search's trials): the unchanged ones are composited once over whole
+views and kept, and only the others are drawn over that, with the same labels.
+
+Labels are brick index + 1 in the list given, 0 the background; textures do not matter. Where two bricks
+lie at the same depth the one first in the list shows.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
@@ -85,6 +91,8 @@ class RasterLabels:
     def __init__(self, library: BrickLibrary, cache_size: int = 20000):
         self.rasterizer = Rasterizer(library, cache_size=cache_size, shade=False)  # labels need depth only
         self._views: dict[int, tuple[Camera, View]] = {}
+        # crops_over: (ids of the cameras and of the fixed bricks) -> (those objects, {k: (depth, owner)})
+        self._bases: OrderedDict[tuple, tuple[tuple, dict[int, tuple[np.ndarray, np.ndarray]]]] = OrderedDict()
 
     def _view(self, cam: Camera) -> View:
         hit = self._views.get(id(cam))
@@ -114,6 +122,59 @@ class RasterLabels:
                 np.copyto(depth[sl], d, where=closer)
                 np.copyto(mask[sl], i + 1, where=closer)
             out.append(mask)
+        return out
+
+    def crops_over(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence,
+                   fixed: Sequence[int]) -> list[np.ndarray]:
+        """:meth:`crops` of ``bricks``, those at the ascending indices ``fixed`` taken from a composite of them
+        over whole views that is kept for the next calls with the same objects in the same order (the last
+        few kept); the others are drawn over it, a pixel going to the nearer brick, on a tie to the one
+        first in ``bricks``."""
+        fixed = list(fixed)
+        key = (*(id(c) for c in cameras), -1, *(id(bricks[i]) for i in fixed))
+        refs = (*cameras, *(bricks[i] for i in fixed))
+        hit = self._bases.get(key)
+        if hit is None or any(a is not b for a, b in zip(hit[0], refs)):
+            hit = self._bases[key] = (refs, {})
+            if len(self._bases) > 4:
+                self._bases.popitem(last=False)
+        self._bases.move_to_end(key)
+        base = hit[1]
+        ks = sorted({box[0] for box in boxes})
+        todo = [k for k in ks if k not in base]
+        if todo:
+            rows = self.rasterizer.layers([self._view(cameras[k]) for k in todo], [bricks[i] for i in fixed])
+            for k, row in zip(todo, rows):  # depth and owner (position in fixed, -1: none) of whole view k
+                depth = np.full((cameras[k].height, cameras[k].width), np.inf, np.float32)
+                owner = np.full(depth.shape, -1, np.int32)
+                for p, lay in enumerate(row):
+                    if lay.empty:
+                        continue
+                    sl = (slice(lay.y0, lay.y1), slice(lay.x0, lay.x1))
+                    closer = lay.depth < depth[sl]
+                    np.copyto(depth[sl], lay.depth, where=closer)
+                    np.copyto(owner[sl], p, where=closer)
+                base[k] = (depth, owner)
+        kept = set(fixed)
+        moved = [j for j in range(len(bricks)) if j not in kept]
+        rows = dict(zip(ks, self.rasterizer.layers([self._view(cameras[k]) for k in ks], [bricks[j] for j in moved])))
+        index = np.array([*fixed, -1], np.int32)  # position in fixed -> index in bricks (-1 -> -1)
+        out = []
+        for k, x0, y0, x1, y1 in boxes:
+            depth = base[k][0][y0:y1, x0:x1].copy()
+            owner = index[base[k][1][y0:y1, x0:x1]]
+            for j, lay in zip(moved, rows[k]):
+                a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y1), max(lay.x0, x0), min(lay.x1, x1)
+                if a0 >= a1 or b0 >= b1:
+                    continue
+                d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
+                sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
+                # nearer, or as near and earlier in the list (background, owner -1, only where nearer)
+                near = depth[sl]
+                wins = np.where(owner[sl] > j, d <= near, d < near)
+                np.copyto(depth[sl], d, where=wins)
+                np.copyto(owner[sl], j, where=wins)
+            out.append(owner + 1)
         return out
 
     def close(self) -> None:

@@ -271,17 +271,25 @@ class _Search:
         pix = np.full(len(luts), self.cur_pix)
         if boxes:
             self.renders += 1
-            # only the bricks whose box meets a crop can show in it: the others are not drawn
-            inside = []
-            for j, b in enumerate(trial):
-                own = self._boxes(b)
-                if any(bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
-                       for bx, (_, X0, Y0, X1, Y1) in ((own[box[0]], box) for box in boxes)):
-                    inside.append(j)
-            to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
-            plain = [self._box_cache[id(trial[j])][2] for j in inside]  # in the label texture
-            crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
-                     else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
+            over = getattr(self.labeller, "crops_over", None)
+            if over is not None:  # the unchanged bricks come from the labeller's composite of them
+                for b in trial:
+                    self._boxes(b)  # which keeps b in the label texture
+                plain = [self._box_cache[id(b)][2] for b in trial]
+                fixed = [j for j, m in enumerate(mapping) if m >= 0 and trial[j] is cur[m]]
+                to_trial = np.arange(len(trial) + 1)
+                crops = over(self.ev.cameras, boxes, plain, fixed)
+            else:  # only the bricks whose box meets a crop can show in it: the others are not drawn
+                inside = []
+                for j, b in enumerate(trial):
+                    own = self._boxes(b)
+                    if any(bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
+                           for bx, (_, X0, Y0, X1, Y1) in ((own[box[0]], box) for box in boxes)):
+                        inside.append(j)
+                to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
+                plain = [self._box_cache[id(trial[j])][2] for j in inside]  # in the label texture
+                crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
+                         else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
             # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
             h, w = self.ev.costs.shape[2:]
             lut_cur = (np.concatenate([[0], self._textures(cur) + 1]) * (h * w))

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from core_model.library import load_library
 from core_model.scene import load_scene
 from core_model.sim.synthesis.cast import NEAR, _cast_convex
+from core_model.sim.synthesis.labels import RasterLabels, box_proxy
 from core_model.sim.synthesis.raster import Rasterizer, View, render_layers
 from tests.fixtures.scenes import SAMPLES
 
@@ -75,3 +79,30 @@ def test_depth_only_layers_and_batches_match_single_full_layers(lib):
             assert batch[k][i].shade is None and np.array_equal(with_shade[k][i].shade, one.shade)
     with pytest.raises(ValueError, match="depth only"):
         depth_only.render(views, scene.bricks)
+
+
+@pytest.mark.parametrize("lib", ["clevr", "lego"])
+def test_crops_over_a_kept_composite_match_crops(lib):
+    scene = load_scene(sorted((SAMPLES / lib).glob("scene_*"))[0])
+    library = box_proxy(scene.library if not isinstance(scene.library, str) else load_library(scene.library))
+    lab = RasterLabels(library)
+    cams = [dataclasses.replace(c) for c in scene.cameras]
+    first = scene.bricks[0]
+    twin = dataclasses.replace(first)  # the same pose: every pixel a tie, the one first in the list shows
+    bricks = [*scene.bricks, twin]
+    rng = np.random.default_rng(5)
+    fixed_sets = [list(range(1, len(bricks))), [0, len(bricks) - 1], [], list(range(len(bricks)))]
+    for _ in range(3):
+        fixed_sets.append(sorted(rng.choice(len(bricks), size=len(bricks) // 2, replace=False).tolist()))
+    for fixed in fixed_sets:
+        for _ in range(2):  # the second time from the kept composite
+            boxes = [(k, 0, 0, c.width, c.height) for k, c in enumerate(cams)]
+            for _ in range(6):
+                k = int(rng.integers(len(cams)))
+                w, h = cams[k].width, cams[k].height
+                x0, y0 = int(rng.integers(0, w - 20)), int(rng.integers(0, h - 20))
+                boxes.append((k, x0, y0, int(rng.integers(x0 + 5, w + 1)), int(rng.integers(y0 + 5, h + 1))))
+            for a, b in zip(lab.crops(cams, boxes, bricks), lab.crops_over(cams, boxes, bricks, fixed)):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+    whole = lab.full(cams, bricks)
+    assert any((m == 1).any() for m in whole) and not any((m == len(bricks)).any() for m in whole)
