@@ -60,6 +60,7 @@ _POLYGONS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _OVERLAPS: dict[tuple, float] = {}
 _RADII: dict[tuple[int, str], float] = {}
 _LIBRARIES: dict[int, BrickLibrary] = {}
+_NEAR: list = [None, None]  # the last (key, answer) of _near_pairs
 _CACHE_LIMIT = 200_000
 
 
@@ -69,6 +70,7 @@ def _known(library: BrickLibrary) -> None:
         if len(_LIBRARIES) >= 16:  # libraries come and go (tests): forget them all, and what came of them
             for cache in (_LIBRARIES, _POLYGONS, _OVERLAPS, _RADII):
                 cache.clear()
+            _NEAR[:] = None, None
         _LIBRARIES[id(library)] = library
 
 
@@ -117,13 +119,19 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
     return _overlap(a, b, library) >= MIN_OVERLAP
 
 
-def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> np.ndarray:
-    """(N, N) bool: the footprints' circumscribed circles overlap (a cheap test before overlap_depth)."""
-    keys = [b.footprint_key for b in bricks]
+def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarray, list[list[bool]]]:
+    """(N, N) bool, and the same as lists: the footprints' circumscribed circles overlap (a cheap test before
+    overlap_depth). The last answer is kept: a trial, restacked (the same footprints), asks again."""
+    keys = tuple(b.footprint_key for b in bricks)
+    if _NEAR[0] == (id(library), keys):
+        return _NEAR[1]
     x, y = np.array([k[1] for k in keys]), np.array([k[2] for k in keys])
     r = np.array([_radius(b.shape, library) for b in bricks])
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
-    return np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
+    near = np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
+    _known(library)
+    _NEAR[:] = (id(library), keys), (near, near.tolist())
+    return _NEAR[1]
 
 
 def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = None,
@@ -142,7 +150,7 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
         return []
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
-    near = _near_pairs(bricks, library).tolist()
+    near = _near_pairs(bricks, library)[1]
     order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
     tops: dict[int, float] = {}
     out = list(bricks)
@@ -186,7 +194,7 @@ def gaps(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> np
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
-    near = _near_pairs(bricks, library).tolist()
+    near = _near_pairs(bricks, library)[1]
     tops, bottoms = tops.tolist(), bottoms.tolist()
     for i in range(len(bricks)):
         under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i][j] and tops[j] <= bottoms[i] + tol
@@ -206,7 +214,7 @@ def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[in
     their bottom lies within 0.05 of a top of the tower and their footprints overlap."""
     h = np.array([library.shapes[b.shape].height for b in bricks])
     z = np.array([b.position[2] for b in bricks])
-    near = _near_pairs(bricks, library)
+    near = _near_pairs(bricks, library)[0]
     above, todo = set(), [i]
     while todo:
         j = todo.pop()
@@ -229,6 +237,6 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     top, bottom = z + h / 2, z - h / 2
     share = np.minimum(top[:, None], top[None]) - np.maximum(bottom[:, None], bottom[None]) > 1e-3
     total = 0.0
-    for i, j in zip(*np.nonzero(np.triu(_near_pairs(bricks, library) & share, 1))):  # pairs i < j, row by row
+    for i, j in zip(*np.nonzero(np.triu(_near_pairs(bricks, library)[0] & share, 1))):  # pairs i < j, row by row
         total += max(0.0, _overlap(bricks[i], bricks[j], library))
     return total

@@ -182,7 +182,9 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
     (4,) wxyz, view)``. All pieces of all poses that share a plane count are cast in one array operation.
     ``shade=False``: depth only (the layers' ``shade`` None)."""
     M = len(poses)
-    R_wb = np.stack([quat_to_matrix(np.asarray(q, dtype=np.float64)) for _, q, _ in poses])  # (M, 3, 3)
+    qs = [np.asarray(q, dtype=np.float64) for _, q, _ in poses]
+    turns = {key: quat_to_matrix(q) for key, q in {q.tobytes(): q for q in qs}.items()}  # views of one brick
+    R_wb = np.stack([turns[q.tobytes()] for q in qs])  # (M, 3, 3)
     cfw = np.stack([v.camera_from_world for _, _, v in poses])
     R = cfw[:, :3, :3] @ R_wb  # camera_from_brick
     t = np.einsum("mij,mj->mi", cfw[:, :3, :3], np.array([np.asarray(p, dtype=np.float64) for p, _, _ in poses])) \
