@@ -290,14 +290,21 @@ class _Search:
                 plain = [self._box_cache[id(trial[j])][2] for j in inside]  # in the label texture
                 crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
                          else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
+            # the current hypothesis' cost per pixel and its sums over crops, kept until the next commit
+            now = self._box_cache.get("current")
+            if now is None or now[0] is not self.cur_labels or now[1] is not cur:
+                now = self._box_cache["current"] = (self.cur_labels, cur,
+                                                    self.ev.pixel_costs(self.cur_labels, self._textures(cur)), {})
             # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
             h, w = self.ev.costs.shape[2:]
-            lut_cur = (np.concatenate([[0], self._textures(cur) + 1]) * (h * w))
             luts = [lut * (h * w) for lut in luts]
-            for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
+            for box, crop in zip(boxes, crops):
+                k, x0, y0, x1, y1 = box
                 table = self.ev.costs[k]
                 at = np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)
-                old = np.take(table, lut_cur[self.cur_labels[k, y0:y1, x0:x1]] + at).sum()
+                old = now[3].get(box)
+                if old is None:
+                    old = now[3][box] = np.ascontiguousarray(now[2][k, y0:y1, x0:x1]).sum()
                 crop = to_trial[np.asarray(crop, np.int64)]
                 for v, lut in enumerate(luts):
                     pix[v] += float(np.take(table, lut[crop] + at).sum() - old)
