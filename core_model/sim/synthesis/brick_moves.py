@@ -120,6 +120,19 @@ def joint_move(s: "_Search", i: int, count) -> None:
     s.try_replace(i, alts, resting_on(s.cur, lib, i))
 
 
+def polish(s: "_Search", steps: tuple[float, ...]) -> None:
+    """CLEVR, at the end: every brick, bottom-up, walked by the finer ``steps`` (world units) in x and y (with
+    the tower on it) and by the finest yaw step, while that helps."""
+    if s.lego:
+        return
+    for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+        for step in steps:
+            for _ in range(3):
+                if not s.try_replace(i, moves.position_steps(s.cur[i], step), resting_on(s.cur, s.library, i)):
+                    break
+        yaw_walk(s, i, lambda kind, n: None, s.p.yaw_steps[-1:])
+
+
 def turn(s: "_Search", i: int, net: PredictedBrick, count) -> None:
     """The yaw moves of brick i: the best of its yaw candidates, then the walk."""
     b = s.cur[i]

@@ -74,6 +74,15 @@ class RefineParams:
     """CLEVR: before the position steps, the joint move (:func:`.brick_moves.joint_move`): x, y offsets
     within this many world units, ``joint_step`` apart, at yaws ``joint_yaw`` degrees apart over the shape's
     symmetry period, all together (0: none). 80 CLEVR val scenes, with the fuse move: 32 -> 34 right."""
+    polish: tuple[float, ...] = (0.1, 0.05)
+    """CLEVR, at the end of the gravity phase: every brick walked by these x, y steps (world units) and the
+    finest yaw step while they help, before the last texture fit (:func:`.brick_moves.polish`; () none).
+    80 CLEVR val scenes: 34 -> 35 right, Per-step 83.6 -> 85.2."""
+    pattern_bias: float = 0.2
+    """CLEVR: cost per visible pixel (working resolution) of a patterned texture in the texture fit: plain faces
+    show some pattern energy too (a face misregistered by a few pixels, noise, JPEG), and the fit took 17 plain
+    bricks for patterned against 1 the other way on 80 CLEVR val scenes. Validation (80 clean, 40 perturbed):
+    Per-scene 35 -> 36 and 9 -> 10, Per-step 85.2 -> 86.2 and 78.4 -> 81.0."""
     joint_step: float = 0.15
     joint_yaw: float = 30.0
     shape_yaws: bool = True
@@ -349,6 +358,10 @@ class _Search:
         # (B, T): the score's colour and pattern terms plus the per-pixel evidence's colour
         table = self.scorer.texture_costs(self.cur) + self.ev.colour_costs(self.cur_labels, len(self.cur))
         names = list(self.library.textures)
+        if self.p.pattern_bias:  # a patterned texture must show its pattern: plain faces show some energy too
+            vis = np.bincount(self.cur_labels.ravel(), minlength=len(self.cur) + 1)[1:]
+            image = np.array([t.kind == "image" for t in self.library.textures.values()], float)
+            table = table + self.p.pattern_bias * vis[:, None] * image[None, :]
         out = []
         for b, row in zip(self.cur, table):
             prior = -self.p.w_texture * np.log(np.maximum(np.asarray(self.net(b).texture_probs, float), 1e-4))
@@ -418,6 +431,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += remove_bricks(s)  # ... may leave others redundant
                 removed += lego.tidy(s, remove_bricks)  # ... or two where one lies
+            if phase is None and p.polish:
+                brick_moves.polish(s, p.polish)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

@@ -1,6 +1,6 @@
-"""CLEVR's joint move (core_model/sim/synthesis/brick_moves.joint_move): a brick both shifted and turned, a
+"""CLEVR's joint move and polish (core_model/sim/synthesis/brick_moves.py): a brick both shifted and turned, a
 local minimum of the one-coordinate moves (they leave it 0.05 units and 2.5 degrees off), is put back where it
-stands by trying x, y and yaw together."""
+stands by trying x, y and yaw together; the last 0.05 units are walked by the polish at the end."""
 
 from __future__ import annotations
 
@@ -34,9 +34,9 @@ def world():
     labels.close()
 
 
-def _shifted(scene, lib):
+def _shifted(scene, lib, shift=SHIFT, turn=TURN):
     bricks = [network_brick(scene, lib, t) if t != CUBE else
-              network_brick(scene, lib, t, position=scene.bricks[t].position + SHIFT, yaw=scene.bricks[t].yaw + TURN)
+              network_brick(scene, lib, t, position=scene.bricks[t].position + shift, yaw=scene.bricks[t].yaw + turn)
               for t in range(len(scene.bricks))]
     n = len(bricks)
     return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)), edges=[],
@@ -59,3 +59,16 @@ def test_a_shifted_and_turned_brick_is_put_back(world, joint):
     assert back == (joint > 0)
     if joint > 0:
         assert s.cur_cost < before
+
+
+def test_the_polish_walks_the_last_bit(world):
+    """A brick 0.05 units off, what the 0.2 / 0.1 steps leave, is walked onto its place at the end."""
+    scene, lib, labels = world
+    s = search_of(_shifted(scene, lib, np.array([0.05, -0.05, 0.0]), 0.0), scene, lib, labels)
+    i = next(k for k, b in enumerate(s.cur) if b.source == CUBE)
+    before = s.cur_cost
+    brick_moves.polish(s, (0.1,))
+    assert not np.allclose(s.cur[i].position[:2], scene.bricks[CUBE].position[:2], atol=1e-3)  # 0.1 overshoots
+    brick_moves.polish(s, RefineParams().polish)
+    assert np.allclose(s.cur[i].position[:2], scene.bricks[CUBE].position[:2], atol=1e-6)
+    assert s.cur_cost < before
