@@ -8,8 +8,8 @@ over the planes facing the camera and leaves at the smallest upper bound, so one
 operation inside the part's projected bounding box gives its exact mask and depth at the pixel centres
 (what TinyRenderer samples); the parts of all views of all bricks of one shape that a render lacks are cast
 in one batch. A part that is not convex (a ``mesh`` shape) falls back to ray/triangle tests over its
-triangles. Nothing here imports PyBullet or OpenCV. From scratch this is about twice as slow as
-TinyRenderer at 112 x 112; a one-brick move costs a third of a TinyRenderer frame (docs/synthesis.md)::
+triangles. Nothing here imports PyBullet or OpenCV. Its speed against TinyRenderer's is measured by
+tests/benchmarks/test_synthesis_bench.py (docs/synthesis.md)::
 
     from core_model.sim.synthesis.raster import Rasterizer, View
     ras = Rasterizer(library)                         # a BrickLibrary (or "clevr" / "lego")

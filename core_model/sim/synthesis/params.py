@@ -1,0 +1,90 @@
+"""The settings of inference by synthesis (:func:`.search.refine_prediction`), one frozen dataclass: each
+field says its unit and what validation scenes said of it (docs/synthesis.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Settings of the search (world units, radians, cost units = pixels at the working resolution)."""
+
+    scale: float = 0.5
+    """Working resolution as a fraction of the photos'."""
+    labels: str = "raster"
+    """What draws the hypotheses during the search (:mod:`.labels`): ``"raster"``, the numpy renderer with a
+    layer per brick cached (LEGO: bricks without studs, :func:`.labels.box_proxy`), or ``"tiny"``,
+    TinyRenderer (the result's renderer, a frame per crop)."""
+    rounds: int = 1
+    """Passes of per-brick moves per phase (a second pass gained nothing on validation scenes)."""
+    shape_topk: int = 3
+    shape_min_prob: float = 0.05
+    steps: tuple[float, ...] = (0.2, 0.1)
+    """CLEVR position steps, coarse to fine."""
+    fuse_tol: float = 0.3
+    """CLEVR: a brick and the one on it may become one brick whose height is within this of theirs together
+    (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
+    joint: float = 0.15
+    """CLEVR: before the position steps, the joint move (:func:`.brick_moves.joint_move`): x, y offsets
+    within this many world units, ``joint_step`` apart, at yaws ``joint_yaw`` degrees apart over the shape's
+    symmetry period, all together (0: none). 80 CLEVR val scenes, with the fuse move: 32 -> 34 right."""
+    joint_step: float = 0.15
+    joint_yaw: float = 30.0
+    polish: tuple[float, ...] = (0.1, 0.05)
+    """CLEVR, at the end of the gravity phase: every brick walked by these x, y steps (world units) and the
+    finest yaw step while they help, before the last texture fit (:func:`.brick_moves.polish`; () none).
+    80 CLEVR val scenes: 34 -> 35 right, Per-step 83.6 -> 85.2."""
+    pattern_bias: float = 0.2
+    """CLEVR: cost per visible pixel (working resolution) of a patterned texture in the texture fit: plain faces
+    show some pattern energy too (a face misregistered by a few pixels, noise, JPEG), and the fit took 17 plain
+    bricks for patterned against 1 the other way on 80 CLEVR val scenes. Validation (80 clean, 40 perturbed):
+    Per-scene 35 -> 36 and 9 -> 10, Per-step 85.2 -> 86.2 and 78.4 -> 81.0."""
+    shape_yaws: bool = True
+    """CLEVR: a shape move also tries the other shape at the views' yaw readings and the ``yaw_sweep``."""
+    yaw_sweep: float = 30.0
+    """CLEVR: the yaw candidates sweep the shape's symmetry period in steps of this many degrees."""
+    offer_yaw_deg: float = 30.0
+    """Yaw step (degrees) of the new bricks offered by :mod:`.fill` and :mod:`.unexplained`."""
+    reshape: bool = True
+    """The shape moves again after the position moves (CLEVR: only if these moved the brick by more than
+    ``reshape_after`` world units; the same accuracy on validation scenes at 0.15 as at 0, in less time)."""
+    reshape_after: float = 0.15
+    """World units (see ``reshape``)."""
+    yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
+    """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
+    while they help; the first one again after the position moves."""
+    lego_radius: float = 1.5
+    """LEGO: stud seats within this many studs of the brick's current centre are tried."""
+    lego_shape_topk: int = 12
+    """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
+    w_shape: float = 30.0
+    """Cost of -log(network shape probability)."""
+    w_texture: float = 15.0
+    """Cost of -log(network texture probability)."""
+    w_keypoint: float = 4.0
+    """Cost per confident view of a centre one ``keypoint_sigma`` away from the network's keypoint."""
+    keypoint_sigma: float = 8.0
+    """Pixels (the photos' resolution)."""
+    brick_cost: float = 25.0
+    """Cost of each brick of a hypothesis: a brick must explain more than this to stay."""
+    w_exist: float = 5.0
+    """Cost of log((1 - exist) / exist): a brick the network is sure of costs less to keep."""
+    w_penetration: float = 300.0
+    """Cost per world unit of footprint overlap between bricks that share a height range."""
+    snap: float = 0.35
+    """First phase: a brick snaps onto a support (or the ground) within this distance of its bottom and
+    otherwise keeps the network's height (floating, at ``w_float`` per unit of gap); the second phase
+    rests every brick on what lies under it (gravity)."""
+    w_float: float = 60.0
+    max_added: int = 3
+    candidates: int = 4
+    """Queries the network did not keep, offered as bricks to add (``predict --refine`` builds them)."""
+    ray_pairs: bool = True
+    """First phase: try the point each pair of the network's views triangulates (one wrong keypoint)."""
+    fill: bool = True
+    """Before gravity: fill the gap under a floating brick where that lowers the cost (:mod:`.fill`)."""
+    explain: bool = True
+    """Gravity phase: add bricks where foreground agrees across views and no brick covers it (:mod:`.unexplained`)."""
+    physics: bool = True
+    """Play the result with the step player (whether it stands, what fell)."""
