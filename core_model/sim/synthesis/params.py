@@ -30,7 +30,9 @@ class RefineParams:
     within this many world units, ``joint_step`` apart, at yaws ``joint_yaw`` degrees apart over the shape's
     symmetry period, all together (0: none). 80 CLEVR val scenes, with the fuse move: 32 -> 34 right."""
     joint_step: float = 0.15
-    joint_yaw: float = 30.0
+    joint_yaw: float = 45.0
+    """Degrees (see ``joint``): 45 gave the same 36 of 80 val scenes as 30, Per-step 86.2 -> 86.8, Count 61 -> 63
+    scenes right, in 10 % fewer renders (40 perturbed val scenes: 10 -> 11 right, Per-step 81.0 -> 80.4)."""
     polish: tuple[float, ...] = (0.1, 0.05)
     """CLEVR, at the end of the gravity phase: every brick walked by these x, y steps (world units) and the
     finest yaw step while they help, before the last texture fit (:func:`.brick_moves.polish`; () none).
