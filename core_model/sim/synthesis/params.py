@@ -8,7 +8,9 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class RefineParams:
-    """Settings of the search (world units, radians, cost units = pixels at the working resolution)."""
+    """Settings of the search (world units, radians, cost units = pixels at the working resolution). The
+    validation figures quoted below: "80 CLEVR val scenes" are scenes 40:120 of the ``data/clevr3k`` val split,
+    "40 perturbed" its 40:80 through ``perturb --seed 21`` (docs/synthesis.md, Figures)."""
 
     scale: float = 0.5
     """Working resolution as a fraction of the photos'."""
