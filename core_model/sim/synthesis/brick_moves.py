@@ -120,17 +120,23 @@ def joint_move(s: "_Search", i: int, count) -> None:
     s.try_replace(i, alts, resting_on(s.cur, lib, i))
 
 
-def polish(s: "_Search", steps: tuple[float, ...]) -> None:
+def polish(s: "_Search", steps: tuple[float, ...], tried: dict) -> None:
     """CLEVR, at the end: every brick, bottom-up, walked by the finer ``steps`` (world units) in x and y (with
-    the tower on it) and by the finest yaw step, while that helps."""
+    the tower on it) and by the finest yaw step, while that helps (``tried``: per source, moves tried by kind)."""
     if s.lego:
         return
     for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+        record = tried.setdefault(s.cur[i].source, {})
+
+        def count(kind: str, n: int) -> None:
+            record[kind] = record.get(kind, 0) + n
+
         for step in steps:
             for _ in range(3):
+                count("position", 4)
                 if not s.try_replace(i, moves.position_steps(s.cur[i], step), resting_on(s.cur, s.library, i)):
                     break
-        yaw_walk(s, i, lambda kind, n: None, s.p.yaw_steps[-1:])
+        yaw_walk(s, i, count, s.p.yaw_steps[-1:])
 
 
 def turn(s: "_Search", i: int, net: PredictedBrick, count) -> None:

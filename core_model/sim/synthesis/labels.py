@@ -6,7 +6,7 @@ The search (:mod:`.search`) prices a move by re-rendering only the boxes the mov
 * :class:`RasterLabels` (the default, ``RefineParams.labels = "raster"``): the numpy renderer of
   :mod:`.raster`. Each brick's layer (its depth alone in one working view) is cached by (view, shape,
   pose), so a crop costs one new layer per moved brick and a composite by minimum depth of the layers
-  that meet it; a TinyRenderer frame is drawn whole for every crop. Its labels agree with TinyRenderer's
+  that meet it (where :class:`TinyLabels` draws a TinyRenderer frame for every crop). Its labels agree with TinyRenderer's
   pixel for pixel but where a face edge passes within float error of a pixel centre (docs/synthesis.md).
 * :class:`TinyLabels` (``"tiny"``): any renderer with ``render(cameras, bricks)``, e.g.
   :class:`core_model.sim.render.PyBulletRenderer`, given cameras cropped to the boxes.

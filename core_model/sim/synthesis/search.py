@@ -350,7 +350,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 removed += remove_bricks(s)  # ... may leave others redundant
                 removed += lego.tidy(s, remove_bricks)  # ... or two where one lies
             if phase is None and p.polish:
-                brick_moves.polish(s, p.polish)
+                brick_moves.polish(s, p.polish, tried)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

@@ -67,8 +67,9 @@ def test_the_polish_walks_the_last_bit(world):
     s = search_of(_shifted(scene, lib, np.array([0.05, -0.05, 0.0]), 0.0), scene, lib, labels)
     i = next(k for k, b in enumerate(s.cur) if b.source == CUBE)
     before = s.cur_cost
-    brick_moves.polish(s, (0.1,))
+    brick_moves.polish(s, (0.1,), {})
     assert not np.allclose(s.cur[i].position[:2], scene.bricks[CUBE].position[:2], atol=1e-3)  # 0.1 overshoots
-    brick_moves.polish(s, RefineParams().polish)
+    tried = {}
+    brick_moves.polish(s, RefineParams().polish, tried)
     assert np.allclose(s.cur[i].position[:2], scene.bricks[CUBE].position[:2], atol=1e-6)
-    assert s.cur_cost < before
+    assert s.cur_cost < before and tried[CUBE]["position"] >= 8  # the brick's card counts the polish
