@@ -9,11 +9,12 @@ The search (:mod:`.search`) prices a move by re-rendering only the boxes the mov
   that meet it (where :class:`TinyLabels` draws a TinyRenderer frame for every crop). Its labels agree with TinyRenderer's
   pixel for pixel but where a face edge passes within float error of a pixel centre (docs/synthesis.md).
 * :class:`TinyLabels` (``"tiny"``): any renderer with ``render(cameras, bricks)``, e.g.
-  :class:`core_model.sim.render.PyBulletRenderer`, given cameras cropped to the boxes.
+  :class:`core_model.sim.render.PyBulletRenderer`, given cameras cropped to the boxes (every brick drawn:
+  those outside a crop cost TinyRenderer only their clipped triangles).
 
-:meth:`RasterLabels.crops_over` is :meth:`~RasterLabels.crops` for a caller that passes the same bricks
-again and again with a few changed (the search's trials): the unchanged ones are composited once over whole
-views and kept, and only the others are drawn over that, with the same labels.
+``crops_over`` is ``crops`` for a caller that passes the same bricks again and again with a few changed (the
+search's trials): :meth:`RasterLabels.crops_over` composites the unchanged ones once over whole views and
+keeps that, drawing only the others over it, with the same labels; TinyLabels draws them all.
 
 Labels are brick index + 1 in the list given, 0 the background; textures do not matter. Where two bricks
 lie at the same depth the one first in the list shows.
@@ -78,7 +79,14 @@ class TinyLabels:
 
     def crops(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence) -> list[np.ndarray]:
         cams = [crop_camera(cameras[k], x0, y0, x1, y1) for k, x0, y0, x1, y1 in boxes]
+        if not bricks:
+            return [np.zeros((c.height, c.width), np.int32) for c in cams]
         return list(self.renderer.render(cams, bricks).masks)
+
+    def crops_over(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence,
+                   fixed: Sequence[int]) -> list[np.ndarray]:
+        """:meth:`crops` (TinyRenderer keeps no composite: ``fixed`` is not used)."""
+        return self.crops(cameras, boxes, bricks)
 
     def close(self) -> None:
         self.renderer.close()

@@ -67,9 +67,10 @@ class _Search:
         self.renders = 0
         self.label_texture = next(iter(library.textures))
         self._priors: dict[int, tuple[HypBrick, float]] = {}
-        # per brick id: (brick, its boxes, its label-texture copy); per pose: boxes; "current": the current
-        # hypothesis' per-pixel costs and box sums (see trial_cost)
-        self._box_cache: dict = {}
+        self._by_id: dict[int, tuple[HypBrick, list, HypBrick]] = {}  # id -> (brick, boxes, label-texture copy)
+        self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
+        # the current hypothesis' (labels, bricks, per-pixel costs, {box: their sum}), kept until the next commit
+        self._current: tuple | None = None
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])
@@ -142,13 +143,20 @@ class _Search:
 
     def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
         """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
-        the view; the whole view when a corner lies behind the camera). Cached per brick object (with the
-        brick as :meth:`labels` draws it, in the label texture) and per shape and pose."""
-        hit = self._box_cache.get(id(b))
+        the view; the whole view when a corner lies behind the camera)."""
+        return self._entry(b)[1]
+
+    def _plain(self, b: HypBrick) -> HypBrick:
+        """``b`` in the label texture, as the labeller draws it (labels do not depend on the texture)."""
+        return self._entry(b)[2]
+
+    def _entry(self, b: HypBrick) -> tuple[HypBrick, list, HypBrick]:
+        """(b, its boxes, its label-texture copy), cached per brick object; the boxes also per shape and pose."""
+        hit = self._by_id.get(id(b))
         if hit is not None and hit[0] is b:
-            return hit[1]
+            return hit
         pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
-        out = self._box_cache.get(pose)
+        out = self._by_pose.get(pose)
         if out is None:
             lo, hi = self.library.shapes[b.shape].mesh.bounds
             corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -163,10 +171,10 @@ class _Search:
             x1, y1 = np.minimum(np.ceil(uv.max(axis=1)).astype(int) + 2, size).T
             out = [(0, 0, int(w), int(h)) if far else (int(a), int(c), int(d), int(e)) if d > a and e > c else None
                    for far, (w, h), a, c, d, e in zip(behind, size, x0, y0, x1, y1)]
-            self._box_cache[pose] = out
+            self._by_pose[pose] = out
         plain = b if b.texture == self.label_texture else b.moved(texture=self.label_texture)
-        self._box_cache[id(b)] = (b, out, plain)
-        return out
+        hit = self._by_id[id(b)] = (b, out, plain)
+        return hit
 
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
@@ -198,30 +206,12 @@ class _Search:
         pix = np.full(len(luts), self.cur_pix)
         if boxes:
             self.renders += 1
-            over = getattr(self.labeller, "crops_over", None)
-            if over is not None:  # the unchanged bricks come from the labeller's composite of them
-                for b in trial:
-                    self._boxes(b)  # which keeps b in the label texture
-                plain = [self._box_cache[id(b)][2] for b in trial]
-                fixed = [j for j, m in enumerate(mapping) if m >= 0 and trial[j] is cur[m]]
-                to_trial = np.arange(len(trial) + 1)
-                crops = over(self.ev.cameras, boxes, plain, fixed)
-            else:  # only the bricks whose box meets a crop can show in it: the others are not drawn
-                inside = []
-                for j, b in enumerate(trial):
-                    own = self._boxes(b)
-                    if any(bx is not None and bx[0] < X1 and bx[2] > X0 and bx[1] < Y1 and bx[3] > Y0
-                           for bx, (_, X0, Y0, X1, Y1) in ((own[box[0]], box) for box in boxes)):
-                        inside.append(j)
-                to_trial = np.array([0] + [j + 1 for j in inside], dtype=np.int64)  # drawn label -> trial label
-                plain = [self._box_cache[id(trial[j])][2] for j in inside]  # in the label texture
-                crops = (self.labeller.crops(self.ev.cameras, boxes, plain) if plain
-                         else [np.zeros((y1 - y0, x1 - x0)) for _, x0, y0, x1, y1 in boxes])
-            # the current hypothesis' cost per pixel and its sums over crops, kept until the next commit
-            now = self._box_cache.get("current")
+            # the bricks the trial keeps unchanged may come from the labeller's kept composite of them
+            fixed = [j for j, m in enumerate(mapping) if m >= 0 and trial[j] is cur[m]]
+            crops = self.labeller.crops_over(self.ev.cameras, boxes, [self._plain(b) for b in trial], fixed)
+            now = self._current
             if now is None or now[0] is not self.cur_labels or now[1] is not cur:
-                now = self._box_cache["current"] = (self.cur_labels, cur,
-                                                    self.ev.pixel_costs(self.cur_labels, self._textures(cur)), {})
+                now = self._current = (self.cur_labels, cur, self.ev.pixel_costs(self.cur_labels, self._textures(cur)), {})
             # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
             h, w = self.ev.costs.shape[2:]
             luts = [lut * (h * w) for lut in luts]
@@ -232,7 +222,7 @@ class _Search:
                 old = now[3].get(box)
                 if old is None:
                     old = now[3][box] = np.ascontiguousarray(now[2][k, y0:y1, x0:x1]).sum()
-                crop = to_trial[np.asarray(crop, np.int64)]
+                crop = np.asarray(crop, np.int64)
                 for v, lut in enumerate(luts):
                     pix[v] += float(np.take(table, lut[crop] + at).sum() - old)
         if vary is None:

@@ -59,6 +59,9 @@ def test_crops_are_the_whole_view_cut(both, kind):
         w, h = scene.cameras[k].width, scene.cameras[k].height
         x0, y0 = int(rng.integers(0, w - 20)), int(rng.integers(0, h - 20))
         boxes.append((k, x0, y0, int(rng.integers(x0 + 5, w + 1)), int(rng.integers(y0 + 5, h + 1))))
+    over = lab.crops_over(scene.cameras, boxes, scene.bricks, list(range(1, len(scene.bricks))))
+    for a, b in zip(over, lab.crops(scene.cameras, boxes, scene.bricks)):  # the search's call: the same labels
+        assert np.array_equal(a, b)
     for (k, x0, y0, x1, y1), crop in zip(boxes, lab.crops(scene.cameras, boxes, scene.bricks)):
         cut = full[k][y0:y1, x0:x1]
         assert crop.shape == cut.shape
