@@ -68,6 +68,23 @@ def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:
     return dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0)
 
 
+def _paint(depth: np.ndarray, owner: np.ndarray, lay, x0: int, y0: int, j: int) -> None:
+    """Draw ``lay`` (a :class:`.raster.Layer` of brick j) into the buffers ``depth`` (h, w) and ``owner`` (h, w;
+    brick index, -1 none) whose pixel (0, 0) is pixel (x0, y0) of the view: a pixel goes to brick j where
+    it is nearer, or as near and j is earlier in the list than its owner (the background only where nearer),
+    so the order in which bricks are drawn does not matter."""
+    h, w = depth.shape
+    a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y0 + h), max(lay.x0, x0), min(lay.x1, x0 + w)
+    if a0 >= a1 or b0 >= b1:
+        return
+    d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
+    sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
+    near = depth[sl]
+    wins = np.where(owner[sl] > j, d <= near, d < near)
+    np.copyto(depth[sl], d, where=wins)
+    np.copyto(owner[sl], j, where=wins)
+
+
 class TinyLabels:
     """Labels from a renderer with ``render(cameras, bricks) -> masks`` (TinyRenderer: a frame per crop)."""
 
@@ -119,17 +136,10 @@ class RasterLabels:
         out = []
         for k, x0, y0, x1, y1 in boxes:
             depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
-            mask = np.zeros((y1 - y0, x1 - x0), np.int32)
+            owner = np.full(depth.shape, -1, np.int32)
             for i, lay in enumerate(rows[k]):
-                a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y1), max(lay.x0, x0), min(lay.x1, x1)
-                if a0 >= a1 or b0 >= b1:
-                    continue
-                d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
-                sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
-                closer = d < depth[sl]
-                np.copyto(depth[sl], d, where=closer)
-                np.copyto(mask[sl], i + 1, where=closer)
-            out.append(mask)
+                _paint(depth, owner, lay, x0, y0, i)
+            out.append(owner + 1)
         return out
 
     def crops_over(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence,
@@ -156,12 +166,7 @@ class RasterLabels:
                 depth = np.full((cameras[k].height, cameras[k].width), np.inf, np.float32)
                 owner = np.full(depth.shape, -1, np.int32)
                 for p, lay in enumerate(row):
-                    if lay.empty:
-                        continue
-                    sl = (slice(lay.y0, lay.y1), slice(lay.x0, lay.x1))
-                    closer = lay.depth < depth[sl]
-                    np.copyto(depth[sl], lay.depth, where=closer)
-                    np.copyto(owner[sl], p, where=closer)
+                    _paint(depth, owner, lay, 0, 0, p)
                 base[k] = (depth, owner)
         kept = set(fixed)
         moved = [j for j in range(len(bricks)) if j not in kept]
@@ -172,16 +177,7 @@ class RasterLabels:
             depth = base[k][0][y0:y1, x0:x1].copy()
             owner = index[base[k][1][y0:y1, x0:x1]]
             for j, lay in zip(moved, rows[k]):
-                a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y1), max(lay.x0, x0), min(lay.x1, x1)
-                if a0 >= a1 or b0 >= b1:
-                    continue
-                d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
-                sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
-                # nearer, or as near and earlier in the list (background, owner -1, only where nearer)
-                near = depth[sl]
-                wins = np.where(owner[sl] > j, d <= near, d < near)
-                np.copyto(depth[sl], d, where=wins)
-                np.copyto(owner[sl], j, where=wins)
+                _paint(depth, owner, lay, x0, y0, j)
             out.append(owner + 1)
         return out
 
