@@ -99,8 +99,7 @@ class _Search:
         self.renders += 1
         if not bricks:
             return np.zeros((len(cams), cams[0].height, cams[0].width), np.int64)
-        plain = [b.moved(texture=self.label_texture) for b in bricks]  # labels do not depend on the texture
-        return np.stack(self.labeller.full(cams, plain)).astype(np.int64)
+        return np.stack(self.labeller.full(cams, [self._plain(b) for b in bricks])).astype(np.int64)
 
     def prior(self, b: HypBrick) -> float:
         """The network's say on one brick, in cost units (cached per brick object)."""
