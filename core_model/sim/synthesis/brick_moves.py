@@ -55,6 +55,7 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
     def count(kind: str, n: int) -> None:
         tried[kind] = tried.get(kind, 0) + n
 
+    start = s.cur  # the hypothesis before any move of brick i (a commit makes a new list)
     k = s.p.shape_topk if b.source >= -len(s.cands) else len(lib.shapes)  # a filler: every shape that fits
     if s.lego:
         lego.shape_move(s, i, k, count)
@@ -77,7 +78,9 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
         s.try_replace(i, alts)
     if s.lego:
         lego.seat_move(s, i, count)
-        if s.p.reshape:  # the shapes again on the seat it now has (judged early, a wrong seat favours others)
+        # the shapes again on the seat it now has (judged early, a wrong seat favours others); if no move has
+        # changed the hypothesis, it would price the trials of the first shape move again and find nothing
+        if s.p.reshape and s.cur is not start:
             lego.shape_move(s, i, k, count)
         return
     if s.p.joint > 0:

@@ -36,3 +36,26 @@ def test_lego_brick_snaps_to_its_parents_studs():
     rec = refined.refinement["bricks"][MOVED]
     assert "position" in rec["changed"] and rec["moves_tried"]["position"] > 0
     assert refined.refinement["stands"] is True
+
+
+def test_a_lego_brick_no_move_changes_is_shaped_once():
+    """The second LEGO shape move runs only when a move changed the hypothesis: on an unchanged one it would
+    price the first move's trials again (the same cost, nothing found). The network's bricks on their true
+    seats: a brick nothing changes is tried at the first move's shapes and seats only."""
+    from core_model.sim.synthesis import lego, moves
+
+    scene = load_scene(SCENE)
+    lib = load_library(scene.library)
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    n = len(bricks)
+    pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
+                      edges=[], order=list(range(n)), count=float(n), threshold=0.5,
+                      masks=[scene.mask(k) for k in range(scene.num_views)])
+    refined = refine_prediction(pred, scene, lib)
+    unchanged = [(t, rec) for t, rec in enumerate(refined.refinement["bricks"]) if not rec["changed"]]
+    assert unchanged
+    for t, rec in unchanged:
+        start = moves.start_brick(bricks[t], t, lib)
+        tops = moves.top_shapes(bricks[t].shape_probs, lib, 12, 0.0)
+        once = len(moves.lego_shape_candidates(start, tops, lib, lego.SHAPE_RADIUS))
+        assert rec["moves_tried"]["shape"] == once, (t, rec["moves_tried"])
