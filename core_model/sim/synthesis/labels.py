@@ -105,6 +105,9 @@ class TinyLabels:
         """:meth:`crops` (TinyRenderer keeps no composite: ``fixed`` is not used)."""
         return self.crops(cameras, boxes, bricks)
 
+    def prefetch(self, cameras: Sequence[Camera], bricks: Sequence) -> None:
+        """Nothing (TinyRenderer draws every crop when asked)."""
+
     def close(self) -> None:
         self.renderer.close()
 
@@ -180,6 +183,11 @@ class RasterLabels:
                 _paint(depth, owner, lay, x0, y0, j)
             out.append(owner + 1)
         return out
+
+    def prefetch(self, cameras: Sequence[Camera], bricks: Sequence) -> None:
+        """Render the layers of ``bricks`` in every view that the cache lacks, in one batch per shape (the
+        candidates of a move: one call instead of one per trial)."""
+        self.rasterizer.layers([self._view(c) for c in cameras], bricks)
 
     def close(self) -> None:
         """Nothing to release (the interface of the PyBullet renderers)."""

@@ -175,6 +175,14 @@ class _Search:
         hit = self._by_id[id(b)] = (b, out, plain)
         return hit
 
+    def prefetch(self, trials: list[list[HypBrick]]) -> None:
+        """Have the labeller draw, in one batch, the bricks of ``trials`` not in the current hypothesis (the
+        moves' candidates and what restacking moved): one call for a move instead of one per trial."""
+        cur = {id(b) for b in self.cur}
+        new = {id(b): b for trial in trials for b in trial if id(b) not in cur}
+        if new:
+            self.labeller.prefetch(self.ev.cameras, [self._plain(b) for b in new.values()])
+
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
 
@@ -235,13 +243,17 @@ class _Search:
         """(cost, bricks) of the cheapest hypothesis with brick i replaced by one of the candidates (the bricks
         ``carry`` move along by the same x, y shift: the tower on brick i); (inf, None) without candidates."""
         bricks, best = self.cur, (math.inf, None)
+        trials = []
         for c in cands:
             trial = bricks[:i] + [c] + bricks[i + 1:]
             shift = np.array([*(c.position[:2] - bricks[i].position[:2]), 0.0])
             for j in carry:
                 trial[j] = trial[j].moved(position=trial[j].position + shift)
-            trial = self.restack(trial)
-            cost = self.trial_cost(trial, list(range(len(bricks))))
+            trials.append(self.restack(trial))
+        self.prefetch(trials)
+        mapping = list(range(len(bricks)))
+        for trial in trials:
+            cost = self.trial_cost(trial, mapping)
             if cost < best[0] - 1e-6:
                 best = (cost, trial)
         return best

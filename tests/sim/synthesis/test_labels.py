@@ -81,3 +81,24 @@ def test_a_moved_brick_renders_one_layer(both):
     moved[0] = dataclasses.replace(b, position=np.asarray(b.position, float) + [0.1, 0.0, 0.0])
     ras.full(scene.cameras, moved)
     assert ras.rasterizer.layers_rendered - before == scene.num_views
+
+
+def test_prefetch_draws_the_candidates_in_one_batch_and_changes_no_label(both):
+    """A move's candidates are drawn before they are judged (``prefetch``): the crops judged after it are
+    drawn from the cache, and equal those of a labeller that was not asked to prefetch."""
+    scene, lib, _, _ = both
+    moved = [dataclasses.replace(b, position=np.asarray(b.position) + [dx, 0.0, 0.0])
+             for b in scene.bricks[:2] for dx in (0.37, -0.41, 0.53)]
+    cold, warm = RasterLabels(lib), RasterLabels(lib)
+    rest = list(scene.bricks[2:])
+    warm.prefetch(scene.cameras, moved + rest)
+    assert warm.rasterizer.layers_rendered == (len(moved) + len(rest)) * scene.num_views
+    boxes = [(k, 0, 0, c.width, c.height) for k, c in enumerate(scene.cameras)]
+    for b in moved:
+        bricks = [b, *rest]
+        before = warm.rasterizer.layers_rendered
+        got = warm.crops_over(scene.cameras, boxes, bricks, [])
+        assert warm.rasterizer.layers_rendered == before  # every layer came from the cache
+        for a, c in zip(got, cold.crops_over(scene.cameras, boxes, bricks, [])):
+            assert np.array_equal(a, c)
+    TinyLabels(None).prefetch(scene.cameras, moved)  # nothing to do, nothing drawn
