@@ -176,6 +176,26 @@ def _box(uv: np.ndarray, view: View) -> tuple[int, int, int, int]:
     return y0, y1, x0, x1
 
 
+def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndarray | None, boxes: np.ndarray
+                  ) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+    """:func:`.cast._cast_convex` of pieces whose boxes are of about the same size together (one call pads
+    every box to the largest: a batch of a move's candidates in near and far views would cast mostly
+    padding). Per piece its depth and shade (None without ``shade``), each at least its box's size."""
+    P = len(boxes)
+    hw = np.stack([boxes[:, 1] - boxes[:, 0], boxes[:, 3] - boxes[:, 2]], axis=1)
+    bucket = np.ceil(np.log2(np.maximum(hw, 1)) * 2).astype(int)  # sizes within a factor sqrt(2) per side
+    depth: list = [None] * P
+    face: list = [None] * P
+    keys = bucket[:, 0] * 1000 + bucket[:, 1]
+    for key in np.unique(keys):
+        idx = np.nonzero(keys == key)[0]
+        d, sh = _cast_convex(n[idx], e[idx], Kinv[idx], None if shade is None else shade[idx], boxes[idx])
+        for q, i in enumerate(idx):
+            depth[i] = d[q]
+            face[i] = None if sh is None else sh[q]
+    return depth, face
+
+
 def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.ndarray, View]],
                   ground: bool = True, shade: bool = True) -> list[Layer]:
     """Layers of bricks of one shape (its ``parts``), each alone: ``poses[m] = (position (3,), quaternion
@@ -215,8 +235,7 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             n = np.einsum("pij,pfj->pfi", R[m], part.normals[sidx])  # (P, F, 3) camera frame
             e = part.offsets[sidx] + np.einsum("pfi,pi->pf", n, t[m])
             face_shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx])) if shade else None
-            d, sh = _cast_convex(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes)
-            sh = [None] * len(m) if sh is None else sh
+            d, sh = _cast_buckets(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes)
         else:  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
             d, sh = zip(*[_cast_mesh(part.triangles @ R[j].T + t[j], part.triangles @ R_wb[j].T, poses[j][2].Kinv, b)
                           for j, b in zip(m, boxes)])

@@ -106,3 +106,24 @@ def test_crops_over_a_kept_composite_match_crops(lib):
                 assert a.dtype == b.dtype and np.array_equal(a, b)
     whole = lab.full(cams, bricks)
     assert any((m == 1).any() for m in whole) and not any((m == len(bricks)).any() for m in whole)
+
+
+@pytest.mark.parametrize("lib", ["clevr", "lego"])
+def test_a_batch_of_near_and_far_poses_matches_each_pose_alone(lib):
+    """A move's candidates are rendered in one batch (``RasterLabels.prefetch``); pieces are cast in buckets
+    of about the same box size. Bricks of one shape near the camera and far from it, in one batch, give
+    exactly the layers each gives alone."""
+    scene = load_scene(sorted((SAMPLES / lib).glob("scene_*"))[0])
+    ras = Rasterizer(lib, shade=False)
+    view = View.of(scene.cameras[0], scale=0.5)
+    b = scene.bricks[0]
+    eye = np.asarray(scene.cameras[0].world_from_camera, float)[:3, 3]
+    poses = [(eye + f * (np.asarray(b.position, float) - eye), b.quaternion, view) for f in (0.45, 0.6, 1.0, 1.7)]
+    parts = ras.parts(b.shape)
+    batch = render_layers(parts, poses, shade=False)
+    sizes = {(lay.y1 - lay.y0) * (lay.x1 - lay.x0) for lay in batch}
+    assert max(sizes) > 4 * min(sizes)  # the boxes differ enough to fall into different buckets
+    for pose, lay in zip(poses, batch):
+        one = render_layers(parts, [pose], shade=False)[0]
+        assert (lay.y0, lay.y1, lay.x0, lay.x1) == (one.y0, one.y1, one.x0, one.x1)
+        assert np.array_equal(lay.depth, one.depth)
