@@ -16,10 +16,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from core_model import studs
 
 from . import moves
-from .hypothesis import HypBrick, resting_on, support_levels, supports
+from .hypothesis import HypBrick, interpenetration, resting_on, support_levels, supports
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -147,10 +149,56 @@ def absorb_bricks(s: "_Search") -> int:
         done += 1
 
 
+def _of_height(s: "_Search", b: HypBrick, height: float) -> str | None:
+    """The library shape of ``b``'s footprint (and kind) that is ``height`` tall, if there is one."""
+    sh = s.library.shapes[b.shape]
+    for name, other in s.library.shapes.items():
+        if other.kind == sh.kind and abs(other.height - height) < 1e-6 and np.allclose(other.size[:2], sh.size[:2]):
+            return name
+    return None
+
+
+def swap_heights(s: "_Search") -> int:
+    """LEGO: two stacked bricks of different heights trade them, each keeping its footprint, the pair's top
+    where it was (a brick under a plate read as a plate under a brick: the tower's height is right, so no
+    other move sees the error), with and without the bricks the grown one would pass through (the supports
+    added under the thin one); the best while that lowers the cost; commits each; returns how many."""
+    if not s.lego:
+        return 0
+    lib, done, seen = s.library, 0, set()
+    while True:
+        n, trials = len(s.cur), []
+        for i, a in enumerate(s.cur):
+            ha = lib.shapes[a.shape].height
+            for j in resting_on(s.cur, lib, i):
+                b = s.cur[j]
+                hb = lib.shapes[b.shape].height
+                if abs(ha - hb) < 1e-6 or abs((b.position[2] - hb / 2) - (a.position[2] + ha / 2)) > 0.05 \
+                        or (id(a), id(b)) in seen:
+                    continue  # the same height, or not straight on a (resting_on gives the whole tower)
+                sa, sb = _of_height(s, a, hb), _of_height(s, b, ha)
+                if sa is None or sb is None:
+                    continue
+                seen.add((id(a), id(b)))
+                bottom = a.position[2] - ha / 2
+                a2 = a.moved(shape=sa, position=[*a.position[:2], bottom + hb / 2])
+                b2 = b.moved(shape=sb, position=[*b.position[:2], bottom + hb + ha / 2])
+                swapped = [a2 if k == i else b2 if k == j else x for k, x in enumerate(s.cur)]
+                trials.append((swapped, list(range(n))))
+                through = set(k for k in range(n) if k not in (i, j)
+                              and interpenetration([b2, swapped[k]], lib) > 0.0)
+                if through:
+                    keep = [k for k in range(n) if k not in through]
+                    trials.append(([swapped[k] for k in keep], keep))
+        if not _best_trial(s, trials):
+            return done
+        done += 1
+
+
 def tidy(s: "_Search", remove) -> list[HypBrick]:
-    """Merges and absorptions, each followed by ``remove(s)`` (the removals they may make worth it), while
-    either changes the hypothesis; returns the removed bricks."""
+    """Merges, absorptions and height swaps, each followed by ``remove(s)`` (the removals they may make worth
+    it), while any changes the hypothesis; returns the removed bricks."""
     removed: list[HypBrick] = []
-    while merge_bricks(s) + absorb_bricks(s):
+    while merge_bricks(s) + absorb_bricks(s) + swap_heights(s):
         removed += remove(s)
     return removed

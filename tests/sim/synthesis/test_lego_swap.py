@@ -1,0 +1,67 @@
+"""LEGO height swap (core_model/sim/synthesis/lego.py, swap_heights): a brick under a plate read as a plate
+under a brick keeps the tower's height, so no move of one brick mends it (the thin one grown lifts the other
+off the photos). On a bundled LEGO scene whose truth is known, the pair trades heights back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_model.library import load_library
+from core_model.prediction import Prediction
+from core_model.scene import load_scene
+from core_model.sim.synthesis import lego
+from core_model.sim.synthesis.labels import labeller
+from core_model.sim.synthesis.search import RefineParams, refine_prediction
+from tests.sim.synthesis.test_lego_moves import _ambiguous, has, search_of
+from tests.sim.synthesis.test_search import network_brick
+
+SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
+LOWER, UPPER = 3, 5  # brick_2x3 (z 1.6..2.8) and the plate_1x1 on it (2.8..3.2), nothing else on the brick
+
+
+def swapped(scene, lib):
+    """The truth as a confident network gives it, with the lower brick read as a plate_2x3 and the plate on
+    it as a brick_1x1 whose top is the plate's (each with the true shape a close second)."""
+    bricks = [network_brick(scene, lib, j) for j in range(len(scene.bricks))]
+    lo, up = scene.bricks[LOWER], scene.bricks[UPPER]
+    assert (lo.shape, up.shape) == ("brick_2x3", "plate_1x1") and (LOWER, UPPER) in scene.edges
+    bottom = lo.position[2] - 0.6
+    bricks[LOWER] = _ambiguous(bricks[LOWER], lib, "plate_2x3", "brick_2x3", [*lo.position[:2], bottom + 0.2])
+    bricks[UPPER] = _ambiguous(bricks[UPPER], lib, "brick_1x1", "plate_1x1", [*up.position[:2], bottom + 1.0])
+    n = len(bricks)
+    return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
+                      edges=[], order=list(range(n)), count=float(n), threshold=0.5,
+                      masks=[scene.mask(k) for k in range(scene.num_views)])
+
+
+@pytest.fixture(scope="module")
+def world():
+    scene = load_scene(SCENE)
+    lib = load_library(scene.library)
+    labels = labeller(lib, RefineParams().labels)
+    yield scene, lib, labels
+    labels.close()
+
+
+def test_the_swap_trades_the_heights_back(world):
+    scene, lib, labels = world
+    s = search_of(swapped(scene, lib), scene, lib, labels)
+    assert not has(s.cur, scene, LOWER) and not has(s.cur, scene, UPPER)
+    before = s.cur_cost
+    assert lego.swap_heights(s) == 1
+    assert has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER) and len(s.cur) == len(scene.bricks)
+    assert s.cur_cost < before
+
+
+def test_the_refinement_mends_the_pair_only_with_the_swap(world, monkeypatch):
+    scene, lib, _ = world
+    pred = swapped(scene, lib)
+    refined = refine_prediction(pred, scene, lib)
+    assert has(refined.bricks, scene, LOWER) and has(refined.bricks, scene, UPPER)
+    assert len(refined.bricks) == len(scene.bricks)
+    monkeypatch.setattr(lego, "swap_heights", lambda s: 0)  # without it, a local minimum of every other move
+    without = refine_prediction(pred, scene, lib)
+    assert not (has(without.bricks, scene, LOWER) and has(without.bricks, scene, UPPER))
