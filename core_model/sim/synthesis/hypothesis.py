@@ -232,11 +232,14 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     n = len(bricks)
     if n < 2:
         return 0.0
-    h = np.array([library.shapes[b.shape].height for b in bricks])
-    z = np.array([b.position[2] for b in bricks])
-    top, bottom = z + h / 2, z - h / 2
-    share = np.minimum(top[:, None], top[None]) - np.maximum(bottom[:, None], bottom[None]) > 1e-3
+    half = [library.shapes[b.shape].height / 2 for b in bricks]
+    z = [float(b.position[2]) for b in bricks]
+    top, bottom = [a + h for a, h in zip(z, half)], [a - h for a, h in zip(z, half)]
+    near = _near_pairs(bricks, library)[1]
     total = 0.0
-    for i, j in zip(*np.nonzero(np.triu(_near_pairs(bricks, library)[0] & share, 1))):  # pairs i < j, row by row
-        total += max(0.0, _overlap(bricks[i], bricks[j], library))
+    for i in range(n):  # pairs i < j, row by row, whose footprints may meet and that share a height range
+        row, ti, bi = near[i], top[i], bottom[i]
+        for j in range(i + 1, n):
+            if row[j] and min(ti, top[j]) - max(bi, bottom[j]) > 1e-3:
+                total += max(0.0, _overlap(bricks[i], bricks[j], library))
     return total

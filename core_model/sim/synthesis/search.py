@@ -66,7 +66,8 @@ class _Search:
         self.tex_index = {t: i for i, t in enumerate(library.textures)}
         self.renders = 0
         self.label_texture = next(iter(library.textures))
-        self._priors: dict[int, tuple[HypBrick, float]] = {}
+        self._priors: dict[int, tuple[HypBrick, float]] = {}  # per brick object, and per what a prior reads:
+        self._prior_values: dict[tuple, float] = {}  # (source, shape, texture, position bytes)
         self._by_id: dict[int, tuple[HypBrick, list, HypBrick]] = {}  # id -> (brick, boxes, label-texture copy)
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
         # the current hypothesis' (labels, bricks, per-pixel costs, {box: their sum}), kept until the next commit
@@ -106,6 +107,14 @@ class _Search:
         hit = self._priors.get(id(b))
         if hit is not None and hit[0] is b:
             return hit[1]
+        key = (b.source, b.shape, b.texture, np.asarray(b.position, np.float64).tobytes())  # what it depends on
+        c = self._prior_values.get(key)
+        if c is None:
+            c = self._prior_values[key] = self._prior(b)
+        self._priors[id(b)] = (b, c)
+        return c
+
+    def _prior(self, b: HypBrick) -> float:
         p, net = self.p, self.net(b)
         e = min(max(float(net.exist), 0.02), 0.98)
         c = p.brick_cost + p.w_exist * math.log((1.0 - e) / e)  # presence: what the network believes of it
@@ -119,7 +128,6 @@ class _Search:
             uv = uvw[:, :2] / np.maximum(uvw[:, 2:], 1e-9)
             d2 = (np.linalg.norm(uv - np.asarray(net.keypoints, float)[use], axis=1) / p.keypoint_sigma) ** 2
             c += p.w_keypoint * float(np.sum(conf[use] * np.minimum(d2, 9.0)))
-        self._priors[id(b)] = (b, c)
         return c
 
     def _textures(self, bricks: list[HypBrick]) -> np.ndarray:
