@@ -27,6 +27,9 @@ class RefineParams:
     fuse_tol: float = 0.3
     """CLEVR: a brick and the one on it may become one brick whose height is within this of theirs together
     (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
+    join: bool = True
+    """CLEVR: two bricks of one height side by side may become one brick whose footprint is as large as theirs
+    together (:func:`.stacks.join_sides`: a plate read as two slabs)."""
     joint: float = 0.15
     """CLEVR: before the position steps, the joint move (:func:`.brick_moves.joint_move`): x, y offsets
     within this many world units, ``joint_step`` apart, at yaws ``joint_yaw`` degrees apart over the shape's

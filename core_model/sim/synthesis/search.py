@@ -15,8 +15,9 @@ low working resolution and scored against every view at once (:mod:`.evidence`):
    grid), then the shapes again where it now lies;
 2. textures: for every brick, the texture whose colour and pattern explain its visible pixels best with the
    network's texture probability as a prior (no render needed);
-3. per scene (:mod:`.scene_moves`): remove a brick no view supports, LEGO: merge two bricks side by side
-   into one, a brick in place of a stack of plates of its colour; add a candidate (a query the network
+3. per scene (:mod:`.scene_moves`): remove a brick no view supports, one brick of two (LEGO: two side by
+   side merged, a brick in place of a stack of plates of its colour, two stacked ones trading heights;
+   CLEVR: a brick and the one on it fused, two side by side joined); add a candidate (a query the network
    did not keep); before gravity, fill the gap under a floating brick (:mod:`.fill`); under gravity, add
    bricks where foreground no brick explains agrees across views (:mod:`.unexplained`);
 4. the result is kept only if it costs less than the network's bricks rested by gravity; the support graph
@@ -38,10 +39,10 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from . import brick_moves, lego, moves
+from . import brick_moves, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import remove_bricks, scene_moves
+from .scene_moves import remove_bricks, scene_moves, two_as_one
 from .unexplained import explain
 from .labels import labeller as make_labeller
 from .params import RefineParams
@@ -357,7 +358,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             removed += scene_moves(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += remove_bricks(s)  # ... may leave others redundant
-                removed += lego.tidy(s, remove_bricks)  # ... or two where one lies
+                removed += two_as_one(s)  # ... or two where one lies
             if phase is None and p.polish:
                 brick_moves.polish(s, p.polish, tried)
             s.fit_textures()

@@ -1,12 +1,15 @@
 """CLEVR moves that change two bricks at once: a tall brick read as two stacked ones (a cube as two slabs,
-a pillar as a slab and a cube) is one brick again.
+a pillar as a slab and a cube) is one brick again, and so is a wide brick read as two side by side (a plate
+as two slabs).
 
 :func:`fuse_stacks` replaces a brick and the brick resting on it by one library brick about as tall as both
 together, at either brick's centre or between them, at their yaws and a sweep of the new shape's symmetry
 period, in either brick's texture, and keeps the cheapest if it lowers the search's one cost; the new brick
 is then refined by the per-brick moves and removals run again (:func:`.scene_moves.remove_bricks`). The new
 brick keeps the network's brick (of the two) whose shape probability favours it, so its priors are that
-brick's. LEGO has its own (:func:`.lego.absorb_bricks`).
+brick's. :func:`join_sides` does the same for two bricks of one height side by side, with the library
+bricks of that height whose footprint is as large as theirs together. LEGO has its own
+(:func:`.lego.absorb_bricks`, :func:`.lego.merge_bricks`).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import moves
-from .hypothesis import HypBrick, supports
+from .hypothesis import HypBrick, interpenetration, supports
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -66,6 +69,64 @@ def fuse_stacks(s: "_Search", remove) -> list[HypBrick]:
                     continue
                 keep = [k for k in range(n) if k not in (i, j)]
                 for c in fused(s, i, j):
+                    trial = s.restack([s.cur[k] for k in keep] + [c])
+                    cost = s.trial_cost(trial, keep + [-1])
+                    if cost < best[0] - 1e-6:
+                        best = (cost, trial)
+        if best[1] is None:
+            return removed
+        s.commit(best[1])
+        s.refine_brick(len(s.cur) - 1, {})
+        removed += remove(s)
+
+
+#: World units: two bricks side by side are joined only if their centres are at most this far apart.
+JOIN_REACH = 1.6
+#: The joined brick is tried at the midpoint and this many world units off it in x and y, ...
+JOIN_STEP = 0.15
+#: ... at either brick's yaw and this many degrees either side.
+JOIN_TURN = 10.0
+
+
+def joined(s: "_Search", i: int, j: int) -> list[HypBrick]:
+    """Single bricks that could be bricks i and j, side by side at one height, read as two: every shape of
+    their height whose footprint area is within a quarter of theirs together, at the midpoint and
+    :data:`JOIN_STEP` off it, at either brick's yaw and :data:`JOIN_TURN` either side, in either brick's texture (none if the two stand apart, at other heights, or overlap)."""
+    a, b, lib = s.cur[i], s.cur[j], s.library
+    sa, sb = lib.shapes[a.shape], lib.shapes[b.shape]
+    if abs(sa.height - sb.height) > 1e-6 or abs(a.position[2] - b.position[2]) > 0.05 \
+            or np.linalg.norm(a.position[:2] - b.position[:2]) > JOIN_REACH or interpenetration([a, b], lib) > 0.1:
+        return []
+    area = sa.size[0] * sa.size[1] + sb.size[0] * sb.size[1]
+    mid = (a.position + b.position) / 2
+    out = []
+    for name, shape in lib.shapes.items():
+        if abs(shape.height - sa.height) > 1e-6 or abs(shape.size[0] * shape.size[1] - area) > 0.25 * area:
+            continue
+        src = max((a, b), key=lambda x: float(np.asarray(s.net(x).shape_probs)[shape.index])).source
+        turn = math.radians(JOIN_TURN)
+        yaws = [y + d for y in (a.yaw, b.yaw) for d in (-turn, 0.0, turn)]
+        yaws = moves.distinct_yaws(yaws, shape.symmetry, 1.0) if shape.symmetry else [a.yaw]
+        for dx in (-JOIN_STEP, 0.0, JOIN_STEP):  # two bricks read apart or askew: their midpoint is rough
+            for dy in (-JOIN_STEP, 0.0, JOIN_STEP):
+                for yaw in yaws:
+                    for tex in dict.fromkeys((a.texture, b.texture)):
+                        out.append(HypBrick(name, tex, mid + [dx, dy, 0.0], float(yaw), src))
+    return out
+
+
+def join_sides(s: "_Search", remove) -> list[HypBrick]:
+    """CLEVR: while it lowers the cost, replace two bricks side by side by one brick (:func:`joined`), refine
+    it, then ``remove(s)``; returns the bricks removed."""
+    removed: list[HypBrick] = []
+    if s.lego or not s.p.join:
+        return removed
+    while True:
+        n, best = len(s.cur), (s.cur_cost, None)
+        for i in range(n):
+            for j in range(i + 1, n):
+                keep = [k for k in range(n) if k not in (i, j)]
+                for c in joined(s, i, j):
                     trial = s.restack([s.cur[k] for k in keep] + [c])
                     cost = s.trial_cost(trial, keep + [-1])
                     if cost < best[0] - 1e-6:
