@@ -7,7 +7,11 @@ bricks below or on the ground grid.
 * :func:`merge_bricks`: two bricks side by side become one library brick that covers both (two 1x1 plates
   read where a 1x2 lies, two 1x2 plates where a 2x3 lies);
 * :func:`absorb_bricks`: a brick three plates tall takes the place of the plates of its colour it covers (a
-  brick read as a stack of plates).
+  brick read as a stack of plates);
+* :func:`swap_heights`: two stacked bricks trade heights (a brick under a plate read as a plate under a
+  brick);
+* :func:`repartition`: a straight column of bricks, its bottom and top kept, split again into bricks and
+  plates of the same footprints (a brick read as plates of two colours).
 
 Each move is judged by the search's one cost (:class:`.search._Search`) and committed only if it lowers it.
 """
@@ -15,6 +19,8 @@ Each move is judged by the search's one cost (:class:`.search._Search`) and comm
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
+
+import itertools
 
 import numpy as np
 
@@ -195,10 +201,67 @@ def swap_heights(s: "_Search") -> int:
         done += 1
 
 
+def _chains(s: "_Search", length: int) -> list[list[int]]:
+    """Bottom-up chains of ``length`` bricks of the current hypothesis, each resting straight on the one
+    before (its bottom at that one's top, footprints overlapping)."""
+    lib = s.library
+    half = [lib.shapes[b.shape].height / 2 for b in s.cur]
+
+    def on(i: int) -> list[int]:
+        top = s.cur[i].position[2] + half[i]
+        return [j for j in resting_on(s.cur, lib, i) if abs(s.cur[j].position[2] - half[j] - top) < 0.05]
+
+    chains = [[i] for i in range(len(s.cur))]
+    for _ in range(length - 1):
+        chains = [c + [j] for c in chains for j in on(c[-1])]
+    return chains
+
+
+def repartition(s: "_Search", longest: int = 5) -> int:
+    """LEGO: a column of two to ``longest`` bricks stacked straight, its bottom and top kept, split again: each
+    brick of the column as the brick or the plate of its footprint, or gone, wherever the heights add up
+    to the column's (a brick read as two plates, one of them another colour and pushed up by a plate under
+    it that is not there: no move of one or two bricks mends it); the best while that lowers the cost;
+    commits each; returns how many."""
+    if not s.lego:
+        return 0
+    lib, done, seen = s.library, 0, set()
+    while True:
+        n, trials = len(s.cur), []
+        for length in range(2, longest + 1):
+            for chain in _chains(s, length):
+                key = tuple(id(s.cur[i]) for i in chain)
+                if key in seen:
+                    continue
+                seen.add(key)
+                heights = [lib.shapes[s.cur[i].shape].height for i in chain]
+                total, bottom = sum(heights), s.cur[chain[0]].position[2] - heights[0] / 2
+                options = []  # per brick of the chain: (shape or None for gone, height)
+                for i in chain:
+                    b = s.cur[i]
+                    alts = {round(sh.height, 6): name for name, sh in lib.shapes.items()
+                            if sh.kind == lib.shapes[b.shape].kind and np.allclose(sh.size[:2], lib.shapes[b.shape].size[:2])}
+                    options.append([(name, h) for h, name in alts.items()] + [(None, 0.0)])
+                for combo in itertools.product(*options):
+                    if abs(sum(h for _, h in combo) - total) > 1e-6 or all(name is None for name, _ in combo) \
+                            or all(name == s.cur[i].shape for i, (name, _) in zip(chain, combo)):
+                        continue
+                    new, z = {}, bottom
+                    for i, (name, h) in zip(chain, combo):
+                        if name is not None:
+                            new[i] = s.cur[i].moved(shape=name, position=[*s.cur[i].position[:2], z + h / 2])
+                            z += h
+                    keep = [k for k in range(n) if k not in chain or k in new]
+                    trials.append(([new.get(k, s.cur[k]) for k in keep], keep))
+        if not _best_trial(s, trials):
+            return done
+        done += 1
+
+
 def tidy(s: "_Search", remove) -> list[HypBrick]:
     """Merges, absorptions and height swaps, each followed by ``remove(s)`` (the removals they may make worth
     it), while any changes the hypothesis; returns the removed bricks."""
     removed: list[HypBrick] = []
-    while merge_bricks(s) + absorb_bricks(s) + swap_heights(s):
+    while merge_bricks(s) + absorb_bricks(s) + swap_heights(s) + repartition(s):
         removed += remove(s)
     return removed

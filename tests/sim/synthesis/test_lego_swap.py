@@ -1,9 +1,11 @@
-"""LEGO height swap (core_model/sim/synthesis/lego.py, swap_heights): a brick under a plate read as a plate
-under a brick keeps the tower's height, so no move of one brick mends it (the thin one grown lifts the other
-off the photos). On a bundled LEGO scene whose truth is known, the pair trades heights back."""
+"""LEGO moves of a column (core_model/sim/synthesis/lego.py): the height swap (a brick under a plate read as
+a plate under a brick keeps the tower's height, so no move of one brick mends it: the thin one grown lifts
+the other off the photos) and the repartition (a column split again into the bricks and plates of its
+footprints, its bottom and top kept). On a bundled LEGO scene whose truth is known."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ from core_model.scene import load_scene
 from core_model.sim.synthesis import lego
 from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
-from tests.sim.synthesis.test_lego_moves import _ambiguous, has, search_of
+from tests.sim.synthesis.test_lego_moves import _ambiguous, has, mistaken, search_of
 from tests.sim.synthesis.test_search import network_brick
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
@@ -56,12 +58,46 @@ def test_the_swap_trades_the_heights_back(world):
     assert s.cur_cost < before
 
 
-def test_the_refinement_mends_the_pair_only_with_the_swap(world, monkeypatch):
+def test_the_refinement_mends_the_pair_only_with_a_move_of_the_column(world, monkeypatch):
+    """The swap mends it alone (the repartition, which also tries the swap, off); without either the pair
+    is a local minimum of every other move."""
     scene, lib, _ = world
     pred = swapped(scene, lib)
+    assert has(refine_prediction(pred, scene, lib).bricks, scene, LOWER)
+    monkeypatch.setattr(lego, "repartition", lambda s: 0)
     refined = refine_prediction(pred, scene, lib)
     assert has(refined.bricks, scene, LOWER) and has(refined.bricks, scene, UPPER)
     assert len(refined.bricks) == len(scene.bricks)
-    monkeypatch.setattr(lego, "swap_heights", lambda s: 0)  # without it, a local minimum of every other move
+    monkeypatch.setattr(lego, "swap_heights", lambda s: 0)
     without = refine_prediction(pred, scene, lib)
     assert not (has(without.bricks, scene, LOWER) and has(without.bricks, scene, UPPER))
+
+
+def three_plates(scene, lib):
+    """The truth as a confident network gives it, with the lower brick (orange brick_2x3) read as three
+    orange plate_2x3 stacked, the middle one white (so no absorption of plates of one colour mends it)."""
+    lo = scene.bricks[LOWER]
+    bottom = lo.position[2] - 0.6
+    pred = mistaken(scene, lib, LOWER, [("plate_2x3", [*lo.position[:2], bottom + 0.2 + 0.4 * k]) for k in range(3)])
+    plates = [k for k, b in enumerate(pred.bricks) if b.shape == "plate_2x3"]
+    middle = max(plates, key=lambda k: -abs(pred.bricks[k].position[2] - lo.position[2]))
+    pred.bricks[middle] = dataclasses.replace(pred.bricks[middle], texture="white")
+    return pred
+
+
+def test_a_column_split_again_rebuilds_the_brick(world):
+    scene, lib, labels = world
+    s = search_of(three_plates(scene, lib), scene, lib, labels)
+    assert len(s.cur) == len(scene.bricks) + 2 and not has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER)
+    before = s.cur_cost
+    assert lego.absorb_bricks(s) == 0  # plates of two colours: not a stack of one colour
+    assert lego.repartition(s) >= 1
+    assert has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER) and len(s.cur) == len(scene.bricks)
+    assert s.cur_cost < before
+
+
+def test_the_refinement_rebuilds_the_brick_read_as_plates_of_two_colours(world):
+    scene, lib, _ = world
+    refined = refine_prediction(three_plates(scene, lib), scene, lib)
+    assert has(refined.bricks, scene, LOWER) and has(refined.bricks, scene, UPPER)
+    assert len(refined.bricks) == len(scene.bricks)
