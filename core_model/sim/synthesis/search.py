@@ -368,7 +368,10 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             s.commit(final)
         bricks = s.cur
         kept = {b.source for b in bricks}
-        removed = [b for b in removed if b.source not in kept]
+        removed = list({b.source: b for b in reversed(removed) if b.source not in kept}.values())[::-1]
+        # a network brick made one with another (fused, joined, merged, absorbed, a column split again) is gone too
+        listed = {b.source for b in removed}
+        removed += [b for i, b in enumerate(start) if i not in kept and i not in listed]
         out = hypothesis_prediction(pred, scene, s.library, bricks, s.net, renderer)
         settled = settle(bricks, out.order, library) if p.physics else None
         per_brick = s.ev.per_brick(s.cur_labels, s._textures(bricks), len(bricks))

@@ -77,3 +77,16 @@ def test_the_refinement_rebuilds_the_plate(world, join):
         b.shape == "plate" and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.1
         for b in refined.bricks)
     assert rebuilt == join
+
+
+def test_the_record_lists_the_slab_joined_away(world):
+    """Every network brick is either a refined brick's source or in the record's ``removed``, once: the slab
+    whose source the joined plate does not keep is listed as removed."""
+    scene, lib, _ = world
+    pred = mistaken(scene, lib, PLATE, halves(scene, 0.1))
+    rec = refine_prediction(pred, scene, lib).refinement
+    kept = [r["source"] for r in rec["bricks"] if r["source"] >= 0]
+    gone = [r["source"] for r in rec["removed"]]
+    assert sorted(kept + gone) == list(range(len(pred.bricks)))
+    slabs = [i for i, b in enumerate(pred.bricks) if b.shape == "slab" and b.texture == scene.bricks[PLATE].texture]
+    assert len(set(slabs) & set(gone)) == 1
