@@ -31,7 +31,7 @@ import numpy as np
 from core_model.library import BrickLibrary
 from core_model.scene import Camera
 
-from .raster import Rasterizer, View
+from .raster import Rasterizer, View, paint
 
 Box = tuple[int, int, int, int, int]
 """(k, x0, y0, x1, y1): columns x0:x1 and rows y0:y1 of working view k."""
@@ -66,23 +66,6 @@ def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:
     K[0, 2] -= x0
     K[1, 2] -= y0
     return dataclasses.replace(cam, K=K, width=x1 - x0, height=y1 - y0)
-
-
-def _paint(depth: np.ndarray, owner: np.ndarray, lay, x0: int, y0: int, j: int) -> None:
-    """Draw ``lay`` (a :class:`.raster.Layer` of brick j) into the buffers ``depth`` (h, w) and ``owner`` (h, w;
-    brick index, -1 none) whose pixel (0, 0) is pixel (x0, y0) of the view: a pixel goes to brick j where
-    it is nearer, or as near and j is earlier in the list than its owner (the background only where nearer),
-    so the order in which bricks are drawn does not matter."""
-    h, w = depth.shape
-    a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y0 + h), max(lay.x0, x0), min(lay.x1, x0 + w)
-    if a0 >= a1 or b0 >= b1:
-        return
-    d = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
-    sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
-    near = depth[sl]
-    wins = np.where(owner[sl] > j, d <= near, d < near)
-    np.copyto(depth[sl], d, where=wins)
-    np.copyto(owner[sl], j, where=wins)
 
 
 class TinyLabels:
@@ -141,7 +124,7 @@ class RasterLabels:
             depth = np.full((y1 - y0, x1 - x0), np.inf, np.float32)
             owner = np.full(depth.shape, -1, np.int32)
             for i, lay in enumerate(rows[k]):
-                _paint(depth, owner, lay, x0, y0, i)
+                paint(depth, owner, lay, x0, y0, i)
             out.append(owner + 1)
         return out
 
@@ -169,7 +152,7 @@ class RasterLabels:
                 depth = np.full((cameras[k].height, cameras[k].width), np.inf, np.float32)
                 owner = np.full(depth.shape, -1, np.int32)
                 for p, lay in enumerate(row):
-                    _paint(depth, owner, lay, 0, 0, p)
+                    paint(depth, owner, lay, 0, 0, p)
                 base[k] = (depth, owner)
         kept = set(fixed)
         moved = [j for j in range(len(bricks)) if j not in kept]
@@ -180,7 +163,7 @@ class RasterLabels:
             depth = base[k][0][y0:y1, x0:x1].copy()
             owner = index[base[k][1][y0:y1, x0:x1]]
             for j, lay in zip(moved, rows[k]):
-                _paint(depth, owner, lay, x0, y0, j)
+                paint(depth, owner, lay, x0, y0, j)
             out.append(owner + 1)
         return out
 

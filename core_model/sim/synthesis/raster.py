@@ -322,6 +322,27 @@ class RasterResult:
     shade: list[np.ndarray]
 
 
+def paint(depth: np.ndarray, owner: np.ndarray, lay: Layer, x0: int, y0: int, j: int,
+          shade: np.ndarray | None = None) -> None:
+    """Draw ``lay`` (the layer of brick j) into the buffers ``depth`` (h, w), ``owner`` (h, w; brick index, -1
+    none) and ``shade`` if given, whose pixel (0, 0) is pixel (x0, y0) of the view: a pixel goes to brick j
+    where it is nearer, or as near and j is earlier in the list than its owner (the background only where
+    nearer), so the order in which bricks are drawn does not matter (drawn in list order, it is "nearer")."""
+    h, w = depth.shape
+    a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y0 + h), max(lay.x0, x0), min(lay.x1, x0 + w)
+    if a0 >= a1 or b0 >= b1:
+        return
+    inner = (slice(a0 - lay.y0, a1 - lay.y0), slice(b0 - lay.x0, b1 - lay.x0))
+    d = lay.depth[inner]
+    sl = (slice(a0 - y0, a1 - y0), slice(b0 - x0, b1 - x0))
+    near = depth[sl]
+    wins = np.where(owner[sl] > j, d <= near, d < near)
+    np.copyto(depth[sl], d, where=wins)
+    np.copyto(owner[sl], j, where=wins)
+    if shade is not None:
+        np.copyto(shade[sl], lay.shade[inner], where=wins)
+
+
 class Rasterizer:
     """Renders placed bricks of one library into :class:`View` s, caching one :class:`Layer` per
     (view, shape, pose) so that re-rendering a hypothesis after a move renders only the moved brick.
@@ -387,16 +408,11 @@ class Rasterizer:
         masks, depths, rgbs, shades = [], [], [], []
         for view, row in zip(views, self.layers(views, bricks)):
             depth = np.full((view.height, view.width), np.inf, np.float32)
-            mask = np.zeros((view.height, view.width), np.int32)
+            owner = np.full((view.height, view.width), -1, np.int32)
             shade = np.zeros((view.height, view.width), np.float32)
             for i, lay in enumerate(row):
-                if lay.empty:
-                    continue
-                sl = (slice(lay.y0, lay.y1), slice(lay.x0, lay.x1))
-                closer = lay.depth < depth[sl]
-                depth[sl][closer] = lay.depth[closer]
-                mask[sl][closer] = i + 1
-                shade[sl][closer] = lay.shade[closer]
+                paint(depth, owner, lay, 0, 0, i, shade)
+            mask = owner + 1
             masks.append(mask)
             depths.append(depth)
             shades.append(shade)
