@@ -8,6 +8,7 @@ unless named ``_deg``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,6 +23,20 @@ from .verdict import StepVerdict, judge
 
 if TYPE_CHECKING:
     from .cell import Cell, FrameCallback
+
+
+@dataclass
+class _PlacePath(Path):
+    """A carry-and-place path (:meth:`StepRunner._plan_place`): ticks ``[0, n_carry)`` carry the brick to
+    above its place at the safe height, ``[n_carry, n_guard)`` lower it to the pose, the rest is the guarded
+    move on below it. A failed plan keeps the failure (``ok`` False) and no split."""
+
+    n_carry: int = 0
+    n_guard: int = 0
+
+    @classmethod
+    def of(cls, path: Path) -> "_PlacePath":
+        return cls(**{f.name: getattr(path, f.name) for f in fields(Path)})
 
 
 def _aabb(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +282,7 @@ class StepRunner:
             self._hold(p.release_ticks, plan["open"], "release")
             return
         plan.setdefault("release_open", plan["open"])
-        n_carry, n_guard_first = plan["n_carry"], plan["n_guard"]
+        n_carry, n_guard = carry.n_carry, carry.n_guard
         self._follow(Path(carry.joints[:n_carry], carry.openings[:n_carry]), "carry", squeeze=True)
         offset2, rel2 = self._brick_in_hand()
         v.slip = float(np.linalg.norm(offset2 - offset))
@@ -280,8 +295,7 @@ class StepRunner:
             # 0.025 of play): the descent is aimed again, from the safe height, at where it sits now
             again = self._plan_place(plan, offset2, rel2, target_pos, safe, check=False)
             if again.ok:
-                carry, n_carry = again, 0
-            n_guard = plan["n_guard"] if again.ok else n_guard_first
+                carry, n_carry, n_guard = again, 0, again.n_guard
             resting = lambda: c.touches_world(h)  # noqa: E731
             self._follow(Path(carry.joints[n_carry:n_guard], carry.openings[n_carry:n_guard]), "place",
                          squeeze=True, until=resting)
@@ -408,11 +422,10 @@ class StepRunner:
                  Waypoint(hand_pos, hand_yaw, p.final_speed, closed)]
         a = plan_path(c.arm, start[0], start[1], carry, tick, check=check)
         if not a.ok:
-            return a
+            return _PlacePath.of(a)
         b = plan_path(c.arm, a.joints[-1], (above, hand_yaw), place, tick, check=check)
-        plan["n_carry"] = len(a)
         if not b.ok:
-            return b
+            return _PlacePath.of(b)
         hits = set(a.collisions) | set(b.collisions)
         if check:  # the widest release opening (of three) that keeps the fingers off the structure
             q = b.joints[-1].copy()
@@ -428,7 +441,6 @@ class StepRunner:
         # brick let go from higher up (``drop``) is not lowered further
         g = plan_path(c.arm, b.joints[-1], (hand_pos, hand_yaw),
                       [Waypoint(hand_pos - [0, 0, p.guard_depth], hand_yaw, p.guard_speed, closed)], tick)
-        plan["n_guard"] = len(a) + len(b)
         parts = [a, b] + ([g] if g.ok and not plan["drop"] else [])
-        return Path(np.concatenate([x.joints for x in parts]), np.concatenate([x.openings for x in parts]),
-                    collisions=sorted(hits))
+        return _PlacePath(np.concatenate([x.joints for x in parts]), np.concatenate([x.openings for x in parts]),
+                          collisions=sorted(hits), n_carry=len(a), n_guard=len(a) + len(b))
