@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -36,6 +37,8 @@ class Config:
     """Score only these views, comma-separated (e.g. 0,2); like --num-views for a chosen subset."""
     refine: bool = False
     """Refine every prediction by synthesis (docs/synthesis.md); print a row for the network alone (JSON key "network") and one for + synthesis."""
+    refine_set: list[str] = dataclasses.field(default_factory=list)
+    """With --refine: settings of the search as NAME=VALUE (the fields of RefineParams, docs/synthesis.md), e.g. lego_shape_radius=1.5."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
@@ -69,7 +72,7 @@ def run(cfg: Config) -> int:
     try:
         result = evaluate_dataset(cfg.data, model=model, split=cfg.split, threshold=cfg.threshold,
                                   use_predictions=cfg.predictions, progress=progress, num_views=cfg.num_views,
-                                  views=views, matching=cfg.matching, refine=_refine_params(cfg.refine))
+                                  views=views, matching=cfg.matching, refine=_refine_params(cfg.refine, cfg.refine_set))
     except (EvaluateError, PredictError, PredictionFormatError, MetricsInputError) as e:
         raise UserError(str(e)) from None
     print(format_tables(result))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,8 @@ class Config:
     """Feed only these views, comma-separated (e.g. 0,2); the others get confidence 0 in prediction.json."""
     refine: bool = False
     """Refine each prediction by synthesis (docs/synthesis.md): prediction.json is the refined one, prediction_network.json the network's alone (docs/format.md)."""
+    refine_set: list[str] = dataclasses.field(default_factory=list)
+    """With --refine: settings of the search as NAME=VALUE (the fields of RefineParams, docs/synthesis.md), e.g. lego_shape_radius=1.5."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:N, mps, or auto (cuda when available), as train."""
     progress: bool = True
@@ -52,7 +55,7 @@ def run(cfg: Config) -> int:
         warnings: list[str] = []
         preds = predict_path(cfg.path, model, cfg.threshold, split=cfg.split, progress=progress,
                              warn=warnings.append, num_views=cfg.num_views, views=views,
-                             refine=_refine_params(cfg.refine))
+                             refine=_refine_params(cfg.refine, cfg.refine_set))
     except PredictError as e:
         raise UserError(str(e)) from None
     bricks = sum(p.num_bricks for p in preds)
@@ -65,13 +68,19 @@ def run(cfg: Config) -> int:
     return 0
 
 
-def _refine_params(refine: bool):
-    """The search's settings for --refine (its defaults), or None."""
-    if not refine:
-        return None
-    from core_model.sim.synthesis.search import RefineParams
+def _refine_params(refine: bool, settings: list[str] = ()):
+    """The search's settings for --refine (its defaults, with --refine-set's), or None."""
+    from app.cli import UserError
+    from core_model.sim.synthesis.params import RefineParams, with_settings
 
-    return RefineParams()
+    if not refine:
+        if settings:
+            raise UserError("--refine-set: only with --refine")
+        return None
+    try:
+        return with_settings(RefineParams(), list(settings))
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _median_s(preds) -> float:

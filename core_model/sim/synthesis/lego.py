@@ -38,10 +38,10 @@ SHAPE_RADIUS = 1.0
 
 def shape_move(s: "_Search", i: int, k: int, count) -> None:
     """Brick i as each of the network's top ``max(k, lego_shape_topk)`` shapes, at both quarter turns, on the
-    seats within :data:`SHAPE_RADIUS`; the best, if it lowers the cost."""
+    seats within ``lego_shape_radius`` studs; the best, if it lowers the cost."""
     b = s.cur[i]
     tops = moves.top_shapes(s.net(b).shape_probs, s.library, max(k, s.p.lego_shape_topk), 0.0)
-    alts = moves.lego_shape_candidates(b, tops, s.library, SHAPE_RADIUS)
+    alts = moves.lego_shape_candidates(b, tops, s.library, s.p.lego_shape_radius)
     count("shape", len(alts))
     s.try_replace(i, alts)
 

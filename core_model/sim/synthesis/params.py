@@ -3,7 +3,7 @@ field says its unit and what validation scenes said of it (docs/synthesis.md).""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,10 @@ class RefineParams:
     while they help; the first one again after the position moves."""
     lego_radius: float = 1.5
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
+    lego_shape_radius: float = 1.0
+    """LEGO: the shape moves try the seats within this many studs of the brick. 1.5 on the 100 LEGO val
+    scenes: 19 -> 23 right, Count 43 -> 48 scenes, the mean of the scenes' Per-step 65.2 -> 67.4, in 50 % more
+    time (over the 2 s budget), so 1 is the default (``--refine-set lego_shape_radius=1.5`` for the rest)."""
     lego_shape_topk: int = 12
     """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
     w_shape: float = 30.0
@@ -95,3 +99,32 @@ class RefineParams:
     """Gravity phase: add bricks where foreground agrees across views and no brick covers it (:mod:`.unexplained`)."""
     physics: bool = True
     """Play the result with the step player (whether it stands, what fell)."""
+
+
+def with_settings(params: RefineParams, settings: list[str]) -> RefineParams:
+    """``params`` with ``NAME=VALUE`` settings applied (``--refine-set``): each value read as the field's type
+    (a tuple as comma-separated numbers, a bool as true/false). Raises ValueError naming the setting."""
+    known = {f.name: f for f in fields(RefineParams)}
+    changes = {}
+    for item in settings:
+        name, eq, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not eq or name not in known:
+            raise ValueError(f"--refine-set {item!r}: expected NAME=VALUE with NAME one of {', '.join(sorted(known))}")
+        current = getattr(params, name)
+        try:
+            if isinstance(current, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                value = text.lower() in ("true", "1")
+            elif isinstance(current, tuple):
+                value = tuple(float(x) for x in text.split(",") if x.strip())
+            else:
+                value = type(current)(text)
+        except ValueError:
+            raise ValueError(f"--refine-set {item!r}: {name} takes a {type(current).__name__} "
+                             f"(now {current!r}), got {text!r}") from None
+        if isinstance(value, float) and value != value:
+            raise ValueError(f"--refine-set {item!r}: {name} is NaN")
+        changes[name] = value
+    return replace(params, **changes)

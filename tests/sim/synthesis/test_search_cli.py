@@ -59,3 +59,49 @@ def test_evaluate_refine_with_stored_predictions_is_one_line(tmp_path, capsys):
     assert main(["evaluate", "--data", str(SCENE), "--refine", "--predictions", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--refine" in err[0] and "--predictions" in err[0]
+
+
+def test_refine_set_reads_each_setting_as_its_field_s_type():
+    from core_model.sim.synthesis.params import RefineParams, with_settings
+
+    p = with_settings(RefineParams(), ["lego_shape_radius=1.5", "join=false", "steps=0.3, 0.1", "max_added=5"])
+    assert (p.lego_shape_radius, p.join, p.steps, p.max_added) == (1.5, False, (0.3, 0.1), 5)
+    assert with_settings(RefineParams(), []) == RefineParams()
+    for bad, field in (("nosuch=1", "NAME=VALUE"), ("lego_radius", "NAME=VALUE"), ("lego_radius=abc", "takes a float"),
+                       ("join=maybe", "takes a bool"), ("w_float=nan", "NaN")):
+        with pytest.raises(ValueError, match=field):
+            with_settings(RefineParams(), [bad])
+
+
+def test_refine_set_on_the_command_line(tmp_path, capsys):
+    """A bad setting is refused before anything is written, naming it; --refine-set needs --refine."""
+    folder = tmp_path / "scene"
+    shutil.copytree(SCENE, folder)
+    assert main(["evaluate", "--data", str(folder), "--refine", "--refine-set", "lego_radius=abc", "--no-progress"]) == 2
+    assert "lego_radius takes a float" in capsys.readouterr().err
+    assert main(["predict", str(folder), "--refine-set", "join=false", "--no-progress"]) == 2
+    assert "only with --refine" in capsys.readouterr().err
+    assert not (folder / "prediction.json").exists()
+
+
+def test_a_wider_lego_shape_radius_tries_more_seats():
+    import numpy as np
+
+    from core_model.library import load_library
+    from core_model.prediction import Prediction
+    from core_model.scene import load_scene
+    from core_model.sim.synthesis.params import RefineParams
+    from core_model.sim.synthesis.search import refine_prediction
+    from tests.sim.synthesis.test_lego_snap import SCENE as LEGO_SCENE, network_brick
+
+    scene = load_scene(LEGO_SCENE)
+    lib = load_library(scene.library)
+
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    n = len(bricks)
+    pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)), edges=[],
+                      order=list(range(n)), count=float(n), threshold=0.5,
+                      masks=[scene.mask(k) for k in range(scene.num_views)])
+    tried = {r: [rec["moves_tried"]["shape"] for rec in refine_prediction(
+        pred, scene, lib, params=RefineParams(lego_shape_radius=r)).refinement["bricks"]] for r in (1.0, 1.5)}
+    assert all(b > a for a, b in zip(tried[1.0], tried[1.5]))
