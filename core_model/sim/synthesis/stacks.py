@@ -58,21 +58,26 @@ def fused(s: "_Search", i: int, j: int) -> list[HypBrick]:
 def fuse_stacks(s: "_Search", remove) -> list[HypBrick]:
     """CLEVR: while it lowers the cost, replace a brick and the one resting on it by one brick
     (:func:`fused`), refine it, then ``remove(s)``; returns the bricks removed."""
-    removed: list[HypBrick] = []
     if s.lego or s.p.fuse_tol <= 0:
-        return removed
+        return []
+    return _one_for_two(s, remove, lambda n: [(i, j) for i in range(n) for j in range(n) if i != j and _on(s, i, j)],
+                        fused)
+
+
+def _one_for_two(s: "_Search", remove, pairs, make) -> list[HypBrick]:
+    """While it lowers the cost, replace the two bricks of a pair of ``pairs(n)`` ((i, j) indices of the
+    current hypothesis of n bricks) by the cheapest of ``make(s, i, j)``, refine it, then ``remove(s)``;
+    returns the bricks removed."""
+    removed: list[HypBrick] = []
     while True:
         n, best = len(s.cur), (s.cur_cost, None)
-        for i in range(n):
-            for j in range(n):
-                if i == j or not _on(s, i, j):
-                    continue
-                keep = [k for k in range(n) if k not in (i, j)]
-                for c in fused(s, i, j):
-                    trial = s.restack([s.cur[k] for k in keep] + [c])
-                    cost = s.trial_cost(trial, keep + [-1])
-                    if cost < best[0] - 1e-6:
-                        best = (cost, trial)
+        for i, j in pairs(n):
+            keep = [k for k in range(n) if k not in (i, j)]
+            for c in make(s, i, j):
+                trial = s.restack([s.cur[k] for k in keep] + [c])
+                cost = s.trial_cost(trial, keep + [-1])
+                if cost < best[0] - 1e-6:
+                    best = (cost, trial)
         if best[1] is None:
             return removed
         s.commit(best[1])
@@ -118,21 +123,6 @@ def joined(s: "_Search", i: int, j: int) -> list[HypBrick]:
 def join_sides(s: "_Search", remove) -> list[HypBrick]:
     """CLEVR: while it lowers the cost, replace two bricks side by side by one brick (:func:`joined`), refine
     it, then ``remove(s)``; returns the bricks removed."""
-    removed: list[HypBrick] = []
     if s.lego or not s.p.join:
-        return removed
-    while True:
-        n, best = len(s.cur), (s.cur_cost, None)
-        for i in range(n):
-            for j in range(i + 1, n):
-                keep = [k for k in range(n) if k not in (i, j)]
-                for c in joined(s, i, j):
-                    trial = s.restack([s.cur[k] for k in keep] + [c])
-                    cost = s.trial_cost(trial, keep + [-1])
-                    if cost < best[0] - 1e-6:
-                        best = (cost, trial)
-        if best[1] is None:
-            return removed
-        s.commit(best[1])
-        s.refine_brick(len(s.cur) - 1, {})
-        removed += remove(s)
+        return []
+    return _one_for_two(s, remove, lambda n: [(i, j) for i in range(n) for j in range(i + 1, n)], joined)

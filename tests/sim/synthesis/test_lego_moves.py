@@ -43,6 +43,11 @@ def mistaken(scene, lib, t: int, parts: list[tuple[str, list[float]]]):
             bricks += [_ambiguous(b, lib, shape, scene.bricks[t].shape, pos) for shape, pos in parts]
         else:
             bricks.append(b)
+    return as_prediction(scene, bricks)
+
+
+def as_prediction(scene, bricks) -> Prediction:
+    """A prediction of ``scene`` holding ``bricks`` (no edges, the scene's true masks, threshold 0.5)."""
     n = len(bricks)
     return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
                       edges=[], order=list(range(n)), count=float(n), threshold=0.5,

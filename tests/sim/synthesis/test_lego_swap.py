@@ -8,16 +8,14 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from core_model.library import load_library
-from core_model.prediction import Prediction
 from core_model.scene import load_scene
 from core_model.sim.synthesis import lego
 from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
-from tests.sim.synthesis.test_lego_moves import _ambiguous, has, mistaken, search_of
+from tests.sim.synthesis.test_lego_moves import _ambiguous, as_prediction, has, mistaken, search_of
 from tests.sim.synthesis.test_search import network_brick
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
@@ -33,10 +31,7 @@ def swapped(scene, lib):
     bottom = lo.position[2] - 0.6
     bricks[LOWER] = _ambiguous(bricks[LOWER], lib, "plate_2x3", "brick_2x3", [*lo.position[:2], bottom + 0.2])
     bricks[UPPER] = _ambiguous(bricks[UPPER], lib, "brick_1x1", "plate_1x1", [*up.position[:2], bottom + 1.0])
-    n = len(bricks)
-    return Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
-                      edges=[], order=list(range(n)), count=float(n), threshold=0.5,
-                      masks=[scene.mask(k) for k in range(scene.num_views)])
+    return as_prediction(scene, bricks)
 
 
 @pytest.fixture(scope="module")

@@ -85,23 +85,16 @@ def test_refine_set_on_the_command_line(tmp_path, capsys):
 
 
 def test_a_wider_lego_shape_radius_tries_more_seats():
-    import numpy as np
-
     from core_model.library import load_library
-    from core_model.prediction import Prediction
     from core_model.scene import load_scene
     from core_model.sim.synthesis.params import RefineParams
     from core_model.sim.synthesis.search import refine_prediction
+    from tests.sim.synthesis.test_lego_moves import as_prediction
     from tests.sim.synthesis.test_lego_snap import SCENE as LEGO_SCENE, network_brick
 
     scene = load_scene(LEGO_SCENE)
     lib = load_library(scene.library)
-
-    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
-    n = len(bricks)
-    pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)), edges=[],
-                      order=list(range(n)), count=float(n), threshold=0.5,
-                      masks=[scene.mask(k) for k in range(scene.num_views)])
+    pred = as_prediction(scene, [network_brick(scene, lib, t) for t in range(len(scene.bricks))])
     tried = {r: [rec["moves_tried"]["shape"] for rec in refine_prediction(
         pred, scene, lib, params=RefineParams(lego_shape_radius=r)).refinement["bricks"]] for r in (1.0, 1.5)}
     assert all(b > a for a, b in zip(tried[1.0], tried[1.5]))
