@@ -209,18 +209,22 @@ def floating(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -
     return float(gaps(bricks, library, tol).sum())
 
 
+def on_top(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:
+    """Indices (ascending) of the bricks resting straight on brick ``i``: their bottom within 0.05 of its top,
+    their footprints overlapping it by at least :data:`core_model.graph.MIN_OVERLAP`."""
+    h = [library.shapes[b.shape].height for b in bricks]
+    top, near = bricks[i].position[2] + h[i] / 2, _near_pairs(bricks, library)[1][i]
+    return [k for k in range(len(bricks)) if k != i and near[k] and abs(bricks[k].position[2] - h[k] / 2 - top) < 0.05
+            and _overlap(bricks[i], bricks[k], library) >= MIN_OVERLAP]
+
+
 def resting_on(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:
     """Indices of the bricks that rest, directly or through others, on brick ``i`` (its tower above it):
-    their bottom lies within 0.05 of a top of the tower and their footprints overlap."""
-    h = np.array([library.shapes[b.shape].height for b in bricks])
-    z = np.array([b.position[2] for b in bricks])
-    near = _near_pairs(bricks, library)[0]
+    :func:`on_top` of it, of those, and so on."""
     above, todo = set(), [i]
     while todo:
-        j = todo.pop()
-        for k in range(len(bricks)):
-            if k != i and k not in above and near[j, k] and abs((z[k] - h[k] / 2) - (z[j] + h[j] / 2)) < 0.05 \
-                    and _overlap(bricks[j], bricks[k], library) >= MIN_OVERLAP:
+        for k in on_top(bricks, library, todo.pop()):
+            if k != i and k not in above:
                 above.add(k)
                 todo.append(k)
     return sorted(above)

@@ -27,7 +27,7 @@ import numpy as np
 from core_model import studs
 
 from . import moves
-from .hypothesis import HypBrick, interpenetration, resting_on, support_levels, supports
+from .hypothesis import HypBrick, interpenetration, on_top, resting_on, support_levels, supports
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -155,13 +155,14 @@ def absorb_bricks(s: "_Search") -> int:
         done += 1
 
 
-def _of_height(s: "_Search", b: HypBrick, height: float) -> str | None:
-    """The library shape of ``b``'s footprint (and kind) that is ``height`` tall, if there is one."""
-    sh = s.library.shapes[b.shape]
+def _of_footprint(s: "_Search", b: HypBrick) -> dict[float, str]:
+    """{height (rounded to 1e-6): name} of the library shapes of ``b``'s footprint and kind (LEGO: its brick
+    and its plate)."""
+    sh, out = s.library.shapes[b.shape], {}
     for name, other in s.library.shapes.items():
-        if other.kind == sh.kind and abs(other.height - height) < 1e-6 and np.allclose(other.size[:2], sh.size[:2]):
-            return name
-    return None
+        if other.kind == sh.kind and np.allclose(other.size[:2], sh.size[:2]):
+            out.setdefault(round(other.height, 6), name)
+    return out
 
 
 def swap_heights(s: "_Search") -> int:
@@ -176,13 +177,12 @@ def swap_heights(s: "_Search") -> int:
         n, trials = len(s.cur), []
         for i, a in enumerate(s.cur):
             ha = lib.shapes[a.shape].height
-            for j in resting_on(s.cur, lib, i):
+            for j in on_top(s.cur, lib, i):
                 b = s.cur[j]
                 hb = lib.shapes[b.shape].height
-                if abs(ha - hb) < 1e-6 or abs((b.position[2] - hb / 2) - (a.position[2] + ha / 2)) > 0.05 \
-                        or (id(a), id(b)) in seen:
-                    continue  # the same height, or not straight on a (resting_on gives the whole tower)
-                sa, sb = _of_height(s, a, hb), _of_height(s, b, ha)
+                if abs(ha - hb) < 1e-6 or (id(a), id(b)) in seen:
+                    continue
+                sa, sb = _of_footprint(s, a).get(round(hb, 6)), _of_footprint(s, b).get(round(ha, 6))
                 if sa is None or sb is None:
                     continue
                 seen.add((id(a), id(b)))
@@ -204,16 +204,9 @@ def swap_heights(s: "_Search") -> int:
 def _chains(s: "_Search", length: int) -> list[list[int]]:
     """Bottom-up chains of ``length`` bricks of the current hypothesis, each resting straight on the one
     before (its bottom at that one's top, footprints overlapping)."""
-    lib = s.library
-    half = [lib.shapes[b.shape].height / 2 for b in s.cur]
-
-    def on(i: int) -> list[int]:
-        top = s.cur[i].position[2] + half[i]
-        return [j for j in resting_on(s.cur, lib, i) if abs(s.cur[j].position[2] - half[j] - top) < 0.05]
-
     chains = [[i] for i in range(len(s.cur))]
     for _ in range(length - 1):
-        chains = [c + [j] for c in chains for j in on(c[-1])]
+        chains = [c + [j] for c in chains for j in on_top(s.cur, s.library, c[-1])]
     return chains
 
 
@@ -238,10 +231,7 @@ def repartition(s: "_Search", longest: int = 5) -> int:
                 total, bottom = sum(heights), s.cur[chain[0]].position[2] - heights[0] / 2
                 options = []  # per brick of the chain: (shape or None for gone, height)
                 for i in chain:
-                    b = s.cur[i]
-                    alts = {round(sh.height, 6): name for name, sh in lib.shapes.items()
-                            if sh.kind == lib.shapes[b.shape].kind and np.allclose(sh.size[:2], lib.shapes[b.shape].size[:2])}
-                    options.append([(name, h) for h, name in alts.items()] + [(None, 0.0)])
+                    options.append([(name, h) for h, name in _of_footprint(s, s.cur[i]).items()] + [(None, 0.0)])
                 for combo in itertools.product(*options):
                     if abs(sum(h for _, h in combo) - total) > 1e-6 or all(name is None for name, _ in combo) \
                             or all(name == s.cur[i].shape for i, (name, _) in zip(chain, combo)):

@@ -20,17 +20,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import moves
-from .hypothesis import HypBrick, interpenetration, supports
+from .hypothesis import HypBrick, interpenetration, on_top
 
 if TYPE_CHECKING:
     from .search import _Search
-
-
-def _on(s: "_Search", i: int, j: int) -> bool:
-    """Brick j rests directly on brick i (j's bottom at i's top, footprints overlapping)."""
-    a, b, lib = s.cur[i], s.cur[j], s.library
-    top = a.position[2] + lib.shapes[a.shape].height / 2
-    return abs(b.position[2] - lib.shapes[b.shape].height / 2 - top) < 0.05 and supports(a, b, lib)
 
 
 def fused(s: "_Search", i: int, j: int) -> list[HypBrick]:
@@ -60,8 +53,7 @@ def fuse_stacks(s: "_Search", remove) -> list[HypBrick]:
     (:func:`fused`), refine it, then ``remove(s)``; returns the bricks removed."""
     if s.lego or s.p.fuse_tol <= 0:
         return []
-    return _one_for_two(s, remove, lambda n: [(i, j) for i in range(n) for j in range(n) if i != j and _on(s, i, j)],
-                        fused)
+    return _one_for_two(s, remove, lambda n: [(i, j) for i in range(n) for j in on_top(s.cur, s.library, i)], fused)
 
 
 def _one_for_two(s: "_Search", remove, pairs, make) -> list[HypBrick]:

@@ -13,6 +13,7 @@ import pytest
 from core_model.library import load_library
 from core_model.scene import load_scene
 from core_model.sim.synthesis import stacks
+from core_model.sim.synthesis.hypothesis import on_top
 from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.scene_moves import remove_bricks
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
@@ -56,11 +57,11 @@ def test_only_a_brick_on_another_is_fused(world):
     side = [("cube", [-1.43, 1.48, 0.5]), ("cube", [-0.43, 1.48, 0.5])]
     s = search_of(mistaken(scene, lib, PILLAR, side), scene, lib, labels)
     a, b = (i for i, x in enumerate(s.cur) if x.shape == "cube" and abs(x.position[1] - 1.48) < 1e-6)
-    assert not stacks._on(s, a, b) and not stacks._on(s, b, a)
+    assert b not in on_top(s.cur, lib, a) and a not in on_top(s.cur, lib, b)
     s = search_of(mistaken(scene, lib, PILLAR, CUBES), scene, lib, labels)
     lo, hi = sorted((i for i, x in enumerate(s.cur) if x.shape == "cube" and abs(x.position[1] - 1.48) < 1e-6),
                     key=lambda i: s.cur[i].position[2])
-    assert stacks._on(s, lo, hi) and not stacks._on(s, hi, lo)
+    assert hi in on_top(s.cur, lib, lo) and lo not in on_top(s.cur, lib, hi)
     assert {c.shape for c in stacks.fused(s, lo, hi)} == {"pillar"}  # 1 + 1: only the pillar is 2 tall
     s.p = dataclasses.replace(s.p, fuse_tol=0.0)
     assert stacks.fuse_stacks(s, remove_bricks) == [] and len(s.cur) == len(scene.bricks) + 1
