@@ -11,13 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core_model.library import load_library
-from core_model.scene import load_scene
 from core_model.sim.synthesis import stacks
-from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.scene_moves import remove_bricks
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
-from tests.sim.synthesis.test_lego_moves import has, mistaken, search_of
+from tests.sim.synthesis.test_lego_moves import has, mistaken, open_world, search_of
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "clevr" / "scene_000003"
 PLATE = 4  # plate purple at (2.21, -0.32, 0.25), nothing on it, seen in every view
@@ -32,12 +29,9 @@ def halves(scene, gap: float = 0.0) -> list[tuple[str, list[float]]]:
 
 @pytest.fixture(scope="module")
 def world():
-    scene = load_scene(SCENE)
-    lib = load_library(scene.library)
-    assert scene.bricks[PLATE].shape == "plate"
-    labels = labeller(lib, RefineParams().labels)
-    yield scene, lib, labels
-    labels.close()
+    for scene, lib, labels in open_world(SCENE):
+        assert scene.bricks[PLATE].shape == "plate"
+        yield scene, lib, labels
 
 
 def test_the_move_rebuilds_the_plate(world):

@@ -54,13 +54,18 @@ def as_prediction(scene, bricks) -> Prediction:
                       masks=[scene.mask(k) for k in range(scene.num_views)])
 
 
-@pytest.fixture(scope="module")
-def world():
-    scene = load_scene(SCENE)
+def open_world(path):
+    """(scene, library, labeller) of the bundled scene at ``path`` for a module's fixture; closes the labeller."""
+    scene = load_scene(path)
     lib = load_library(scene.library)
     labels = labeller(lib, RefineParams().labels)
     yield scene, lib, labels
     labels.close()
+
+
+@pytest.fixture(scope="module")
+def world():
+    yield from open_world(SCENE)
 
 
 def search_of(pred, scene, lib, renderer) -> _Search:

@@ -10,12 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from core_model.library import load_library
-from core_model.scene import load_scene
 from core_model.sim.synthesis import lego
-from core_model.sim.synthesis.labels import labeller
-from core_model.sim.synthesis.search import RefineParams, refine_prediction
-from tests.sim.synthesis.test_lego_moves import _ambiguous, as_prediction, has, mistaken, search_of
+from core_model.sim.synthesis.search import refine_prediction
+from tests.sim.synthesis.test_lego_moves import _ambiguous, as_prediction, has, mistaken, open_world, search_of
 from tests.sim.synthesis.test_search import network_brick
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
@@ -36,11 +33,7 @@ def swapped(scene, lib):
 
 @pytest.fixture(scope="module")
 def world():
-    scene = load_scene(SCENE)
-    lib = load_library(scene.library)
-    labels = labeller(lib, RefineParams().labels)
-    yield scene, lib, labels
-    labels.close()
+    yield from open_world(SCENE)
 
 
 def test_the_swap_trades_the_heights_back(world):

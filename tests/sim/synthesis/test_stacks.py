@@ -10,14 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core_model.library import load_library
-from core_model.scene import load_scene
 from core_model.sim.synthesis import stacks
 from core_model.sim.synthesis.hypothesis import on_top
-from core_model.sim.synthesis.labels import labeller
 from core_model.sim.synthesis.scene_moves import remove_bricks
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
-from tests.sim.synthesis.test_lego_moves import has, mistaken, search_of
+from tests.sim.synthesis.test_lego_moves import has, mistaken, open_world, search_of
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "clevr" / "scene_000006"
 PILLAR = 1  # pillar stripes_gray at (-1.43, 1.48, 1.0): z in [0, 2)
@@ -33,12 +30,9 @@ def pillars(bricks, scene) -> list:
 
 @pytest.fixture(scope="module")
 def world():
-    scene = load_scene(SCENE)
-    lib = load_library(scene.library)
-    assert scene.bricks[PILLAR].shape == "pillar"
-    labels = labeller(lib, RefineParams().labels)
-    yield scene, lib, labels
-    labels.close()
+    for scene, lib, labels in open_world(SCENE):
+        assert scene.bricks[PILLAR].shape == "pillar"
+        yield scene, lib, labels
 
 
 def test_the_move_rebuilds_the_pillar(world):
