@@ -31,6 +31,7 @@ import numpy as np
 from core_model.library import BrickLibrary
 from core_model.scene import Camera
 
+from .params import LABELS
 from .raster import Rasterizer, View, paint
 
 Box = tuple[int, int, int, int, int]
@@ -57,7 +58,7 @@ def labeller(library: BrickLibrary, kind: str):
         from ..render import PyBulletRenderer
 
         return TinyLabels(PyBulletRenderer(shapes))
-    raise ValueError(f"labels: expected 'raster' or 'tiny', got {kind!r}")
+    raise ValueError(f"labels: expected one of {', '.join(LABELS)}, got {kind!r}")
 
 
 def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:

@@ -6,6 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 
 
+#: The labellers a search can draw its hypotheses with (:func:`.labels.labeller`).
+LABELS = ("raster", "tiny")
+
+
 @dataclass(frozen=True)
 class RefineParams:
     """Settings of the search (world units, radians, cost units = pixels at the working resolution). The
@@ -100,6 +104,12 @@ class RefineParams:
     physics: bool = True
     """Play the result with the step player (whether it stands, what fell)."""
 
+    def __post_init__(self) -> None:
+        if self.labels not in LABELS:
+            raise ValueError(f"labels: expected one of {', '.join(LABELS)}, got {self.labels!r}")
+        if not self.scale > 0:
+            raise ValueError(f"scale: expected a fraction above 0, got {self.scale!r}")
+
 
 def with_settings(params: RefineParams, settings: list[str]) -> RefineParams:
     """``params`` with ``NAME=VALUE`` settings applied (``--refine-set``): each value read as the field's type
@@ -127,4 +137,7 @@ def with_settings(params: RefineParams, settings: list[str]) -> RefineParams:
         if isinstance(value, float) and value != value:
             raise ValueError(f"--refine-set {item!r}: {name} is NaN")
         changes[name] = value
-    return replace(params, **changes)
+    try:
+        return replace(params, **changes)
+    except ValueError as e:
+        raise ValueError(f"--refine-set: {e}") from None

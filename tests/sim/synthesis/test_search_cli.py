@@ -68,7 +68,8 @@ def test_refine_set_reads_each_setting_as_its_field_s_type():
     assert (p.lego_shape_radius, p.join, p.steps, p.max_added) == (1.5, False, (0.3, 0.1), 5)
     assert with_settings(RefineParams(), []) == RefineParams()
     for bad, field in (("nosuch=1", "NAME=VALUE"), ("lego_radius", "NAME=VALUE"), ("lego_radius=abc", "takes a float"),
-                       ("join=maybe", "takes a bool"), ("w_float=nan", "NaN")):
+                       ("join=maybe", "takes a bool"), ("w_float=nan", "NaN"), ("labels=opengl", "labels: expected one of"),
+                       ("scale=0", "scale: expected a fraction above 0")):
         with pytest.raises(ValueError, match=field):
             with_settings(RefineParams(), [bad])
 
