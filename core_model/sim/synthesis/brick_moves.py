@@ -14,7 +14,7 @@ import numpy as np
 from core_model.prediction import PredictedBrick
 
 from . import lego, moves
-from .hypothesis import resting_on, support_levels
+from .hypothesis import HypBrick, resting_on, support_levels
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -56,7 +56,7 @@ def refine_brick(s: "_Search", i: int, tried: dict) -> None:
         tried[kind] = tried.get(kind, 0) + n
 
     start = s.cur  # the hypothesis before any move of brick i (a commit makes a new list)
-    k = s.p.shape_topk if b.source >= -len(s.cands) else len(lib.shapes)  # a filler: every shape that fits
+    k = _shapes_to_try(s, b)
     if s.lego:
         lego.shape_move(s, i, k, count)
     else:
@@ -129,17 +129,44 @@ def polish(s: "_Search", steps: tuple[float, ...], tried: dict) -> None:
     if s.lego:
         return
     for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
-        record = tried.setdefault(s.cur[i].source, {})
-
-        def count(kind: str, n: int) -> None:
-            record[kind] = record.get(kind, 0) + n
-
+        count = _counter(tried, s.cur[i].source)
         for step in steps:
             for _ in range(3):
                 count("position", 4)
                 if not s.try_replace(i, moves.position_steps(s.cur[i], step), resting_on(s.cur, s.library, i)):
                     break
         yaw_walk(s, i, count, s.p.yaw_steps[-1:])
+
+
+def last_shapes(s: "_Search", tried: dict) -> None:
+    """Every brick, bottom-up, its shape move once more on the final hypothesis (LEGO: :func:`.lego.shape_move`;
+    CLEVR: :func:`shape_move`, turned again if its shape changed); ``tried``: per source, moves tried by kind."""
+    for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+        b = s.cur[i]
+        count = _counter(tried, b.source)
+        k = _shapes_to_try(s, b)
+        if s.lego:
+            lego.shape_move(s, i, k, count)
+            continue
+        shape_move(s, i, k, count)
+        if s.cur[i].shape != b.shape:
+            turn(s, i, s.net(b), count)
+
+
+def _shapes_to_try(s: "_Search", b: HypBrick) -> int:
+    """How many of its top shapes brick ``b``'s shape moves try: ``shape_topk``, every shape for a filler
+    (:mod:`.fill`: the network never read it, any shape that fits may be it)."""
+    return s.p.shape_topk if b.source >= -len(s.cands) else len(s.library.shapes)
+
+
+def _counter(tried: dict, source: int):
+    """A ``count(kind, n)`` that adds n to ``tried[source][kind]``."""
+    record = tried.setdefault(source, {})
+
+    def count(kind: str, n: int) -> None:
+        record[kind] = record.get(kind, 0) + n
+
+    return count
 
 
 def turn(s: "_Search", i: int, net: PredictedBrick, count) -> None:

@@ -62,6 +62,13 @@ class RefineParams:
     ``reshape_after`` world units; the same accuracy on validation scenes at 0.15 as at 0, in less time)."""
     reshape_after: float = 0.15
     """World units (see ``reshape``)."""
+    last_shapes: bool = True
+    """At the very end (after the scene moves, the added bricks and the polish): every brick's shape move once
+    more, bottom-up, on the final hypothesis (:func:`.brick_moves.last_shapes`): a brick refined early was
+    judged beside bricks that later moved, merged, went or came. Validation: 100 LEGO val scenes 19 -> 26 right,
+    the mean of the scenes' Per-step 65.2 -> 72.8; 80 CLEVR val scenes 37 -> 42 right, 40 perturbed 11 -> 13;
+    none lost. Time (``bench predict --refine``, medians): LEGO samples 1.63 -> 1.80 s, 8-brick CLEVR val
+    scenes 1.29 -> 1.35 s."""
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""

@@ -361,6 +361,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 removed += two_as_one(s)  # ... or two where one lies
             if phase is None and p.polish:
                 brick_moves.polish(s, p.polish, tried)
+            if phase is None and p.last_shapes:
+                brick_moves.last_shapes(s, tried)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures
