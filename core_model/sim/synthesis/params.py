@@ -31,6 +31,9 @@ class RefineParams:
     fuse_tol: float = 0.3
     """CLEVR: a brick and the one on it may become one brick whose height is within this of theirs together
     (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
+    trade: bool = True
+    """CLEVR: a brick and the one on it may trade shapes (:func:`.stacks.trade_shapes`: a slab under a cube read
+    as a cube under a slab). 80 CLEVR val scenes, with the last shape pass: 42 -> 43 right, none lost."""
     join: bool = True
     """CLEVR: two bricks of one height side by side may become one brick whose footprint is as large as theirs
     together (:func:`.stacks.join_sides`: a plate read as two slabs)."""

@@ -1,5 +1,6 @@
-"""Scene moves of the search: remove the bricks no view supports, then make one brick of two where that
-lowers the cost (:func:`two_as_one`), add the network's next queries.
+"""Scene moves of the search: remove the bricks no view supports, then the moves of two bricks at once where
+they lower the cost (:func:`pair_moves`: one brick of two, two stacked ones trading shapes), add the
+network's next queries.
 
 Each move is judged by the search's cost of the whole hypothesis (:class:`.search._Search`), like every
 other move; :mod:`.fill` and :mod:`.unexplained` add the bricks the network never proposed.
@@ -13,7 +14,7 @@ from . import moves
 from .fill import GAP_TOL
 from .hypothesis import HypBrick, floating
 from .lego import tidy
-from .stacks import fuse_stacks, join_sides
+from .stacks import fuse_stacks, join_sides, trade_shapes
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -23,7 +24,7 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
     """Removals while one lowers the cost, then additions of candidates (the network's next queries, each then
     refined); commits each; returns the removed bricks (:func:`remove_bricks`)."""
     removed = remove_bricks(s)
-    removed += two_as_one(s)
+    removed += pair_moves(s)
     used = {b.source for b in s.cur}
     for _ in range(s.p.max_added):
         best = (s.cur_cost, None)
@@ -44,9 +45,11 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
     return removed
 
 
-def two_as_one(s: "_Search") -> list[HypBrick]:
-    """The moves that make one brick of two (LEGO: :func:`.lego.tidy`; CLEVR: :func:`.stacks.fuse_stacks`,
-    :func:`.stacks.join_sides`), each followed by the removals it may make worth it; returns the removed."""
+def pair_moves(s: "_Search") -> list[HypBrick]:
+    """The moves of two bricks at once: those that make one brick of two (LEGO: :func:`.lego.tidy`, with its
+    height swaps; CLEVR: :func:`.stacks.fuse_stacks`, :func:`.stacks.join_sides`), each followed by the
+    removals it may make worth it, and CLEVR's :func:`.stacks.trade_shapes` first; returns the removed."""
+    trade_shapes(s)
     removed = tidy(s, remove_bricks)
     removed += fuse_stacks(s, remove_bricks)
     return removed + join_sides(s, remove_bricks)

@@ -42,7 +42,7 @@ from core_model.scene import Scene
 from . import brick_moves, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import remove_bricks, scene_moves, two_as_one
+from .scene_moves import pair_moves, remove_bricks, scene_moves
 from .unexplained import explain
 from .labels import labeller as make_labeller
 from .params import RefineParams
@@ -358,11 +358,15 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             removed += scene_moves(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += remove_bricks(s)  # ... may leave others redundant
-                removed += two_as_one(s)  # ... or two where one lies
+                removed += pair_moves(s)  # ... or two where one lies
             if phase is None and p.polish:
                 brick_moves.polish(s, p.polish, tried)
             if phase is None and p.last_shapes:
+                was = s.cur
                 brick_moves.last_shapes(s, tried)
+                if s.cur is not was:  # a brick of a new shape may leave another redundant, or two where one lies
+                    removed += remove_bricks(s)
+                    removed += pair_moves(s)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

@@ -1,6 +1,6 @@
 """CLEVR moves that change two bricks at once: a tall brick read as two stacked ones (a cube as two slabs,
 a pillar as a slab and a cube) is one brick again, and so is a wide brick read as two side by side (a plate
-as two slabs).
+as two slabs); two stacked bricks read with each other's shapes trade them (:func:`trade_shapes`).
 
 :func:`fuse_stacks` replaces a brick and the brick resting on it by one library brick about as tall as both
 together, at either brick's centre or between them, at their yaws and a sweep of the new shape's symmetry
@@ -118,3 +118,30 @@ def join_sides(s: "_Search", remove) -> list[HypBrick]:
     if s.lego or not s.p.join:
         return []
     return _one_for_two(s, remove, lambda n: [(i, j) for i in range(n) for j in range(i + 1, n)], joined)
+
+
+def trade_shapes(s: "_Search") -> int:
+    """CLEVR: a brick and the brick resting on it trade shapes, each keeping its x, y, yaw and texture (a slab
+    under a cube read as a cube under a slab: the pair's height is right, so no move of one brick mends it);
+    the best while that lowers the cost; commits each; returns how many. The textures are fitted again after
+    the scene moves."""
+    if s.lego or not s.p.trade:
+        return 0
+    done, seen = 0, set()
+    while True:
+        n, best = len(s.cur), (s.cur_cost, None)
+        for i, a in enumerate(s.cur):
+            for j in on_top(s.cur, s.library, i):
+                b = s.cur[j]
+                if a.shape == b.shape or (id(a), id(b)) in seen:
+                    continue
+                seen.add((id(a), id(b)))
+                trial = s.restack([a.moved(shape=b.shape) if k == i else b.moved(shape=a.shape) if k == j else x
+                                   for k, x in enumerate(s.cur)])
+                cost = s.trial_cost(trial, list(range(n)))
+                if cost < best[0] - 1e-6:
+                    best = (cost, trial)
+        if best[1] is None:
+            return done
+        s.commit(best[1])
+        done += 1

@@ -10,7 +10,7 @@ import numpy as np
 from core_model.library import load_library
 from core_model.prediction import Prediction
 from core_model.scene import load_scene
-from core_model.sim.synthesis.search import refine_prediction
+from core_model.sim.synthesis.search import RefineParams, refine_prediction
 from tests.sim.synthesis.test_search import network_brick
 
 SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
@@ -51,11 +51,12 @@ def test_a_lego_brick_no_move_changes_is_shaped_once():
     pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
                       edges=[], order=list(range(n)), count=float(n), threshold=0.5,
                       masks=[scene.mask(k) for k in range(scene.num_views)])
-    refined = refine_prediction(pred, scene, lib)
-    unchanged = [(t, rec) for t, rec in enumerate(refined.refinement["bricks"]) if not rec["changed"]]
-    assert unchanged
-    for t, rec in unchanged:
-        start = moves.start_brick(bricks[t], t, lib)
-        tops = moves.top_shapes(bricks[t].shape_probs, lib, 12, 0.0)
-        once = len(moves.lego_shape_candidates(start, tops, lib, lego.SHAPE_RADIUS))
-        assert rec["moves_tried"]["shape"] == once, (t, rec["moves_tried"])
+    for last, times in ((False, 1), (True, 2)):  # the last shape pass (RefineParams.last_shapes) adds one
+        refined = refine_prediction(pred, scene, lib, params=RefineParams(last_shapes=last, physics=False))
+        unchanged = [(t, rec) for t, rec in enumerate(refined.refinement["bricks"]) if not rec["changed"]]
+        assert unchanged
+        for t, rec in unchanged:
+            start = moves.start_brick(bricks[t], t, lib)
+            tops = moves.top_shapes(bricks[t].shape_probs, lib, 12, 0.0)
+            once = len(moves.lego_shape_candidates(start, tops, lib, lego.SHAPE_RADIUS))
+            assert rec["moves_tried"]["shape"] == times * once, (last, t, rec["moves_tried"])
