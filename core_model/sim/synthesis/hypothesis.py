@@ -60,10 +60,7 @@ _POLYGONS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _OVERLAPS: dict[tuple, float] = {}
 _RADII: dict[tuple[int, str], float] = {}
 _LIBRARIES: dict[int, BrickLibrary] = {}
-#: The recent answers of _near_pairs, keyed by (id of the library, the footprints): a move restacks all its
-#: trials, then prices each (the same footprints asked again, each trial in turn).
-_NEAR: dict[tuple, tuple[np.ndarray, list[list[bool]]]] = {}
-_NEAR_LIMIT = 512
+_NEAR: list = [None, None]  # the last (key, answer) of _near_pairs
 _CACHE_LIMIT = 200_000
 
 
@@ -73,7 +70,7 @@ def _known(library: BrickLibrary) -> None:
         if len(_LIBRARIES) >= 16:  # libraries come and go (tests): forget them all, and what came of them
             for cache in (_LIBRARIES, _POLYGONS, _OVERLAPS, _RADII):
                 cache.clear()
-            _NEAR.clear()
+            _NEAR[:] = None, None
         _LIBRARIES[id(library)] = library
 
 
@@ -124,21 +121,17 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
 
 def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarray, list[list[bool]]]:
     """(N, N) bool, and the same as lists: the footprints' circumscribed circles overlap (a cheap test before
-    overlap_depth). The recent answers are kept: a trial, restacked (the same footprints), asks again."""
-    key = (id(library), tuple(b.footprint_key for b in bricks))
-    hit = _NEAR.get(key)
-    if hit is not None:
-        return hit
-    keys = key[1]
+    overlap_depth). The last answer is kept: a trial, restacked (the same footprints), asks again."""
+    keys = tuple(b.footprint_key for b in bricks)
+    if _NEAR[0] == (id(library), keys):
+        return _NEAR[1]
     x, y = np.array([k[1] for k in keys]), np.array([k[2] for k in keys])
     r = np.array([_radius(b.shape, library) for b in bricks])
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     near = np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
     _known(library)
-    if len(_NEAR) >= _NEAR_LIMIT:
-        _NEAR.clear()
-    hit = _NEAR[key] = (near, near.tolist())
-    return hit
+    _NEAR[:] = (id(library), keys), (near, near.tolist())
+    return _NEAR[1]
 
 
 def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = None,
