@@ -138,19 +138,17 @@ def polish(s: "_Search", steps: tuple[float, ...], tried: dict) -> None:
         yaw_walk(s, i, count, s.p.yaw_steps[-1:])
 
 
-def last_shapes(s: "_Search", tried: dict) -> None:
-    """Every brick, bottom-up, its shape move once more on the final hypothesis (LEGO: :func:`.lego.shape_move`;
-    CLEVR: :func:`shape_move`, turned again if its shape changed); ``tried``: per source, moves tried by kind."""
+def last_pass(s: "_Search", tried: dict) -> None:
+    """Every brick, bottom-up, its moves once more on the final hypothesis: LEGO its shape move
+    (:func:`.lego.shape_move`; its turns and seats again found nothing more on validation scenes), CLEVR all
+    of :func:`refine_brick` (a slab a quarter turn off and a little aside mends only by a turn and a walk
+    together); ``tried``: per source, moves tried by kind."""
     for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
         b = s.cur[i]
-        count = _counter(tried, b.source)
-        k = _shapes_to_try(s, b)
         if s.lego:
-            lego.shape_move(s, i, k, count)
-            continue
-        shape_move(s, i, k, count)
-        if s.cur[i].shape != b.shape:
-            turn(s, i, s.net(b), count)
+            lego.shape_move(s, i, _shapes_to_try(s, b), _counter(tried, b.source))
+        else:
+            refine_brick(s, i, tried.setdefault(b.source, {}))
 
 
 def _shapes_to_try(s: "_Search", b: HypBrick) -> int:

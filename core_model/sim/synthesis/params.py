@@ -33,7 +33,7 @@ class RefineParams:
     (:mod:`.stacks`; 0: never). Validation (80 CLEVR val scenes): Per-scene 37.5 -> 40.0, Count 73.8 -> 77.5."""
     trade: bool = True
     """CLEVR: a brick and the one on it may trade shapes (:func:`.stacks.trade_shapes`: a slab under a cube read
-    as a cube under a slab). 80 CLEVR val scenes, with the last shape pass: 42 -> 43 right, none lost."""
+    as a cube under a slab). 80 CLEVR val scenes, with the last pass (shape moves only): 42 -> 43 right, none lost."""
     join: bool = True
     """CLEVR: two bricks of one height side by side may become one brick whose footprint is as large as theirs
     together (:func:`.stacks.join_sides`: a plate read as two slabs)."""
@@ -65,13 +65,16 @@ class RefineParams:
     ``reshape_after`` world units; the same accuracy on validation scenes at 0.15 as at 0, in less time)."""
     reshape_after: float = 0.15
     """World units (see ``reshape``)."""
-    last_shapes: bool = True
-    """At the very end (after the scene moves, the added bricks and the polish): every brick's shape move once
-    more, bottom-up, on the final hypothesis (:func:`.brick_moves.last_shapes`): a brick refined early was
-    judged beside bricks that later moved, merged, went or came. Validation: 100 LEGO val scenes 19 -> 26 right,
-    the mean of the scenes' Per-step 65.2 -> 72.8; 80 CLEVR val scenes 37 -> 42 right, 40 perturbed 11 -> 13;
-    none lost. Time (``bench predict --refine``, medians): LEGO samples 1.63 -> 1.80 s, 8-brick CLEVR val
-    scenes 1.29 -> 1.35 s."""
+    last_pass: bool = True
+    """At the very end (after the scene moves, the added bricks and the polish): every brick's moves once more,
+    bottom-up, on the final hypothesis (:func:`.brick_moves.last_pass`; LEGO: the shape move; CLEVR: all its
+    per-brick moves), then the removals and the moves of two bricks at once if it changed anything: a brick
+    refined early was judged beside bricks that later moved, merged, went or came. Validation, the shape
+    moves alone: 100 LEGO val scenes 19 -> 26 right, the mean of the scenes' Per-step 65.2 -> 72.8; 80 CLEVR
+    val scenes 37 -> 42 right, 40 perturbed 11 -> 13; none lost. The scene moves after it: LEGO 26 -> 31,
+    Count 43 -> 50 scenes; CLEVR no change. CLEVR's other per-brick moves in it: 80 val 43 -> 48 right (one
+    lost), 40 perturbed 14 -> 18. Time (``bench predict --refine``, medians, back to back): LEGO samples
+    1.68 -> 1.86 s; 8-brick CLEVR val scenes 1.43 -> 1.67 s (the shape moves alone: 1.29 -> 1.35 s)."""
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""

@@ -361,9 +361,9 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 removed += pair_moves(s)  # ... or two where one lies
             if phase is None and p.polish:
                 brick_moves.polish(s, p.polish, tried)
-            if phase is None and p.last_shapes:
+            if phase is None and p.last_pass:
                 was = s.cur
-                brick_moves.last_shapes(s, tried)
+                brick_moves.last_pass(s, tried)
                 if s.cur is not was:  # a brick of a new shape may leave another redundant, or two where one lies
                     removed += remove_bricks(s)
                     removed += pair_moves(s)

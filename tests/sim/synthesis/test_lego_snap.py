@@ -51,8 +51,8 @@ def test_a_lego_brick_no_move_changes_is_shaped_once():
     pred = Prediction(scene=scene.name, library=scene.library, bricks=bricks, edge_probs=np.zeros((n, n)),
                       edges=[], order=list(range(n)), count=float(n), threshold=0.5,
                       masks=[scene.mask(k) for k in range(scene.num_views)])
-    for last, times in ((False, 1), (True, 2)):  # the last shape pass (RefineParams.last_shapes) adds one
-        refined = refine_prediction(pred, scene, lib, params=RefineParams(last_shapes=last, physics=False))
+    for last, times in ((False, 1), (True, 2)):  # the last shape pass (RefineParams.last_pass) adds one
+        refined = refine_prediction(pred, scene, lib, params=RefineParams(last_pass=last, physics=False))
         unchanged = [(t, rec) for t, rec in enumerate(refined.refinement["bricks"]) if not rec["changed"]]
         assert unchanged
         for t, rec in unchanged:

@@ -1,14 +1,16 @@
-"""The last shape pass (RefineParams.last_shapes, :func:`.brick_moves.last_shapes`): at the very end every
-brick's shape move runs once more on the final hypothesis, so a brick whose shape was judged beside
-neighbours that later changed is judged again beside the ones that stay."""
+"""The last pass (RefineParams.last_pass, :func:`.brick_moves.last_pass`): at the very end every brick's
+moves run once more on the final hypothesis (LEGO: the shape move; CLEVR: all the per-brick moves), so a
+brick judged beside neighbours that later changed is judged again beside the ones that stay."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from core_model.geometry import yaw_error
 from core_model.sim.synthesis import brick_moves
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
 from tests.sim.synthesis.test_lego_moves import SPLIT, as_prediction, has, mistaken, open_world, search_of
@@ -16,6 +18,7 @@ from tests.sim.synthesis.test_search import network_brick
 
 ROOT = Path(__file__).resolve().parents[3] / "sample_scenes" / "data"
 CUBE = 6  # clevr/scene_000004: a green cube standing alone, fully visible
+SLAB = 3  # clevr/scene_000004: a grid_green slab on the red cube, a prism on it
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +37,7 @@ def test_lego_pass_corrects_a_wrong_footprint_and_tries_every_brick(lego_world):
     s = search_of(mistaken(scene, lib, SPLIT, [("plate_1x1", [0.5, 0.5, 1.4])]), scene, lib, labels)
     assert not has(s.cur, scene, SPLIT)
     before, tried = s.cur_cost, {}
-    brick_moves.last_shapes(s, tried)
+    brick_moves.last_pass(s, tried)
     assert has(s.cur, scene, SPLIT)
     assert s.cur_cost < before
     assert sorted(tried) == sorted(b.source for b in s.cur)  # every brick had its shape move
@@ -51,10 +54,27 @@ def test_clevr_pass_corrects_a_wrong_shape_and_turns_it(clevr_world):
     bricks[CUBE] = bricks[CUBE].__class__(**{**bricks[CUBE].__dict__, "shape": "cylinder", "shape_probs": sp / sp.sum()})
     s = search_of(as_prediction(scene, bricks), scene, lib, labels)
     tried = {}
-    brick_moves.last_shapes(s, tried)
+    brick_moves.last_pass(s, tried)
     b = next(x for x in s.cur if x.source == CUBE)
     assert b.shape == "cube" and np.allclose(b.position, true.position, atol=1e-3)
-    assert tried[CUBE].get("yaw", 0) > 0  # its shape changed: turned again
+    assert tried[CUBE].get("yaw", 0) > 0
+
+
+def test_clevr_pass_turns_and_walks_a_slab(clevr_world):
+    """A slab read a quarter turn off and 0.25 aside, under the prism resting on it: the pass turns it and
+    walks it back (a turn alone leaves it aside)."""
+    scene, lib, labels = clevr_world
+    true = scene.bricks[SLAB]
+    assert true.shape == "slab"
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    bricks[SLAB] = network_brick(scene, lib, SLAB, yaw=true.yaw + math.pi / 2, position=true.position + [0.25, 0.0, 0.0])
+    s = search_of(as_prediction(scene, bricks), scene, lib, labels)
+    before = s.cur_cost
+    brick_moves.last_pass(s, {})
+    b = next(x for x in s.cur if x.source == SLAB)
+    assert math.degrees(yaw_error(b.yaw, true.yaw, lib.shapes["slab"].symmetry)) < 5.0
+    assert np.linalg.norm(b.position[:2] - true.position[:2]) < 0.06
+    assert s.cur_cost < before
 
 
 def test_refinement_runs_the_pass_only_when_asked(lego_world):
@@ -62,7 +82,7 @@ def test_refinement_runs_the_pass_only_when_asked(lego_world):
     pred = mistaken(scene, lib, SPLIT, [("plate_1x1", [0.5, 0.5, 1.4])])
     shape_trials = {}
     for on in (False, True):
-        out = refine_prediction(pred, scene, lib, params=RefineParams(last_shapes=on, physics=False), labeller=labels)
+        out = refine_prediction(pred, scene, lib, params=RefineParams(last_pass=on, physics=False), labeller=labels)
         shape_trials[on] = sum(r["moves_tried"].get("shape", 0) for r in out.refinement["bricks"])
         assert has(out.bricks, scene, SPLIT)
     assert shape_trials[True] > shape_trials[False]
