@@ -73,8 +73,8 @@ class RefineParams:
     moves alone: 100 LEGO val scenes 19 -> 26 right, the mean of the scenes' Per-step 65.2 -> 72.8; 80 CLEVR
     val scenes 37 -> 42 right, 40 perturbed 11 -> 13; none lost. The scene moves after it: LEGO 26 -> 31,
     Count 43 -> 50 scenes; CLEVR no change. CLEVR's other per-brick moves in it: 80 val 43 -> 48 right (one
-    lost), 40 perturbed 14 -> 18. Time (``bench predict --refine``, medians, back to back): LEGO samples
-    1.68 -> 1.86 s; 8-brick CLEVR val scenes 1.43 -> 1.67 s (the shape moves alone: 1.29 -> 1.35 s)."""
+    lost), 40 perturbed 14 -> 18. Time, with the trade (``bench predict --refine``, medians, against the
+    search before them back to back): LEGO samples 1.60 -> 1.85 s, 8-brick CLEVR val scenes 1.34 -> 1.62 s."""
     yaw_steps: tuple[float, ...] = (10.0, 5.0, 2.5)
     """CLEVR: after the yaw candidates (the views' readings and the sweep), turns of these many degrees
     while they help; the first one again after the position moves."""
