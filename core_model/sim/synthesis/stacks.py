@@ -122,9 +122,9 @@ def join_sides(s: "_Search", remove) -> list[HypBrick]:
 
 def trade_shapes(s: "_Search") -> int:
     """CLEVR: a brick and the brick resting on it trade shapes, each keeping its x, y, yaw and texture (a slab
-    under a cube read as a cube under a slab: the pair's height is right, so no move of one brick mends it);
-    the best while that lowers the cost; commits each; returns how many. The textures are fitted again after
-    the scene moves."""
+    under a cube read as a cube under a slab: the pair's height is right, and mending one brick alone first
+    makes it wrong, which costs where others rest on the pair); the best while that lowers the cost; commits
+    each; returns how many. The textures are fitted again after the scene moves."""
     if s.lego or not s.p.trade:
         return 0
     done, seen = 0, set()
