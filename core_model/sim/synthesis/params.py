@@ -82,8 +82,9 @@ class RefineParams:
     """LEGO: stud seats within this many studs of the brick's current centre are tried."""
     lego_shape_radius: float = 1.0
     """LEGO: the shape moves try the seats within this many studs of the brick. 1.5 on the 100 LEGO val
-    scenes: 19 -> 23 right, Count 43 -> 48 scenes, the mean of the scenes' Per-step 65.2 -> 67.4, in 50 % more
-    time (over the 2 s budget), so 1 is the default (``--refine-set lego_shape_radius=1.5`` for the rest)."""
+    scenes, before the last pass: 19 -> 23 right, Count 43 -> 48 scenes, the mean of the scenes' Per-step
+    65.2 -> 67.4, in 50 % more time; with the last pass it is worse: 31 -> 27 right, Per-step 74.9 -> 73.0,
+    in 50 % more time."""
     lego_shape_topk: int = 12
     """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
     w_shape: float = 30.0
