@@ -128,7 +128,7 @@ def polish(s: "_Search", steps: tuple[float, ...], tried: dict) -> None:
     the tower on it) and by the finest yaw step, while that helps (``tried``: per source, moves tried by kind)."""
     if s.lego:
         return
-    for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+    for i in s.bottom_up():
         count = _counter(tried, s.cur[i].source)
         for step in steps:
             for _ in range(3):
@@ -143,7 +143,7 @@ def last_pass(s: "_Search", tried: dict) -> None:
     (:func:`.lego.shape_move`; its turns and seats again found nothing more on validation scenes), CLEVR all
     of :func:`refine_brick` (a slab a quarter turn off and a little aside mends only by a turn and a walk
     together); ``tried``: per source, moves tried by kind."""
-    for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+    for i in s.bottom_up():
         b = s.cur[i]
         if s.lego:
             lego.shape_move(s, i, _shapes_to_try(s, b), _counter(tried, b.source))

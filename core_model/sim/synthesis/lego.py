@@ -87,20 +87,6 @@ def _merged(a: HypBrick, b: HypBrick, s: "_Search") -> list[HypBrick]:
     return out
 
 
-def _best_trial(s: "_Search", trials: list[tuple[list[HypBrick], list[int]]]) -> bool:
-    """Commit the cheapest of ``trials`` ((bricks, mapping) pairs, see ``_Search.trial_cost``) if it lowers the
-    cost; whether one did."""
-    best = (s.cur_cost, None)
-    for bricks, mapping in trials:
-        c = s.trial_cost(s.restack(bricks), mapping)
-        if c < best[0] - 1e-6:
-            best = (c, bricks)
-    if best[1] is None:
-        return False
-    s.commit(s.restack(best[1]))
-    return True
-
-
 def merge_bricks(s: "_Search") -> int:
     """LEGO: replace two bricks side by side by one library brick that covers both while that lowers the
     cost; commits each; returns how many merges were made."""
@@ -113,7 +99,7 @@ def merge_bricks(s: "_Search") -> int:
             for j in range(i + 1, n):
                 rest = [k for k in range(n) if k not in (i, j)]
                 trials += [([s.cur[k] for k in rest] + [m], rest + [-1]) for m in _merged(s.cur[i], s.cur[j], s)]
-        if not _best_trial(s, trials):
+        if not s.commit_best(trials):
             return done
         done += 1
 
@@ -150,7 +136,7 @@ def absorb_bricks(s: "_Search") -> int:
                 if gone:
                     keep = [k for k in range(n) if k not in gone]
                     trials.append(([c if k == i else s.cur[k] for k in keep], keep))
-        if not _best_trial(s, trials):
+        if not s.commit_best(trials):
             return done
         done += 1
 
@@ -196,7 +182,7 @@ def swap_heights(s: "_Search") -> int:
                 if through:
                     keep = [k for k in range(n) if k not in through]
                     trials.append(([swapped[k] for k in keep], keep))
-        if not _best_trial(s, trials):
+        if not s.commit_best(trials):
             return done
         done += 1
 
@@ -243,7 +229,7 @@ def repartition(s: "_Search", longest: int = 5) -> int:
                             z += h
                     keep = [k for k in range(n) if k not in chain or k in new]
                     trials.append(([new.get(k, s.cur[k]) for k in keep], keep))
-        if not _best_trial(s, trials):
+        if not s.commit_best(trials):
             return done
         done += 1
 

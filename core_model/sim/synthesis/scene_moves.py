@@ -23,8 +23,7 @@ if TYPE_CHECKING:
 def scene_moves(s: "_Search") -> list[HypBrick]:
     """Removals while one lowers the cost, then additions of candidates (the network's next queries, each then
     refined); commits each; returns the removed bricks (:func:`remove_bricks`)."""
-    removed = remove_bricks(s)
-    removed += pair_moves(s)
+    removed = prune(s)
     used = {b.source for b in s.cur}
     for _ in range(s.p.max_added):
         best = (s.cur_cost, None)
@@ -43,6 +42,13 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
         s.refine_brick(len(s.cur) - 1, {})
         used.add(s.cur[-1].source)
     return removed
+
+
+def prune(s: "_Search") -> list[HypBrick]:
+    """The removals, then the moves of two bricks at once (:func:`pair_moves`): what a change of the hypothesis
+    may have made redundant, or two where one lies; returns the removed bricks."""
+    removed = remove_bricks(s)
+    return removed + pair_moves(s)
 
 
 def pair_moves(s: "_Search") -> list[HypBrick]:

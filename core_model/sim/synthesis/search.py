@@ -42,7 +42,7 @@ from core_model.scene import Scene
 from . import brick_moves, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps
-from .scene_moves import pair_moves, remove_bricks, scene_moves
+from .scene_moves import prune, scene_moves
 from .unexplained import explain
 from .labels import labeller as make_labeller
 from .params import RefineParams
@@ -275,6 +275,23 @@ class _Search:
         self.commit(trial)
         return True
 
+    def bottom_up(self) -> list[int]:
+        """Indices of the current hypothesis by centre height, then index: the order of the per-brick passes."""
+        return sorted(range(len(self.cur)), key=lambda i: (self.cur[i].position[2], i))
+
+    def commit_best(self, trials: list[tuple[list[HypBrick], list[int]]]) -> bool:
+        """Commit the cheapest of ``trials`` ((bricks, mapping) pairs, see :meth:`trial_cost`; restacked here)
+        if it lowers the cost; whether one did."""
+        best = (self.cur_cost, None)
+        for bricks, mapping in trials:
+            c = self.trial_cost(self.restack(bricks), mapping)
+            if c < best[0] - 1e-6:
+                best = (c, bricks)
+        if best[1] is None:
+            return False
+        self.commit(self.restack(best[1]))
+        return True
+
     def refine_brick(self, i: int, tried: dict) -> None:
         """Shape, yaw and position moves of brick i (:func:`.brick_moves.refine_brick`)."""
         brick_moves.refine_brick(self, i, tried)
@@ -349,7 +366,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 todo = {b.source for b in s.cur if was.get(b.source) is not b}
             for _ in range(p.rounds):
                 last = s.cur_cost
-                for i in sorted(range(len(s.cur)), key=lambda i: (s.cur[i].position[2], i)):
+                for i in s.bottom_up():
                     if todo is None or s.cur[i].source in todo:
                         s.refine_brick(i, tried.setdefault(s.cur[i].source, {}))
                 s.fit_textures()
@@ -357,16 +374,14 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                     break
             removed += scene_moves(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
-                removed += remove_bricks(s)  # ... may leave others redundant
-                removed += pair_moves(s)  # ... or two where one lies
+                removed += prune(s)  # ... may leave others redundant, or two where one lies
             if phase is None and p.polish:
                 brick_moves.polish(s, p.polish, tried)
             if phase is None and p.last_pass:
                 was = s.cur
                 brick_moves.last_pass(s, tried)
                 if s.cur is not was:  # a brick of a new shape may leave another redundant, or two where one lies
-                    removed += remove_bricks(s)
-                    removed += pair_moves(s)
+                    removed += prune(s)
             s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

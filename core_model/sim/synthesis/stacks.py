@@ -129,19 +129,15 @@ def trade_shapes(s: "_Search") -> int:
         return 0
     done, seen = 0, set()
     while True:
-        n, best = len(s.cur), (s.cur_cost, None)
+        n, trials = len(s.cur), []
         for i, a in enumerate(s.cur):
             for j in on_top(s.cur, s.library, i):
                 b = s.cur[j]
                 if a.shape == b.shape or (id(a), id(b)) in seen:
                     continue
                 seen.add((id(a), id(b)))
-                trial = s.restack([a.moved(shape=b.shape) if k == i else b.moved(shape=a.shape) if k == j else x
-                                   for k, x in enumerate(s.cur)])
-                cost = s.trial_cost(trial, list(range(n)))
-                if cost < best[0] - 1e-6:
-                    best = (cost, trial)
-        if best[1] is None:
+                trials.append(([a.moved(shape=b.shape) if k == i else b.moved(shape=a.shape) if k == j else x
+                                for k, x in enumerate(s.cur)], list(range(n))))
+        if not s.commit_best(trials):
             return done
-        s.commit(best[1])
         done += 1
