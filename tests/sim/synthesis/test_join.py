@@ -29,9 +29,7 @@ def halves(scene, gap: float = 0.0) -> list[tuple[str, list[float]]]:
 
 @pytest.fixture(scope="module")
 def world():
-    for scene, lib, labels in open_world(SCENE):
-        assert scene.bricks[PLATE].shape == "plate"
-        yield scene, lib, labels
+    yield from open_world(SCENE, {PLATE: "plate"})
 
 
 def test_the_move_rebuilds_the_plate(world):

@@ -28,7 +28,7 @@ def lego_world():
 
 @pytest.fixture(scope="module")
 def clevr_world():
-    yield from open_world(ROOT / "clevr" / "scene_000004")
+    yield from open_world(ROOT / "clevr" / "scene_000004", {CUBE: "cube", SLAB: "slab"})
 
 
 def test_lego_pass_corrects_a_wrong_footprint_and_tries_every_brick(lego_world):
@@ -47,7 +47,6 @@ def test_lego_pass_corrects_a_wrong_footprint_and_tries_every_brick(lego_world):
 def test_clevr_pass_corrects_a_wrong_shape_and_turns_it(clevr_world):
     scene, lib, labels = clevr_world
     true = scene.bricks[CUBE]
-    assert true.shape == "cube"
     bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
     sp = np.full(len(lib.shapes), 0.02)
     sp[lib.shapes["cylinder"].index], sp[lib.shapes["cube"].index] = 0.55, 0.35
@@ -65,7 +64,6 @@ def test_clevr_pass_turns_and_walks_a_slab(clevr_world):
     walks it back (a turn alone leaves it aside)."""
     scene, lib, labels = clevr_world
     true = scene.bricks[SLAB]
-    assert true.shape == "slab"
     bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
     bricks[SLAB] = network_brick(scene, lib, SLAB, yaw=true.yaw + math.pi / 2, position=true.position + [0.25, 0.0, 0.0])
     s = search_of(as_prediction(scene, bricks), scene, lib, labels)

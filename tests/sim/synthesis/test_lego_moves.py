@@ -54,9 +54,12 @@ def as_prediction(scene, bricks) -> Prediction:
                       masks=[scene.mask(k) for k in range(scene.num_views)])
 
 
-def open_world(path):
-    """(scene, library, labeller) of the bundled scene at ``path`` for a module's fixture; closes the labeller."""
+def open_world(path, shapes: dict[int, str] | None = None):
+    """(scene, library, labeller) of the bundled scene at ``path`` for a module's fixture, its true bricks
+    checked to have the ``shapes`` ({index: shape}) the module's cases are built on; closes the labeller."""
     scene = load_scene(path)
+    for t, shape in (shapes or {}).items():
+        assert scene.bricks[t].shape == shape, (path, t, scene.bricks[t].shape)
     lib = load_library(scene.library)
     labels = labeller(lib, RefineParams().labels)
     yield scene, lib, labels

@@ -30,9 +30,7 @@ def pillars(bricks, scene) -> list:
 
 @pytest.fixture(scope="module")
 def world():
-    for scene, lib, labels in open_world(SCENE):
-        assert scene.bricks[PILLAR].shape == "pillar"
-        yield scene, lib, labels
+    yield from open_world(SCENE, {PILLAR: "pillar"})
 
 
 def test_the_move_rebuilds_the_pillar(world):

@@ -20,9 +20,7 @@ LOW, UP = 1, 4  # a grid_green slab on the ground and the cyan cube standing on 
 
 @pytest.fixture(scope="module")
 def world():
-    for scene, lib, labels in open_world(SCENE):
-        assert (scene.bricks[LOW].shape, scene.bricks[UP].shape) == ("slab", "cube")
-        yield scene, lib, labels
+    yield from open_world(SCENE, {LOW: "slab", UP: "cube"})
 
 
 def misread(scene, lib):
