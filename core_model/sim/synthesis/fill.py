@@ -29,7 +29,7 @@ import numpy as np
 from core_model.prediction import PredictedBrick
 
 from . import moves
-from .hypothesis import HypBrick, gaps, restack, supports
+from .hypothesis import HypBrick, gaps, restack, resting_on, supports
 
 if TYPE_CHECKING:
     from .search import _Search
@@ -163,3 +163,31 @@ def polish(s: "_Search", i: int, shapes: list[str], rounds: int = 2) -> HypBrick
         if not s.try_replace(i, [moves.seated(a, lib) for a in alts]):
             break
     return s.cur[i]
+
+
+def fill_sags(s: "_Search", removed: list[HypBrick], tol: float = GAP_TOL) -> int:
+    """CLEVR, gravity phase: a brick that rests lower than the network saw it (its height from the views' keypoints,
+    by more than ``tol``) may stand on a brick the network missed. Lift it and its tower by that sag and offer
+    what could fill the gap under it (:func:`offers`, judged by :func:`best_offer` against the hypothesis as
+    it is); commit the best, polish it, and go on up. Returns how many bricks were added."""
+    if s.lego:
+        return 0
+    lib, done, added = s.library, set(), 0
+    while True:
+        todo = [i for i in s.bottom_up() if s.cur[i].source not in done and s.cur[i].source >= 0
+                and s.net(s.cur[i]).position[2] - s.cur[i].position[2] > tol]
+        if not todo:
+            return added
+        i = todo[0]
+        b = s.cur[i]
+        done.add(b.source)
+        sag = float(s.net(b).position[2] - b.position[2])
+        lift = np.array([0.0, 0.0, sag])
+        tower = {i, *resting_on(s.cur, lib, i)}
+        base = [x.moved(position=x.position + lift) if k in tower else x for k, x in enumerate(s.cur)]
+        best = best_offer(s, base, offers(s, base, i, sag, removed, tol))
+        if best is None:
+            continue
+        s.commit(restack(base + [best], lib, None))
+        polish(s, len(base), fitting(lib, sag, tol))
+        added += 1

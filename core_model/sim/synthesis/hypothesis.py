@@ -119,9 +119,10 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
     return _overlap(a, b, library) >= MIN_OVERLAP
 
 
-def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarray, list[list[bool]]]:
-    """(N, N) bool, and the same as lists: the footprints' circumscribed circles overlap (a cheap test before
-    overlap_depth). The last answer is kept: a trial, restacked (the same footprints), asks again."""
+def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarray, list[list[bool]], list[list[int]]]:
+    """(N, N) bool, the same as lists, and per brick the others near it (ascending): the footprints'
+    circumscribed circles overlap (a cheap test before overlap_depth). The last answer is kept: a trial,
+    restacked (the same footprints), asks again."""
     keys = tuple(b.footprint_key for b in bricks)
     if _NEAR[0] == (id(library), keys):
         return _NEAR[1]
@@ -130,7 +131,8 @@ def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarr
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     near = np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
     _known(library)
-    _NEAR[:] = (id(library), keys), (near, near.tolist())
+    rows = near.tolist()
+    _NEAR[:] = (id(library), keys), (near, rows, [[j for j, x in enumerate(row) if x and j != i] for i, row in enumerate(rows)])
     return _NEAR[1]
 
 
@@ -150,13 +152,16 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
         return []
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
-    near = _near_pairs(bricks, library)[1]
+    nbrs = _near_pairs(bricks, library)[2]
     order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
+    rank = {i: r for r, i in enumerate(order)}
     tops: dict[int, float] = {}
     out = list(bricks)
     for i in order:
-        row = near[i]
-        under = [0.0] + [top for j, top in tops.items() if row[j] and _overlap(bricks[i], bricks[j], library) >= min_overlap]
+        placed = [j for j in nbrs[i] if j in tops]
+        if len(placed) > 1:
+            placed.sort(key=rank.__getitem__)  # as placed: the nearest of two tops equally close is the first
+        under = [0.0] + [tops[j] for j in placed if _overlap(bricks[i], bricks[j], library) >= min_overlap]
         if snap is None:
             z0 = max(under)
         else:
@@ -194,10 +199,10 @@ def gaps(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> np
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
-    near = _near_pairs(bricks, library)[1]
+    nbrs = _near_pairs(bricks, library)[2]
     tops, bottoms = tops.tolist(), bottoms.tolist()
     for i in range(len(bricks)):
-        under = [0.0] + [tops[j] for j in range(len(bricks)) if j != i and near[i][j] and tops[j] <= bottoms[i] + tol
+        under = [0.0] + [tops[j] for j in nbrs[i] if tops[j] <= bottoms[i] + tol
                          and _overlap(bricks[i], bricks[j], library) >= MIN_OVERLAP]
         gap = bottoms[i] - max(under)
         out[i] = gap if gap > tol else 0.0
@@ -239,11 +244,11 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     half = [library.shapes[b.shape].height / 2 for b in bricks]
     z = [float(b.position[2]) for b in bricks]
     top, bottom = [a + h for a, h in zip(z, half)], [a - h for a, h in zip(z, half)]
-    near = _near_pairs(bricks, library)[1]
+    nbrs = _near_pairs(bricks, library)[2]
     total = 0.0
     for i in range(n):  # pairs i < j, row by row, whose footprints may meet and that share a height range
-        row, ti, bi = near[i], top[i], bottom[i]
-        for j in range(i + 1, n):
-            if row[j] and min(ti, top[j]) - max(bi, bottom[j]) > 1e-3:
+        ti, bi = top[i], bottom[i]
+        for j in nbrs[i]:
+            if j > i and min(ti, top[j]) - max(bi, bottom[j]) > 1e-3:
                 total += max(0.0, _overlap(bricks[i], bricks[j], library))
     return total

@@ -113,8 +113,23 @@ class RefineParams:
     """First phase: try the point each pair of the network's views triangulates (one wrong keypoint)."""
     fill: bool = True
     """Before gravity: fill the gap under a floating brick where that lowers the cost (:mod:`.fill`)."""
+    sags: bool = True
+    """CLEVR, gravity phase: under a brick that rests lower than the network saw it, offer the brick it may
+    stand on that the network missed (:func:`.fill.fill_sags`: a slab in the middle of a tower). 80 CLEVR val
+    scenes: 48 -> 49 right; 40 perturbed: 18 -> 19; none lost. LEGO (100 val scenes): none won, none lost,
+    Per-step 74.9 -> 74.4, so not there."""
     explain: bool = True
     """Gravity phase: add bricks where foreground agrees across views and no brick covers it (:mod:`.unexplained`)."""
+    explain_colour: float = 1.0
+    """LEGO: a pixel a brick of the hypothesis covers is unexplained too where the best texture costs this much
+    less than the brick's own (cost units per pixel; 0: background pixels only): a plate missed on top of a
+    brick shows its colour where the hypothesis draws the brick under it. 100 LEGO val scenes: 31 -> 36 right,
+    the mean of the scenes' Per-step 74.9 -> 77.5 (7 won, 2 lost); 2.0 did no better. CLEVR (80
+    val scenes, 1.0 and 2.5): one scene lost or none won, in 15 to 20 % more time, so not there."""
+    explain_tries: int = 8
+    """Proposals of unexplained foreground tried at most (:func:`.unexplained.explain`): on 30 LEGO val
+    scenes with ``explain_colour`` the ninth and later found 2 of 24 additions, and on 100 the same scenes
+    came right with 8 as with all, in 7 % less time; CLEVR (80 val scenes) the same results."""
     physics: bool = True
     """Play the result with the step player (whether it stands, what fell)."""
 

@@ -41,7 +41,7 @@ from core_model.scene import Scene
 
 from . import brick_moves, moves
 from .evidence import Evidence, build_evidence
-from .fill import fill_gaps
+from .fill import fill_gaps, fill_sags
 from .scene_moves import prune, scene_moves
 from .unexplained import explain
 from .labels import labeller as make_labeller
@@ -73,6 +73,7 @@ class _Search:
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
         # the current hypothesis' (labels, bricks, per-pixel costs, {box: their sum}), kept until the next commit
         self._current: tuple | None = None
+        self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])
@@ -135,7 +136,11 @@ class _Search:
         return np.array([self.tex_index[b.texture] for b in bricks], dtype=np.int64)
 
     def _rest(self, bricks: list[HypBrick]) -> float:
-        c = sum(self.prior(b) for b in bricks) + self.p.w_penetration * interpenetration(bricks, self.library)
+        return sum(self.prior(b) for b in bricks) + self._geometry(bricks)
+
+    def _geometry(self, bricks: list[HypBrick]) -> float:
+        """The cost of how ``bricks`` lie together: interpenetration, and floating in the first phase."""
+        c = self.p.w_penetration * interpenetration(bricks, self.library)
         return c + (self.p.w_float * floating(bricks, self.library) if self.snap is not None else 0.0)
 
     def restack(self, bricks: list[HypBrick]) -> list[HypBrick]:
@@ -211,15 +216,8 @@ class _Search:
             bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
             if bs:
                 boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
-        lut_new = np.concatenate([[0], self._textures(trial) + 1])
-        luts = [lut_new]
-        if vary is not None:
-            luts = []
-            for t in vary[1]:
-                lut = lut_new.copy()
-                lut[vary[0] + 1] = self.tex_index[t] + 1
-                luts.append(lut)
-        pix = np.full(len(luts), self.cur_pix)
+        lut = np.concatenate([[0], self._textures(trial) + 1])
+        pix = np.full(1 if vary is None else len(vary[1]), self.cur_pix)
         if boxes:
             self.renders += 1
             # the bricks the trial keeps unchanged may come from the labeller's kept composite of them
@@ -230,21 +228,33 @@ class _Search:
                 now = self._current = (self.cur_labels, cur, self.ev.pixel_costs(self.cur_labels, self._textures(cur)), {})
             # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
             h, w = self.ev.costs.shape[2:]
-            luts = [lut * (h * w) for lut in luts]
+            lut = lut * (h * w)
+            if vary is not None:  # brick j's pixels in each texture: (V, 1) offsets of their cost planes
+                j = vary[0] + 1
+                planes = np.array([self.tex_index[t] + 1 for t in vary[1]], np.int64)[:, None] * (h * w)
             for box, crop in zip(boxes, crops):
                 k, x0, y0, x1, y1 = box
                 table = self.ev.costs[k]
-                at = np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)
+                at = self._at.get(box[1:])
+                if at is None:
+                    if len(self._at) > 4096:
+                        self._at.clear()
+                    at = self._at[box[1:]] = np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)
                 old = now[3].get(box)
                 if old is None:
                     old = now[3][box] = np.ascontiguousarray(now[2][k, y0:y1, x0:x1]).sum()
                 crop = np.asarray(crop, np.int64)
-                for v, lut in enumerate(luts):
-                    pix[v] += float(np.take(table, lut[crop] + at).sum() - old)
+                flat = lut[crop] + at
+                pix += float(np.take(table, flat).sum() - old)
+                if vary is not None:  # brick j's pixels again, in each of the textures instead of its own
+                    mine = at[crop == j]
+                    if mine.size:
+                        pix += np.take(table, planes + mine).sum(axis=1) - float(np.take(table, lut[j] + mine).sum())
         if vary is None:
             return float(pix[0] + self._rest(trial))
-        return np.array([pix[v] + self._rest([*trial[:vary[0]], trial[vary[0]].moved(texture=t), *trial[vary[0] + 1:]])
-                         for v, t in enumerate(vary[1])])
+        j = vary[0]  # the texture changes brick j's prior only
+        others = sum(self.prior(b) for i, b in enumerate(trial) if i != j) + self._geometry(trial)
+        return np.array([pix[v] + others + self.prior(trial[j].moved(texture=t)) for v, t in enumerate(vary[1])])
 
     # ------------------------------------------------------------------ moves
 
@@ -373,6 +383,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 if s.cur_cost >= last - 1e-6:
                     break
             removed += scene_moves(s)
+            if phase is None and p.sags and fill_sags(s, removed):  # a brick under one that sagged
+                removed += prune(s)
             if phase is None and p.explain and explain(s, p.max_added):  # free-standing bricks the network missed
                 removed += prune(s)  # ... may leave others redundant, or two where one lies
             if phase is None and p.polish:

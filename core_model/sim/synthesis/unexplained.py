@@ -11,7 +11,10 @@ the one that lowers the cost most (the search's one cost, gravity included) and 
 (:func:`.fill.polish`, every shape). Nothing of the scene's ground truth is read.
 
 "Unexplained" at a pixel: the hypothesis labels it background, and the per-pixel evidence says a brick of
-some texture explains it better than the background by more than ``MARGIN`` (cost units per pixel).
+some texture explains it better than the background by more than ``MARGIN`` (cost units per pixel); LEGO:
+also a pixel a brick covers whose colour another texture explains better than the brick's own by more than
+``RefineParams.explain_colour`` (a plate missed on top of a brick: the hypothesis draws the brick's top
+there). At most ``RefineParams.explain_tries`` proposals are tried.
 """
 
 from __future__ import annotations
@@ -39,8 +42,11 @@ MIN_SHARE, MIN_VIEWS = 0.4, 2
 
 def unexplained(s: "_Search") -> np.ndarray:
     """(K, h, w) bool: the current hypothesis' unexplained pixels (see the module docstring)."""
-    gain = s.ev.costs[:, 0] - s.ev.costs[:, 1:].min(axis=1)
-    return (s.cur_labels == 0) & (gain > MARGIN)
+    best = s.ev.costs[:, 1:].min(axis=1)
+    out = (s.cur_labels == 0) & (s.ev.costs[:, 0] - best > MARGIN)
+    if s.lego and s.p.explain_colour > 0:  # a brick's pixels whose colour another texture explains much better
+        out |= (s.cur_labels > 0) & (s.ev.pixel_costs(s.cur_labels, s._textures(s.cur)) - best > s.p.explain_colour)
+    return out
 
 
 def _share(mask: np.ndarray) -> np.ndarray:
@@ -110,7 +116,7 @@ def explain(s: "_Search", max_added: int = 3) -> int:
     shapes, textures = list(lib.shapes), list(lib.textures)
     added = 0
     tried: list[np.ndarray] = []
-    while added < max_added:
+    while added < max_added and len(tried) < s.p.explain_tries:
         props = [p for p in proposals(s, 3 + len(tried)) if all(np.linalg.norm(p - q) >= GRID / 2 for q in tried)]
         if not props:
             return added

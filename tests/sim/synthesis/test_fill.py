@@ -105,3 +105,44 @@ def test_a_free_standing_brick_missing_is_added_where_the_photos_show_it(name, m
     assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
     off = refine_prediction(without(scene, lib, missing), scene, lib, candidates=[], params=RefineParams(explain=False))
     assert len(off.bricks) == len(scene.bricks) - 1  # without the proposals nothing adds it
+
+
+def test_a_brick_missing_under_a_sunk_tower_is_added():
+    """CLEVR: without the gap filling before gravity (and without the foreground proposals, which also find
+    it), the tower over the missing cube of scene_000005 sinks onto the ground; its bricks now rest a cube's
+    height lower than the network saw them, and the sag filling (``fill.fill_sags``) lifts them back onto
+    the cube it adds: the shape, texture and place right, every brick right. Without it the cube stays
+    missing."""
+    scene = load_scene(SAMPLES / "scene_000005")
+    lib = load_library(scene.library)
+    t = scene.bricks[1]
+    pred = without(scene, lib, 1)
+    refined = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False))
+    assert len(refined.bricks) == len(scene.bricks)
+    (k,) = refined.refinement["added"]
+    b = refined.bricks[k]
+    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
+    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False, sags=False))
+    assert len(off.bricks) < len(scene.bricks)
+
+
+@pytest.mark.parametrize("name, missing", [("scene_000002", 5), ("scene_000003", 5)])
+def test_a_lego_plate_missing_on_top_of_a_brick_is_added(name, missing):
+    """LEGO: a plate on a brick with nothing on it (scene_000002: a blue 1x1 plate; scene_000003: a gray 2x2
+    plate), seen whole, absent from the prediction and the candidates. Its pixels are no background in the
+    hypothesis: it draws the brick under it there, in the wrong colour. With ``explain_colour`` those pixels
+    count as unexplained, and the plate is added, every brick right; with background pixels alone it is not."""
+    scene = load_scene(SAMPLES.parent / "lego" / name)
+    lib = load_library(scene.library)
+    t = scene.bricks[missing]
+    assert any(j == missing for _, j in scene.edges) and not any(i == missing for i, _ in scene.edges)
+    pred = without(scene, lib, missing)
+    refined = refine_prediction(pred, scene, lib, candidates=[])
+    assert len(refined.bricks) == len(scene.bricks)
+    (k,) = refined.refinement["added"]
+    b = refined.bricks[k]
+    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
+    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(explain_colour=0.0))
+    assert len(off.bricks) == len(scene.bricks) - 1
