@@ -38,6 +38,18 @@ def without(scene, lib, missing: int) -> Prediction:
                       order=list(range(n)), count=float(n), threshold=0.5, masks=masks)
 
 
+def added_right(refined, scene, lib, t) -> int:
+    """Index of the one brick the refinement added: the count is the scene's, the added brick has the true
+    brick ``t``'s shape, texture and place (within 0.2), and every brick of the scene is right."""
+    assert len(refined.bricks) == len(scene.bricks)
+    (k,) = refined.refinement["added"]
+    b = refined.bricks[k]
+    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
+    m = per_scene_metrics(refined, scene, lib)
+    assert m["per_scene_correct"], [x for x in m["brick"] if not x["correct"]]
+    return k
+
+
 @pytest.mark.parametrize("name, missing", [("scene_000005", 1), ("scene_000000", 0)])
 def test_a_brick_missing_under_a_tower_is_added(name, missing):
     """The cube under a tower (scene_000005: cyan cube, 3 bricks on it; scene_000000: a cube seen by under
@@ -50,13 +62,9 @@ def test_a_brick_missing_under_a_tower_is_added(name, missing):
     assert any(i == missing for i, _ in scene.edges)  # something rests on it
     pred = without(scene, lib, missing)
     refined = refine_prediction(pred, scene, lib, candidates=[])
-    assert len(refined.bricks) == len(scene.bricks)
-    (k,) = refined.refinement["added"]
+    k = added_right(refined, scene, lib, t)
     b = refined.bricks[k]
-    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
     assert b.fallback == "synthesis_added" and refined.refinement["bricks"][k]["changed"] == ["added"]
-    m = per_scene_metrics(refined, scene, lib)
-    assert m["per_scene_correct"], [x for x in m["brick"] if not x["correct"]]
     assert refined.refinement["stands"] is True
 
 
@@ -98,11 +106,7 @@ def test_a_free_standing_brick_missing_is_added_where_the_photos_show_it(name, m
     t = scene.bricks[missing]
     assert not any(missing in e for e in scene.edges)  # free-standing
     refined = refine_prediction(without(scene, lib, missing), scene, lib, candidates=[])
-    assert len(refined.bricks) == len(scene.bricks)
-    (k,) = refined.refinement["added"]
-    b = refined.bricks[k]
-    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
-    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    added_right(refined, scene, lib, t)
     off = refine_prediction(without(scene, lib, missing), scene, lib, candidates=[], params=RefineParams(explain=False))
     assert len(off.bricks) == len(scene.bricks) - 1  # without the proposals nothing adds it
 
@@ -118,11 +122,7 @@ def test_a_brick_missing_under_a_sunk_tower_is_added():
     t = scene.bricks[1]
     pred = without(scene, lib, 1)
     refined = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False))
-    assert len(refined.bricks) == len(scene.bricks)
-    (k,) = refined.refinement["added"]
-    b = refined.bricks[k]
-    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
-    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    added_right(refined, scene, lib, t)
     off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False, sags=False))
     assert len(off.bricks) < len(scene.bricks)
 
@@ -139,10 +139,6 @@ def test_a_lego_plate_missing_on_top_of_a_brick_is_added(name, missing):
     assert any(j == missing for _, j in scene.edges) and not any(i == missing for i, _ in scene.edges)
     pred = without(scene, lib, missing)
     refined = refine_prediction(pred, scene, lib, candidates=[])
-    assert len(refined.bricks) == len(scene.bricks)
-    (k,) = refined.refinement["added"]
-    b = refined.bricks[k]
-    assert b.shape == t.shape and b.texture == t.texture and np.linalg.norm(b.position - t.position) < 0.2
-    assert per_scene_metrics(refined, scene, lib)["per_scene_correct"]
+    added_right(refined, scene, lib, t)
     off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(explain_colour=0.0))
     assert len(off.bricks) == len(scene.bricks) - 1
