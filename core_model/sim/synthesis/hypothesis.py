@@ -119,10 +119,10 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
     return _overlap(a, b, library) >= MIN_OVERLAP
 
 
-def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarray, list[list[bool]], list[list[int]]]:
-    """(N, N) bool, the same as lists, and per brick the others near it (ascending): the footprints'
-    circumscribed circles overlap (a cheap test before overlap_depth). The last answer is kept: a trial,
-    restacked (the same footprints), asks again."""
+def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> list[list[int]]:
+    """Per brick the indices (ascending) of the others near it: their footprints' circumscribed circles overlap
+    (a cheap test before overlap_depth). The last answer is kept: a trial, restacked (the same footprints),
+    asks again."""
     keys = tuple(b.footprint_key for b in bricks)
     if _NEAR[0] == (id(library), keys):
         return _NEAR[1]
@@ -131,8 +131,7 @@ def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> tuple[np.ndarr
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     near = np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
     _known(library)
-    rows = near.tolist()
-    _NEAR[:] = (id(library), keys), (near, rows, [[j for j, x in enumerate(row) if x and j != i] for i, row in enumerate(rows)])
+    _NEAR[:] = (id(library), keys), [[j for j, x in enumerate(row) if x and j != i] for i, row in enumerate(near.tolist())]
     return _NEAR[1]
 
 
@@ -152,7 +151,7 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
         return []
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
-    nbrs = _near_pairs(bricks, library)[2]
+    nbrs = _near_pairs(bricks, library)
     order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
     rank = {i: r for r, i in enumerate(order)}
     tops: dict[int, float] = {}
@@ -199,7 +198,7 @@ def gaps(bricks: list[HypBrick], library: BrickLibrary, tol: float = 0.02) -> np
     heights = np.array([library.shapes[b.shape].height for b in bricks])
     bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
     tops = bottoms + heights
-    nbrs = _near_pairs(bricks, library)[2]
+    nbrs = _near_pairs(bricks, library)
     tops, bottoms = tops.tolist(), bottoms.tolist()
     for i in range(len(bricks)):
         under = [0.0] + [tops[j] for j in nbrs[i] if tops[j] <= bottoms[i] + tol
@@ -218,8 +217,8 @@ def on_top(bricks: list[HypBrick], library: BrickLibrary, i: int) -> list[int]:
     """Indices (ascending) of the bricks resting straight on brick ``i``: their bottom within 0.05 of its top,
     their footprints overlapping it by at least :data:`core_model.graph.MIN_OVERLAP`."""
     h = [library.shapes[b.shape].height for b in bricks]
-    top, near = bricks[i].position[2] + h[i] / 2, _near_pairs(bricks, library)[1][i]
-    return [k for k in range(len(bricks)) if k != i and near[k] and abs(bricks[k].position[2] - h[k] / 2 - top) < 0.05
+    top = bricks[i].position[2] + h[i] / 2
+    return [k for k in _near_pairs(bricks, library)[i] if abs(bricks[k].position[2] - h[k] / 2 - top) < 0.05
             and _overlap(bricks[i], bricks[k], library) >= MIN_OVERLAP]
 
 
@@ -244,7 +243,7 @@ def interpenetration(bricks: list[HypBrick], library: BrickLibrary) -> float:
     half = [library.shapes[b.shape].height / 2 for b in bricks]
     z = [float(b.position[2]) for b in bricks]
     top, bottom = [a + h for a, h in zip(z, half)], [a - h for a, h in zip(z, half)]
-    nbrs = _near_pairs(bricks, library)[2]
+    nbrs = _near_pairs(bricks, library)
     total = 0.0
     for i in range(n):  # pairs i < j, row by row, whose footprints may meet and that share a height range
         ti, bi = top[i], bottom[i]

@@ -71,8 +71,7 @@ class _Search:
         self._prior_values: dict[tuple, float] = {}  # (source, shape, texture, position bytes)
         self._by_id: dict[int, tuple[HypBrick, list, HypBrick]] = {}  # id -> (brick, boxes, label-texture copy)
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
-        # the current hypothesis' (labels, bricks, per-pixel costs, {box: their sum}), kept until the next commit
-        self._current: tuple | None = None
+        self._current: tuple | None = None  # :meth:`_now`
         self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
@@ -223,9 +222,7 @@ class _Search:
             # the bricks the trial keeps unchanged may come from the labeller's kept composite of them
             fixed = [j for j, m in enumerate(mapping) if m >= 0 and trial[j] is cur[m]]
             crops = self.labeller.crops_over(self.ev.cameras, boxes, [self._plain(b) for b in trial], fixed)
-            now = self._current
-            if now is None or now[0] is not self.cur_labels or now[1] is not cur:
-                now = self._current = (self.cur_labels, cur, self.ev.pixel_costs(self.cur_labels, self._textures(cur)), {})
+            now = self._now()
             # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
             h, w = self.ev.costs.shape[2:]
             lut = lut * (h * w)
@@ -255,6 +252,18 @@ class _Search:
         j = vary[0]  # the texture changes brick j's prior only
         others = sum(self.prior(b) for i, b in enumerate(trial) if i != j) + self._geometry(trial)
         return np.array([pix[v] + others + self.prior(trial[j].moved(texture=t)) for v, t in enumerate(vary[1])])
+
+    def _now(self) -> tuple:
+        """The current hypothesis' (labels, bricks, (K, h, w) per-pixel costs, {box: their sum}), kept until
+        the next commit."""
+        now = self._current
+        if now is None or now[0] is not self.cur_labels or now[1] is not self.cur:
+            now = self._current = (self.cur_labels, self.cur, self.ev.pixel_costs(self.cur_labels, self._textures(self.cur)), {})
+        return now
+
+    def pixel_costs(self) -> np.ndarray:
+        """(K, h, w) the cost of each working pixel under the current hypothesis."""
+        return self._now()[2]
 
     # ------------------------------------------------------------------ moves
 

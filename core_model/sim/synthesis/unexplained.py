@@ -45,7 +45,7 @@ def unexplained(s: "_Search") -> np.ndarray:
     best = s.ev.costs[:, 1:].min(axis=1)
     out = (s.cur_labels == 0) & (s.ev.costs[:, 0] - best > MARGIN)
     if s.lego and s.p.explain_colour > 0:  # a brick's pixels whose colour another texture explains much better
-        out |= (s.cur_labels > 0) & (s.ev.pixel_costs(s.cur_labels, s._textures(s.cur)) - best > s.p.explain_colour)
+        out |= (s.cur_labels > 0) & (s.pixel_costs() - best > s.p.explain_colour)
     return out
 
 
