@@ -61,6 +61,7 @@ _OVERLAPS: dict[tuple, float] = {}
 _RADII: dict[tuple[int, str], float] = {}
 _LIBRARIES: dict[int, BrickLibrary] = {}
 _NEAR: list = [None, None]  # the last (key, answer) of _near_pairs
+_NEAR_WHOLE: list = [None, None]  # the last one it computed in whole
 _CACHE_LIMIT = 200_000
 
 
@@ -71,6 +72,7 @@ def _known(library: BrickLibrary) -> None:
             for cache in (_LIBRARIES, _POLYGONS, _OVERLAPS, _RADII):
                 cache.clear()
             _NEAR[:] = None, None
+            _NEAR_WHOLE[:] = None, None
         _LIBRARIES[id(library)] = library
 
 
@@ -122,17 +124,43 @@ def supports(a: HypBrick, b: HypBrick, library: BrickLibrary) -> bool:
 def _near_pairs(bricks: list[HypBrick], library: BrickLibrary) -> list[list[int]]:
     """Per brick the indices (ascending) of the others near it: their footprints' circumscribed circles overlap
     (a cheap test before overlap_depth). The last answer is kept: a trial, restacked (the same footprints),
-    asks again."""
+    asks again; and the last one computed in whole, from which a list of bricks that differs in one
+    footprint (a move's trial) is answered by that brick's row alone."""
     keys = tuple(b.footprint_key for b in bricks)
     if _NEAR[0] == (id(library), keys):
         return _NEAR[1]
-    x, y = np.array([k[1] for k in keys]), np.array([k[2] for k in keys])
-    r = np.array([_radius(b.shape, library) for b in bricks])
-    dx, dy = x[:, None] - x[None], y[:, None] - y[None]
-    near = np.sqrt(dx * dx + dy * dy) < r[:, None] + r[None]
     _known(library)
+    r = [_radius(b.shape, library) for b in bricks]
+    whole = _NEAR_WHOLE
+    if whole[0] is not None and whole[0][0] == id(library) and len(whole[0][1]) == len(keys):
+        diff = [i for i, (a, b) in enumerate(zip(whole[0][1], keys)) if a != b]
+        if len(diff) == 1:
+            _NEAR[:] = (id(library), keys), _near_patched(whole[1], keys, r, diff[0])
+            return _NEAR[1]
+    x, y = np.array([k[1] for k in keys]), np.array([k[2] for k in keys])
+    rr = np.array(r)
+    dx, dy = x[:, None] - x[None], y[:, None] - y[None]
+    near = np.sqrt(dx * dx + dy * dy) < rr[:, None] + rr[None]
     _NEAR[:] = (id(library), keys), [[j for j, x in enumerate(row) if x and j != i] for i, row in enumerate(near.tolist())]
+    _NEAR_WHOLE[:] = _NEAR
     return _NEAR[1]
+
+
+def _near_patched(rows: list[list[int]], keys: tuple, r: list[float], i: int) -> list[list[int]]:
+    """:func:`_near_pairs`' answer ``rows`` with brick i's footprint now ``keys[i]`` (the same test)."""
+    xi, yi = keys[i][1], keys[i][2]
+    mine = [j for j, k in enumerate(keys) if j != i
+            and math.sqrt((xi - k[1]) * (xi - k[1]) + (yi - k[2]) * (yi - k[2])) < r[i] + r[j]]
+    near = set(mine)
+    out = []
+    for j, row in enumerate(rows):
+        if j == i:
+            out.append(mine)
+        elif (i in row) != (j in near):
+            out.append(sorted([*row, i]) if j in near else [q for q in row if q != i])
+        else:
+            out.append(row)
+    return out
 
 
 def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = None,
@@ -168,7 +196,14 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
             z0 = min(close, key=lambda t: abs(t - bottoms[i])) if close else float(max(bottoms[i], 0.0))
         tops[i] = z0 + heights[i]
         if not math.isclose(bricks[i].position[2], z0 + heights[i] / 2, abs_tol=1e-9):
-            out[i] = bricks[i].moved(position=[*bricks[i].position[:2], z0 + heights[i] / 2])
+            out[i] = lifted(bricks[i], z0 + heights[i] / 2)
+    return out
+
+
+def lifted(b: HypBrick, z: float) -> HypBrick:
+    """``b`` with its centre at height ``z``: the same footprint (its key carried over, not computed again)."""
+    out = b.moved(position=[*b.position[:2], z])
+    out.__dict__["footprint_key"] = b.footprint_key
     return out
 
 

@@ -89,8 +89,11 @@ class TinyLabels:
         """:meth:`crops` (TinyRenderer keeps no composite: ``fixed`` is not used)."""
         return self.crops(cameras, boxes, bricks)
 
-    def prefetch(self, cameras: Sequence[Camera], bricks: Sequence) -> None:
-        """Nothing (TinyRenderer draws every crop when asked)."""
+    def crops_many(self, cameras: Sequence[Camera], boxes: Sequence[Box], trials: Sequence[Sequence],
+                   fixed: Sequence[int]) -> list[np.ndarray]:
+        """Per box, the (N, h, w) labels of each of the N ``trials`` (a frame per trial)."""
+        per = [self.crops(cameras, boxes, t) for t in trials]
+        return [np.stack([p[b] for p in per]) for b in range(len(boxes))]
 
     def close(self) -> None:
         self.renderer.close()
@@ -129,13 +132,10 @@ class RasterLabels:
             out.append(owner + 1)
         return out
 
-    def crops_over(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence,
-                   fixed: Sequence[int]) -> list[np.ndarray]:
-        """:meth:`crops` of ``bricks``, those at the ascending indices ``fixed`` taken from a composite of them
-        over whole views that is kept for the next calls with the same objects in the same order (the last
-        few kept); the others are drawn over it, a pixel going to the nearer brick, on a tie to the one
-        first in ``bricks``."""
-        fixed = list(fixed)
+    def _base(self, cameras: Sequence[Camera], bricks: Sequence, fixed: list[int], ks: list[int]) -> dict:
+        """{k: (depth, owner)} of whole views ``ks``: the composite of ``bricks`` at the indices ``fixed``
+        (owner: position in ``fixed``, -1 none), kept for the next calls with the same objects in the same
+        order (the last few kept)."""
         key = (*(id(c) for c in cameras), -1, *(id(bricks[i]) for i in fixed))
         refs = (*cameras, *(bricks[i] for i in fixed))
         hit = self._bases.get(key)
@@ -145,16 +145,26 @@ class RasterLabels:
                 self._bases.popitem(last=False)
         self._bases.move_to_end(key)
         base = hit[1]
-        ks = sorted({box[0] for box in boxes})
         todo = [k for k in ks if k not in base]
         if todo:
             rows = self.rasterizer.layers([self._view(cameras[k]) for k in todo], [bricks[i] for i in fixed])
-            for k, row in zip(todo, rows):  # depth and owner (position in fixed, -1: none) of whole view k
+            for k, row in zip(todo, rows):
                 depth = np.full((cameras[k].height, cameras[k].width), np.inf, np.float32)
                 owner = np.full(depth.shape, -1, np.int32)
                 for p, lay in enumerate(row):
                     paint(depth, owner, lay, 0, 0, p)
                 base[k] = (depth, owner)
+        return base
+
+    def crops_over(self, cameras: Sequence[Camera], boxes: Sequence[Box], bricks: Sequence,
+                   fixed: Sequence[int]) -> list[np.ndarray]:
+        """:meth:`crops` of ``bricks``, those at the ascending indices ``fixed`` taken from a composite of them
+        over whole views that is kept for the next calls with the same objects in the same order (the last
+        few kept); the others are drawn over it, a pixel going to the nearer brick, on a tie to the one
+        first in ``bricks``."""
+        fixed = list(fixed)
+        ks = sorted({box[0] for box in boxes})
+        base = self._base(cameras, bricks, fixed, ks)
         kept = set(fixed)
         moved = [j for j in range(len(bricks)) if j not in kept]
         rows = dict(zip(ks, self.rasterizer.layers([self._view(cameras[k]) for k in ks], [bricks[j] for j in moved])))
@@ -168,10 +178,37 @@ class RasterLabels:
             out.append(owner + 1)
         return out
 
-    def prefetch(self, cameras: Sequence[Camera], bricks: Sequence) -> None:
-        """Render the layers of ``bricks`` in every view that the cache lacks, in one batch per shape (the
-        candidates of a move: one call instead of one per trial)."""
-        self.rasterizer.layers([self._view(c) for c in cameras], bricks)
+    def crops_many(self, cameras: Sequence[Camera], boxes: Sequence[Box], trials: Sequence[Sequence],
+                   fixed: Sequence[int]) -> list[np.ndarray]:
+        """Per box, the (N, h, w) labels of each of the N ``trials`` (brick lists of one length that hold the
+        same objects at the ascending indices ``fixed``): :meth:`crops_over` of each, the N drawn together
+        (their layers in one batch, one array operation per changed index instead of one paint per trial)."""
+        fixed = list(fixed)
+        ks = sorted({box[0] for box in boxes})
+        base = self._base(cameras, trials[0], fixed, ks)
+        kept = set(fixed)
+        moved = [j for j in range(len(trials[0])) if j not in kept]
+        n, m = len(trials), len(moved)
+        rows = dict(zip(ks, self.rasterizer.layers([self._view(cameras[k]) for k in ks],
+                                                   [t[j] for t in trials for j in moved])))  # trial-major
+        index = np.array([*fixed, -1], np.int32)  # position in fixed -> index in bricks
+        out = []
+        for k, x0, y0, x1, y1 in boxes:
+            h, w = y1 - y0, x1 - x0
+            depth = np.broadcast_to(base[k][0][y0:y1, x0:x1], (n, h, w)).copy()
+            owner = np.broadcast_to(index[base[k][1][y0:y1, x0:x1]], (n, h, w)).copy()
+            for q, j in enumerate(moved):
+                d = np.full((n, h, w), np.inf, np.float32)
+                for t in range(n):
+                    lay = rows[k][t * m + q]
+                    a0, a1, b0, b1 = max(lay.y0, y0), min(lay.y1, y1), max(lay.x0, x0), min(lay.x1, x1)
+                    if a0 < a1 and b0 < b1:
+                        d[t, a0 - y0:a1 - y0, b0 - x0:b1 - x0] = lay.depth[a0 - lay.y0:a1 - lay.y0, b0 - lay.x0:b1 - lay.x0]
+                wins = np.where(owner > j, d <= depth, d < depth)  # :func:`.raster.paint`'s rule
+                np.copyto(depth, d, where=wins)
+                np.copyto(owner, j, where=wins)
+            out.append(owner + 1)
+        return out
 
     def close(self) -> None:
         """Nothing to release (the interface of the PyBullet renderers)."""

@@ -188,14 +188,6 @@ class _Search:
         hit = self._by_id[id(b)] = (b, out, plain)
         return hit
 
-    def prefetch(self, trials: list[list[HypBrick]]) -> None:
-        """Have the labeller draw, in one batch, the bricks of ``trials`` not in the current hypothesis (the
-        moves' candidates and what restacking moved): one call for a move instead of one per trial."""
-        cur = {id(b) for b in self.cur}
-        new = {id(b): b for trial in trials for b in trial if id(b) not in cur}
-        if new:
-            self.labeller.prefetch(self.ev.cameras, [self._plain(b) for b in new.values()])
-
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
 
@@ -232,11 +224,7 @@ class _Search:
             for box, crop in zip(boxes, crops):
                 k, x0, y0, x1, y1 = box
                 table = self.ev.costs[k]
-                at = self._at.get(box[1:])
-                if at is None:
-                    if len(self._at) > 4096:
-                        self._at.clear()
-                    at = self._at[box[1:]] = np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)
+                at = self._pixel_index(x0, y0, x1, y1)
                 old = now[3].get(box)
                 if old is None:
                     old = now[3][box] = np.ascontiguousarray(now[2][k, y0:y1, x0:x1]).sum()
@@ -253,6 +241,67 @@ class _Search:
         others = sum(self.prior(b) for i, b in enumerate(trial) if i != j) + self._geometry(trial)
         return np.array([pix[v] + others + self.prior(trial[j].moved(texture=t)) for v, t in enumerate(vary[1])])
 
+    def trial_costs(self, trials: list[list[HypBrick]]) -> list[float]:
+        """:meth:`trial_cost` of each of ``trials``: the current hypothesis with some of its bricks replaced
+        (brick j of a trial in place of current brick j). The trials that replace the same bricks are drawn
+        together (:meth:`.labels.RasterLabels.crops_many`)."""
+        cur, out = self.cur, [0.0] * len(trials)
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for n, t in enumerate(trials):
+            groups.setdefault(tuple(j for j, b in enumerate(t) if b is not cur[j]), []).append(n)
+        for changed, members in groups.items():
+            pix = self._pixels_many([trials[n] for n in members], changed)
+            for n, c in zip(members, pix):
+                out[n] = float(c + self._rest(trials[n]))
+        return out
+
+    def _pixels_many(self, trials: list[list[HypBrick]], changed: tuple[int, ...]) -> np.ndarray:
+        """(N,) the pixel costs of ``trials``, which differ from the current hypothesis at the indices
+        ``changed`` only: the current one's, plus the change over the union of the changed bricks' boxes
+        (old and new poses) per view."""
+        n, pix = len(trials), np.full(len(trials), self.cur_pix)
+        if not changed:
+            return pix
+        changed_boxes = [self._boxes(self.cur[j]) for j in changed] + [self._boxes(t[j]) for t in trials for j in changed]
+        boxes = []
+        for k in range(len(self.ev.cameras)):
+            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
+            if bs:
+                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
+        if not boxes:
+            return pix
+        self.renders += n
+        fixed = [j for j in range(len(self.cur)) if j not in set(changed)]
+        plain = [self._plain(b) for b in self.cur]
+        drawn = []
+        for t in trials:
+            d = list(plain)
+            for j in changed:
+                d[j] = self._plain(t[j])
+            drawn.append(d)
+        crops = self.labeller.crops_many(self.ev.cameras, boxes, drawn, fixed)
+        h, w = self.ev.costs.shape[2:]
+        lut = np.tile(np.concatenate([[0], self._textures(self.cur) + 1]), (n, 1))  # (N, B + 1) cost planes
+        for j in changed:
+            lut[:, j + 1] = [self.tex_index[t[j].texture] + 1 for t in trials]
+        lut = lut.ravel() * (h * w)
+        rows = (np.arange(n) * (len(self.cur) + 1))[:, None, None]  # trial t's row of the flat lut
+        now = self.pixel_costs()
+        for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
+            flat = np.take(lut, crop + rows) + self._pixel_index(x0, y0, x1, y1)
+            # the change per pixel: zero where the labels and textures stay
+            pix += np.subtract(np.take(self.ev.costs[k], flat), now[k, y0:y1, x0:x1], dtype=np.float64).reshape(n, -1).sum(axis=1)
+        return pix
+
+    def _pixel_index(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """(y1 - y0, x1 - x0) the flat indices of a box's pixels in a working view (cached)."""
+        at = self._at.get((x0, y0, x1, y1))
+        if at is None:
+            if len(self._at) > 4096:
+                self._at.clear()
+            at = self._at[(x0, y0, x1, y1)] = np.arange(y0, y1)[:, None] * self.ev.costs.shape[3] + np.arange(x0, x1)
+        return at
+
     def _now(self) -> tuple:
         """The current hypothesis' (labels, bricks, (K, h, w) per-pixel costs, {box: their sum}), kept until
         the next commit."""
@@ -267,21 +316,22 @@ class _Search:
 
     # ------------------------------------------------------------------ moves
 
-    def best_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[float, list[HypBrick] | None]:
-        """(cost, bricks) of the cheapest hypothesis with brick i replaced by one of the candidates (the bricks
-        ``carry`` move along by the same x, y shift: the tower on brick i); (inf, None) without candidates."""
-        bricks, best = self.cur, (math.inf, None)
-        trials = []
+    def costs_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[list[list[HypBrick]], list[float]]:
+        """(trials, their costs): the hypothesis with brick i replaced by each candidate (the bricks ``carry``
+        moved along by the same x, y shift: the tower on brick i), restacked."""
+        bricks, trials = self.cur, []
         for c in cands:
             trial = bricks[:i] + [c] + bricks[i + 1:]
             shift = np.array([*(c.position[:2] - bricks[i].position[:2]), 0.0])
             for j in carry:
                 trial[j] = trial[j].moved(position=trial[j].position + shift)
             trials.append(self.restack(trial))
-        self.prefetch(trials)
-        mapping = list(range(len(bricks)))
-        for trial in trials:
-            cost = self.trial_cost(trial, mapping)
+        return trials, self.trial_costs(trials)
+
+    def best_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[float, list[HypBrick] | None]:
+        """(cost, bricks) of the cheapest of :meth:`costs_of` (inf, None) without candidates."""
+        best = (math.inf, None)
+        for trial, cost in zip(*self.costs_of(i, cands, carry)):
             if cost < best[0] - 1e-6:
                 best = (cost, trial)
         return best

@@ -83,22 +83,33 @@ def test_a_moved_brick_renders_one_layer(both):
     assert ras.rasterizer.layers_rendered - before == scene.num_views
 
 
-def test_prefetch_draws_the_candidates_in_one_batch_and_changes_no_label(both):
-    """A move's candidates are drawn before they are judged (``prefetch``): the crops judged after it are
-    drawn from the cache, and equal those of a labeller that was not asked to prefetch."""
-    scene, lib, _, _ = both
-    moved = [dataclasses.replace(b, position=np.asarray(b.position) + [dx, 0.0, 0.0])
-             for b in scene.bricks[:2] for dx in (0.37, -0.41, 0.53)]
-    cold, warm = RasterLabels(lib), RasterLabels(lib)
-    rest = list(scene.bricks[2:])
-    warm.prefetch(scene.cameras, moved + rest)
-    assert warm.rasterizer.layers_rendered == (len(moved) + len(rest)) * scene.num_views
+@pytest.mark.parametrize("kind", ["raster", "tiny"])
+def test_many_trials_drawn_together_equal_each_drawn_alone(both, kind):
+    """A move's trials are drawn together (``crops_many``, what the search prices a move's candidates with)
+    over the same boxes: each trial's labels equal those it gets drawn alone over the same kept
+    bricks (``crops_over``), ties between bricks at one depth included (a trial whose moved brick is a copy
+    of a kept one)."""
+    scene, lib, ras, tiny = both
+    lab = RasterLabels(lib) if kind == "raster" else tiny
+    bricks = list(scene.bricks)
+    trials = [[dataclasses.replace(bricks[0], position=np.asarray(bricks[0].position) + [dx, dy, 0.0]),
+               dataclasses.replace(bricks[1], position=np.asarray(bricks[1].position) + [dy, dx, 0.0]), *bricks[2:]]
+              for dx, dy in ((0.37, 0.0), (-0.41, 0.2), (0.0, 0.0), (0.53, -0.3))]
+    trials.append([bricks[2], bricks[1], *bricks[2:]])  # brick 0 where brick 2 is: the tie goes to the first
+    fixed = list(range(2, len(bricks)))
     boxes = [(k, 0, 0, c.width, c.height) for k, c in enumerate(scene.cameras)]
-    for b in moved:
-        bricks = [b, *rest]
-        before = warm.rasterizer.layers_rendered
-        got = warm.crops_over(scene.cameras, boxes, bricks, [])
-        assert warm.rasterizer.layers_rendered == before  # every layer came from the cache
-        for a, c in zip(got, cold.crops_over(scene.cameras, boxes, bricks, [])):
-            assert np.array_equal(a, c)
-    TinyLabels(None).prefetch(scene.cameras, moved)  # nothing to do, nothing drawn
+    boxes.append((1, 5, 7, scene.cameras[1].width // 2, scene.cameras[1].height - 3))
+    before = lab.rasterizer.layers_rendered if kind == "raster" else 0
+    many = lab.crops_many(scene.cameras, boxes, trials, fixed)
+    if kind == "raster":  # every moved brick's layer once in each view, the kept bricks' with them, in one go
+        assert lab.rasterizer.layers_rendered - before <= (2 * 4 + len(fixed)) * scene.num_views
+    assert len(many) == len(boxes)
+    for b, (k, x0, y0, x1, y1) in enumerate(boxes):
+        assert many[b].shape == (len(trials), y1 - y0, x1 - x0)
+    for t, trial in enumerate(trials):
+        alone = lab.crops_over(scene.cameras, boxes, trial, fixed)
+        for b in range(len(boxes)):
+            assert np.array_equal(many[b][t], alone[b])
+    if kind == "raster":  # brick 0 shows where it and brick 2 coincide (TinyRenderer's z-fight is its own)
+        tie = many[0][-1]
+        assert (tie == 1).any() and not (tie == 3).any()

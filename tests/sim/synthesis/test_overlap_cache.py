@@ -58,3 +58,28 @@ def test_overlaps_are_cached_by_footprint_and_library():
         footprint(high.position[:2], wide.shapes[shape].size[:2], 0.4)) > plain
     side = HypBrick(shape, tex, np.array([0.3, 0.1, h / 2]), 0.4, 1)  # same height range as low
     assert interpenetration([low, side, out[1]], lib) == max(0.0, plain)
+
+
+def test_near_pairs_of_a_trial_patched_from_the_last_whole_answer_are_the_whole_answer():
+    """A move's trial differs from the hypothesis in one footprint: its near pairs come from the last answer
+    computed in whole, patched at that brick's row; they must equal the pairs computed in whole."""
+    lib = load_library("lego")
+    names, tex = list(lib.shapes), next(iter(lib.textures))
+    rng = np.random.default_rng(5)
+    patched = 0
+    for _ in range(200):
+        n = int(rng.integers(2, 12))
+        bricks = [HypBrick(names[int(rng.integers(len(names)))], tex, np.array([*rng.uniform(-3, 3, 2), 0.5]),
+                           float(rng.choice([0.0, np.pi / 2])), k) for k in range(n)]
+        hyp._NEAR[:] = None, None
+        hyp._NEAR_WHOLE[:] = None, None
+        hyp._near_pairs(bricks, lib)
+        i = int(rng.integers(n))
+        trial = list(bricks)
+        trial[i] = bricks[i].moved(position=[*rng.uniform(-3, 3, 2), 0.5], shape=names[int(rng.integers(len(names)))])
+        got = hyp._near_pairs(trial, lib)
+        patched += hyp._NEAR_WHOLE[0][1] != hyp._NEAR[0][1]  # answered by the patch, not in whole
+        hyp._NEAR[:] = None, None
+        hyp._NEAR_WHOLE[:] = None, None
+        assert got == hyp._near_pairs(trial, lib)
+    assert patched == 200

@@ -110,7 +110,7 @@ def test_crops_over_a_kept_composite_match_crops(lib):
 
 @pytest.mark.parametrize("lib", ["clevr", "lego"])
 def test_a_batch_of_near_and_far_poses_matches_each_pose_alone(lib):
-    """A move's candidates are rendered in one batch (``RasterLabels.prefetch``); pieces are cast in buckets
+    """A move's candidates are rendered in one batch (``RasterLabels.crops_many``); pieces are cast in buckets
     of about the same box size. Bricks of one shape near the camera and far from it, in one batch, give
     exactly the layers each gives alone."""
     scene = load_scene(sorted((SAMPLES / lib).glob("scene_*"))[0])
