@@ -177,10 +177,11 @@ def restack(bricks: list[HypBrick], library: BrickLibrary, snap: float | None = 
     n = len(bricks)
     if n == 0:
         return []
-    heights = np.array([library.shapes[b.shape].height for b in bricks])
-    bottoms = np.array([b.position[2] for b in bricks]) - heights / 2
+    shapes = library.shapes
+    heights = [shapes[b.shape].height for b in bricks]  # plain floats: the same values as numpy's, sooner
+    bottoms = [float(b.position[2]) - h / 2 for b, h in zip(bricks, heights)]
     nbrs = _near_pairs(bricks, library)
-    order = sorted(range(n), key=lambda i: (round(float(bottoms[i]), 6), i))
+    order = sorted(range(n), key=lambda i: (round(bottoms[i], 6), i))
     rank = {i: r for r, i in enumerate(order)}
     tops: dict[int, float] = {}
     out = list(bricks)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 
 import numpy as np
 
@@ -73,6 +74,7 @@ class _Search:
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
         self._current: tuple | None = None  # :meth:`_now`
         self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
+        self._priced: OrderedDict[tuple, tuple] = OrderedDict()  # :meth:`costs_of`: the last few contexts' trials
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])
@@ -318,15 +320,41 @@ class _Search:
 
     def costs_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[list[list[HypBrick]], list[float]]:
         """(trials, their costs): the hypothesis with brick i replaced by each candidate (the bricks ``carry``
-        moved along by the same x, y shift: the tower on brick i), restacked."""
-        bricks, trials = self.cur, []
-        for c in cands:
+        moved along by the same x, y shift: the tower on brick i), restacked.
+
+        A trial is what the other bricks and the candidate make, whatever brick i is now: those priced
+        before around the same other bricks (the same objects, in the same places of the list, in the same
+        phase) are not priced again: a brick's shape moves again after its seat moved, its turns after its
+        shape move found nothing (the same costs but for float rounding: a cost is the current one plus the
+        change)."""
+        bricks = self.cur
+        # what a trial is made of besides the candidate: the other bricks (and brick i itself when the tower
+        # on it moves along: by how much depends on where it is)
+        others = tuple(b for j, b in enumerate(bricks) if j != i or carry)
+        ctx = (i, self.snap, tuple(carry), *(id(b) for b in others))
+        hit = self._priced.get(ctx)
+        if hit is None or any(a is not b for a, b in zip(hit[0], others)):
+            hit = self._priced[ctx] = (others, {})
+            if len(self._priced) > 16:
+                self._priced.popitem(last=False)
+        self._priced.move_to_end(ctx)
+        known = hit[1]
+        out: list = [None] * len(cands)
+        todo, keys = [], []
+        for n, c in enumerate(cands):
+            shift = c.position[:2] - bricks[i].position[:2]
+            key = (c.shape, c.texture, c.source, c.yaw, c.position.tobytes())
+            keys.append(key)
+            if key in known:
+                out[n] = known[key]
+                continue
             trial = bricks[:i] + [c] + bricks[i + 1:]
-            shift = np.array([*(c.position[:2] - bricks[i].position[:2]), 0.0])
             for j in carry:
-                trial[j] = trial[j].moved(position=trial[j].position + shift)
-            trials.append(self.restack(trial))
-        return trials, self.trial_costs(trials)
+                trial[j] = trial[j].moved(position=trial[j].position + [*shift, 0.0])
+            todo.append((n, self.restack(trial)))
+        for (n, trial), cost in zip(todo, self.trial_costs([t for _, t in todo])):
+            out[n] = known[keys[n]] = (trial, cost)
+        return [t for t, _ in out], [c for _, c in out]
 
     def best_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[float, list[HypBrick] | None]:
         """(cost, bricks) of the cheapest of :meth:`costs_of` (inf, None) without candidates."""
