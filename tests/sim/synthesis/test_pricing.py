@@ -1,0 +1,74 @@
+"""How the search prices a move's trials (core_model/sim/synthesis/search.py, _Search.costs_of): together,
+each costs what it costs priced alone; and a trial priced before around the same other bricks is not drawn
+again."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_model.sim.synthesis import moves
+from core_model.sim.synthesis.hypothesis import resting_on
+from tests.sim.synthesis.test_lego_moves import as_prediction, open_world, search_of
+from tests.sim.synthesis.test_search import network_brick
+
+SAMPLES = Path(__file__).resolve().parents[3] / "sample_scenes" / "data"
+
+
+@pytest.fixture(scope="module", params=["clevr/scene_000001", "lego/scene_000003"])
+def world(request):
+    yield from open_world(SAMPLES / request.param)
+
+
+def _search(world):
+    scene, lib, labels = world
+    pred = as_prediction(scene, [network_brick(scene, lib, j) for j in range(len(scene.bricks))])
+    return search_of(pred, scene, lib, labels)
+
+
+def _candidates(s, i):
+    b = s.cur[i]
+    if s.lego:
+        return moves.lego_shape_candidates(b, list(s.library.shapes), s.library, 1.0)
+    return [b.moved(position=b.position + [dx, dy, 0.0], shape=name) for name in s.library.shapes
+            for dx, dy in ((0.3, 0.0), (0.0, -0.4), (0.0, 0.0))]
+
+
+def test_trials_priced_together_cost_what_each_costs_alone(world):
+    """Every brick's candidates, the tower on it moved along or not: the costs of the trials priced together
+    equal those of each priced alone (its own boxes, its own draw) to float rounding, and the cheapest is
+    the same trial."""
+    s = _search(world)
+    for i in range(len(s.cur)):
+        cands = _candidates(s, i)
+        for carry in ([], resting_on(s.cur, s.library, i)):
+            trials, together = s.costs_of(i, cands, carry)
+            alone = [s.trial_cost(t, list(range(len(t)))) for t in trials]
+            assert len(trials) == len(cands) > 10
+            assert np.allclose(together, alone, rtol=0, atol=0.05)
+            assert int(np.argmin(together)) == int(np.argmin(alone))
+            assert len({round(c, 3) for c in together}) > len(cands) // 2  # the candidates differ
+
+
+def test_trials_priced_around_the_same_other_bricks_are_not_drawn_again(world):
+    s = _search(world)
+    i = len(s.cur) - 1  # the top brick: nothing rests on it
+    cands = _candidates(s, i)
+    _, first = s.costs_of(i, cands)
+    drawn = s.renders
+    _, again = s.costs_of(i, cands)
+    assert s.renders == drawn and again == first  # the same trials: nothing drawn
+    trials, _ = s.costs_of(i, cands[:1])
+    s.commit(trials[0])  # brick i changed, the others not: its trials are the same hypotheses
+    drawn = s.renders  # (the commit draws the new hypothesis)
+    _, after = s.costs_of(i, cands)
+    assert s.renders == drawn and np.allclose(after, first, rtol=0, atol=0.05)
+    j = 0 if i else 1  # another brick moved: every trial is a new hypothesis
+    moved = list(s.cur)
+    moved[j] = moved[j].moved(position=moved[j].position + [2.0, 0.0, 0.0])
+    s.commit(s.restack(moved))
+    drawn = s.renders
+    s.costs_of(i, cands)
+    assert s.renders - drawn == sum(c is not s.cur[i] for c in cands)  # (brick i is the first candidate now)
