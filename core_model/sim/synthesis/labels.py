@@ -72,6 +72,9 @@ def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:
 class TinyLabels:
     """Labels from a renderer with ``render(cameras, bricks) -> masks`` (TinyRenderer: a frame per crop)."""
 
+    reads_texture = True
+    """The renderer loads each brick's texture: give it the bricks in one (the search does)."""
+
     def __init__(self, renderer):
         self.renderer = renderer
 
@@ -102,6 +105,9 @@ class TinyLabels:
 class RasterLabels:
     """Labels from the cached layers of a :class:`.raster.Rasterizer` (one per library, shared by scenes:
     its cache is keyed by view)."""
+
+    reads_texture = False
+    """Layers depend on the shape and the pose only."""
 
     def __init__(self, library: BrickLibrary, cache_size: int = 20000):
         self.rasterizer = Rasterizer(library, cache_size=cache_size, shade=False)  # labels need depth only

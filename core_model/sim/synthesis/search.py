@@ -161,7 +161,8 @@ class _Search:
         return self._entry(b)[1]
 
     def _plain(self, b: HypBrick) -> HypBrick:
-        """``b`` in the label texture, as the labeller draws it (labels do not depend on the texture)."""
+        """``b`` in the label texture, as the labeller draws it (labels do not depend on the texture; ``b``
+        itself for a labeller that does not read it)."""
         return self._entry(b)[2]
 
     def _entry(self, b: HypBrick) -> tuple[HypBrick, list, HypBrick]:
@@ -172,23 +173,52 @@ class _Search:
         pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
         out = self._by_pose.get(pose)
         if out is None:
-            lo, hi = self.library.shapes[b.shape].mesh.bounds
-            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-            c, s_ = math.cos(b.yaw), math.sin(b.yaw)
-            corners = corners @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) + b.position
-            uvw = np.einsum("kij,nj->kni", self.P[:, :, :3], corners) + self.P[:, None, :, 3]  # (K, 8, 3)
-            behind = (uvw[:, :, 2] <= 0.05).any(axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv = np.where(behind[:, None, None], 0.0, uvw[:, :, :2] / uvw[:, :, 2:])
-            size = np.array([[cam.width, cam.height] for cam in self.ev.cameras])  # (K, 2)
-            x0, y0 = np.maximum(np.floor(uv.min(axis=1)).astype(int) - 1, 0).T
-            x1, y1 = np.minimum(np.ceil(uv.max(axis=1)).astype(int) + 2, size).T
-            out = [(0, 0, int(w), int(h)) if far else (int(a), int(c), int(d), int(e)) if d > a and e > c else None
-                   for far, (w, h), a, c, d, e in zip(behind, size, x0, y0, x1, y1)]
-            self._by_pose[pose] = out
-        plain = b if b.texture == self.label_texture else b.moved(texture=self.label_texture)
+            out = self._by_pose[pose] = self._pose_boxes([b])[0]
+        plain = b if b.texture == self.label_texture or not getattr(self.labeller, "reads_texture", True) \
+            else b.moved(texture=self.label_texture)
         hit = self._by_id[id(b)] = (b, out, plain)
         return hit
+
+    def _know_boxes(self, bricks: list[HypBrick]) -> None:
+        """Work out together the boxes of those of ``bricks`` whose pose has none yet (a move's candidates)."""
+        todo = {}
+        for b in bricks:
+            hit = self._by_id.get(id(b))
+            if hit is None or hit[0] is not b:
+                pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
+                if pose not in self._by_pose:
+                    todo[pose] = b
+        if todo:
+            self._by_pose.update(zip(todo, self._pose_boxes(list(todo.values()))))
+
+    def _pose_boxes(self, bricks: list[HypBrick]) -> list[list]:
+        """Per brick, per working view k, the pixel box (x0, y0, x1, y1) of its bounding box's projection (a
+        pixel's margin; None: outside the view; the whole view when a corner lies behind the camera)."""
+        bounds = np.array([self.library.shapes[b.shape].mesh.bounds for b in bricks])  # (N, 2, 3)
+        pick = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])  # corner -> lo/hi per axis
+        corners = bounds[:, pick, [0, 1, 2]]  # (N, 8, 3)
+        yaw = np.array([b.yaw for b in bricks])
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        x, y = corners[..., 0], corners[..., 1]
+        pos = np.array([b.position for b in bricks], np.float64)
+        corners = np.stack([x * c[:, None] - y * s_[:, None], x * s_[:, None] + y * c[:, None], corners[..., 2]], -1) \
+            + pos[:, None]
+        uvw = np.einsum("kij,nmj->knmi", self.P[:, :, :3], corners) + self.P[:, None, None, :, 3]  # (K, N, 8, 3)
+        behind = (uvw[..., 2] <= 0.05).any(axis=2)  # (K, N)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.where(behind[..., None, None], 0.0, uvw[..., :2] / uvw[..., 2:])
+        size = np.array([[cam.width, cam.height] for cam in self.ev.cameras])[:, None]  # (K, 1, 2)
+        lo = np.maximum(np.floor(uv.min(axis=2)).astype(int) - 1, 0)  # (K, N, 2)
+        hi = np.minimum(np.ceil(uv.max(axis=2)).astype(int) + 2, size)
+        whole = [(0, 0, int(w), int(h)) for w, h in size[:, 0]]
+        out = []
+        for n in range(len(bricks)):
+            row = []
+            for k in range(len(whole)):
+                (a, c0), (d, e) = lo[k, n], hi[k, n]
+                row.append(whole[k] if behind[k, n] else (int(a), int(c0), int(d), int(e)) if d > a and e > c0 else None)
+            out.append(row)
+        return out
 
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
@@ -264,6 +294,7 @@ class _Search:
         n, pix = len(trials), np.full(len(trials), self.cur_pix)
         if not changed:
             return pix
+        self._know_boxes([t[j] for t in trials for j in changed])
         changed_boxes = [self._boxes(self.cur[j]) for j in changed] + [self._boxes(t[j]) for t in trials for j in changed]
         boxes = []
         for k in range(len(self.ev.cameras)):
