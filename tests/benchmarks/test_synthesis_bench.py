@@ -100,3 +100,51 @@ def test_texture_costs(benchmark, scorer):
     lib, s, _, sc = scorer
     out = benchmark(sc.texture_costs, s.bricks)
     assert out.shape == (8, len(lib.textures))
+
+
+# ---------------------------------------------------------------------------------------------- pricing
+
+
+@pytest.fixture(scope="module")
+def shape_move():
+    """(a fresh search of a bundled LEGO sample holding its truth, the top brick's index, its shape move's
+    candidates: every shape at both quarter turns on the seats within a stud) for each round."""
+    from pathlib import Path
+
+    from core_model.sim.synthesis import moves
+    from tests.sim.synthesis.test_lego_moves import as_prediction, open_world, search_of
+    from tests.sim.synthesis.test_search import network_brick
+
+    world = open_world(Path(__file__).resolve().parents[2] / "sample_scenes" / "data" / "lego" / "scene_000003")
+    scene, lib, _ = next(world)
+
+    def fresh():
+        from core_model.sim.synthesis.labels import labeller
+
+        pred = as_prediction(scene, [network_brick(scene, lib, j) for j in range(len(scene.bricks))])
+        s = search_of(pred, scene, lib, labeller(lib, "raster"))  # its own layer cache: nothing drawn yet
+        i = len(s.cur) - 1
+        return (s, i, moves.lego_shape_candidates(s.cur[i], list(lib.shapes), lib, 1.0)), {}
+
+    yield fresh
+    next(world, None)
+
+
+def test_shape_move_priced_together(benchmark, shape_move):
+    """A LEGO shape move's trials (about 60) priced as the search prices them (``_Search.costs_of``: drawn
+    in one batch, composited together). Compare with the next benchmark, run in the same process."""
+    def price(s, i, cands):
+        return s.costs_of(i, cands)[1]
+
+    costs = benchmark.pedantic(price, setup=shape_move, rounds=10)
+    assert len(costs) > 40
+
+
+def test_shape_move_priced_one_by_one(benchmark, shape_move):
+    """The baseline: the same trials priced one at a time (``_Search.trial_cost``: each drawn over its own
+    boxes), as the search did before the ninth session."""
+    def price(s, i, cands):
+        return [s.trial_cost(s.restack(s.cur[:i] + [c] + s.cur[i + 1:]), list(range(len(s.cur)))) for c in cands]
+
+    costs = benchmark.pedantic(price, setup=shape_move, rounds=10)
+    assert len(costs) > 40
