@@ -23,7 +23,6 @@ lie at the same depth the one first in the list shows.
 from __future__ import annotations
 
 import dataclasses
-from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
@@ -31,6 +30,7 @@ import numpy as np
 from core_model.library import BrickLibrary
 from core_model.scene import Camera
 
+from .identity_cache import ByIdentity
 from .params import LABELS
 from .raster import Rasterizer, View, paint
 
@@ -112,8 +112,8 @@ class RasterLabels:
     def __init__(self, library: BrickLibrary, cache_size: int = 20000):
         self.rasterizer = Rasterizer(library, cache_size=cache_size, shade=False)  # labels need depth only
         self._views: dict[int, tuple[Camera, View]] = {}
-        # crops_over: (ids of the cameras and of the fixed bricks) -> (those objects, {k: (depth, owner)})
-        self._bases: OrderedDict[tuple, tuple[tuple, dict[int, tuple[np.ndarray, np.ndarray]]]] = OrderedDict()
+        # crops_over, crops_many: per cameras and fixed bricks, {k: (depth, owner)} of whole views
+        self._bases = ByIdentity(4)
 
     def _view(self, cam: Camera) -> View:
         hit = self._views.get(id(cam))
@@ -142,15 +142,7 @@ class RasterLabels:
         """{k: (depth, owner)} of whole views ``ks``: the composite of ``bricks`` at the indices ``fixed``
         (owner: position in ``fixed``, -1 none), kept for the next calls with the same objects in the same
         order (the last few kept)."""
-        key = (*(id(c) for c in cameras), -1, *(id(bricks[i]) for i in fixed))
-        refs = (*cameras, *(bricks[i] for i in fixed))
-        hit = self._bases.get(key)
-        if hit is None or any(a is not b for a, b in zip(hit[0], refs)):
-            hit = self._bases[key] = (refs, {})
-            if len(self._bases) > 4:
-                self._bases.popitem(last=False)
-        self._bases.move_to_end(key)
-        base = hit[1]
+        base = self._bases.get((*cameras, *(bricks[i] for i in fixed)), dict, tag=len(cameras))
         todo = [k for k in ks if k not in base]
         if todo:
             rows = self.rasterizer.layers([self._view(cameras[k]) for k in todo], [bricks[i] for i in fixed])

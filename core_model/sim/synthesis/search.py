@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
 
 import numpy as np
 
@@ -45,6 +44,7 @@ from .evidence import Evidence, build_evidence
 from .fill import fill_gaps, fill_sags
 from .scene_moves import prune, scene_moves
 from .unexplained import explain
+from .identity_cache import ByIdentity
 from .labels import labeller as make_labeller
 from .params import RefineParams
 from .hypothesis import HypBrick, floating, interpenetration, restack
@@ -74,7 +74,7 @@ class _Search:
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
         self._current: tuple | None = None  # :meth:`_now`
         self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
-        self._priced: OrderedDict[tuple, tuple] = OrderedDict()  # :meth:`costs_of`: the last few contexts' trials
+        self._priced = ByIdentity(16)  # :meth:`costs_of`: the last few contexts' trials
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])
@@ -362,14 +362,7 @@ class _Search:
         # what a trial is made of besides the candidate: the other bricks (and brick i itself when the tower
         # on it moves along: by how much depends on where it is)
         others = tuple(b for j, b in enumerate(bricks) if j != i or carry)
-        ctx = (i, self.snap, tuple(carry), *(id(b) for b in others))
-        hit = self._priced.get(ctx)
-        if hit is None or any(a is not b for a, b in zip(hit[0], others)):
-            hit = self._priced[ctx] = (others, {})
-            if len(self._priced) > 16:
-                self._priced.popitem(last=False)
-        self._priced.move_to_end(ctx)
-        known = hit[1]
+        known = self._priced.get(others, dict, tag=(i, self.snap, tuple(carry)))
         out: list = [None] * len(cands)
         todo, keys = [], []
         for n, c in enumerate(cands):
