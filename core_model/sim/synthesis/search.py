@@ -47,13 +47,14 @@ from .unexplained import explain
 from .identity_cache import ByIdentity
 from .labels import labeller as make_labeller
 from .params import RefineParams
+from .pricing import Pricing
 from .hypothesis import HypBrick, floating, interpenetration, restack
 from .physics import settle
 from .score import SceneScorer
 from .report import brick_record, hypothesis_prediction, refinement_record
 
 
-class _Search:
+class _Search(Pricing):
     """The state of one scene's search: evidence, renderer, priors, counters."""
 
     def __init__(self, pred: Prediction, scene: Scene, library: BrickLibrary, params: RefineParams,
@@ -70,10 +71,7 @@ class _Search:
         self.label_texture = next(iter(library.textures))
         self._priors: dict[int, tuple[HypBrick, float]] = {}  # per brick object, and per what a prior reads:
         self._prior_values: dict[tuple, float] = {}  # (source, shape, texture, position bytes)
-        self._by_id: dict[int, tuple[HypBrick, list, HypBrick]] = {}  # id -> (brick, boxes, label-texture copy)
-        self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
-        self._current: tuple | None = None  # :meth:`_now`
-        self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
+        self._pricing_state()  # :class:`.pricing.Pricing`'s caches
         self._priced = ByIdentity(16)  # :meth:`costs_of`: the last few contexts' trials
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
@@ -154,200 +152,6 @@ class _Search:
         self.cur_pix = self.ev.cost(self.cur_labels, self._textures(bricks))
         self.cur_cost = float(self.cur_pix + self._rest(bricks))
         return self.cur_cost
-
-    def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
-        """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
-        the view; the whole view when a corner lies behind the camera)."""
-        return self._entry(b)[1]
-
-    def _plain(self, b: HypBrick) -> HypBrick:
-        """``b`` in the label texture, as the labeller draws it (labels do not depend on the texture; ``b``
-        itself for a labeller that does not read it)."""
-        return self._entry(b)[2]
-
-    def _entry(self, b: HypBrick) -> tuple[HypBrick, list, HypBrick]:
-        """(b, its boxes, its label-texture copy), cached per brick object; the boxes also per shape and pose."""
-        hit = self._by_id.get(id(b))
-        if hit is not None and hit[0] is b:
-            return hit
-        pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
-        out = self._by_pose.get(pose)
-        if out is None:
-            out = self._by_pose[pose] = self._pose_boxes([b])[0]
-        plain = b if b.texture == self.label_texture or not getattr(self.labeller, "reads_texture", True) \
-            else b.moved(texture=self.label_texture)
-        hit = self._by_id[id(b)] = (b, out, plain)
-        return hit
-
-    def _know_boxes(self, bricks: list[HypBrick]) -> None:
-        """Work out together the boxes of those of ``bricks`` whose pose has none yet (a move's candidates)."""
-        todo = {}
-        for b in bricks:
-            hit = self._by_id.get(id(b))
-            if hit is None or hit[0] is not b:
-                pose = (b.shape, np.asarray(b.position, np.float64).tobytes(), b.yaw)
-                if pose not in self._by_pose:
-                    todo[pose] = b
-        if todo:
-            self._by_pose.update(zip(todo, self._pose_boxes(list(todo.values()))))
-
-    def _pose_boxes(self, bricks: list[HypBrick]) -> list[list]:
-        """Per brick, per working view k, the pixel box (x0, y0, x1, y1) of its bounding box's projection (a
-        pixel's margin; None: outside the view; the whole view when a corner lies behind the camera)."""
-        bounds = np.array([self.library.shapes[b.shape].mesh.bounds for b in bricks])  # (N, 2, 3)
-        pick = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])  # corner -> lo/hi per axis
-        corners = bounds[:, pick, [0, 1, 2]]  # (N, 8, 3)
-        yaw = np.array([b.yaw for b in bricks])
-        c, s_ = np.cos(yaw), np.sin(yaw)
-        x, y = corners[..., 0], corners[..., 1]
-        pos = np.array([b.position for b in bricks], np.float64)
-        corners = np.stack([x * c[:, None] - y * s_[:, None], x * s_[:, None] + y * c[:, None], corners[..., 2]], -1) \
-            + pos[:, None]
-        uvw = np.einsum("kij,nmj->knmi", self.P[:, :, :3], corners) + self.P[:, None, None, :, 3]  # (K, N, 8, 3)
-        behind = (uvw[..., 2] <= 0.05).any(axis=2)  # (K, N)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.where(behind[..., None, None], 0.0, uvw[..., :2] / uvw[..., 2:])
-        size = np.array([[cam.width, cam.height] for cam in self.ev.cameras])[:, None]  # (K, 1, 2)
-        lo = np.maximum(np.floor(uv.min(axis=2)).astype(int) - 1, 0)  # (K, N, 2)
-        hi = np.minimum(np.ceil(uv.max(axis=2)).astype(int) + 2, size)
-        whole = [(0, 0, int(w), int(h)) for w, h in size[:, 0]]
-        out = []
-        for n in range(len(bricks)):
-            row = []
-            for k in range(len(whole)):
-                (a, c0), (d, e) = lo[k, n], hi[k, n]
-                row.append(whole[k] if behind[k, n] else (int(a), int(c0), int(d), int(e)) if d > a and e > c0 else None)
-            out.append(row)
-        return out
-
-    def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
-        """Cost of ``trial``, rendering only the pixels its changes can touch.
-
-        ``mapping[j]``: the index in the current hypothesis of trial brick j (-1: new). Pixels outside the
-        boxes of the changed bricks (old and new poses) keep the current labels, so their cost is known.
-        ``vary = (j, textures)``: the (len(textures),) costs of ``trial`` with brick j in each texture (one
-        render: labels do not depend on the texture).
-        """
-        cur = self.cur
-        changed = [b for j, b in enumerate(trial) if mapping[j] < 0 or b is not cur[mapping[j]]]
-        changed += [cur[mapping[j]] for j, b in enumerate(trial) if mapping[j] >= 0 and b is not cur[mapping[j]]]
-        kept = set(m for m in mapping if m >= 0)
-        changed += [b for i, b in enumerate(cur) if i not in kept]
-        changed_boxes = [self._boxes(b) for b in changed]
-        boxes = []
-        for k in range(len(self.ev.cameras)):
-            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
-            if bs:
-                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
-        lut = np.concatenate([[0], self._textures(trial) + 1])
-        pix = np.full(1 if vary is None else len(vary[1]), self.cur_pix)
-        if boxes:
-            self.renders += 1
-            # the bricks the trial keeps unchanged may come from the labeller's kept composite of them
-            fixed = [j for j, m in enumerate(mapping) if m >= 0 and trial[j] is cur[m]]
-            crops = self.labeller.crops_over(self.ev.cameras, boxes, [self._plain(b) for b in trial], fixed)
-            now = self._now()
-            # gathers from each view's (T + 1, h, w) cost table as one flat index: label * h * w + pixel
-            h, w = self.ev.costs.shape[2:]
-            lut = lut * (h * w)
-            if vary is not None:  # brick j's pixels in each texture: (V, 1) offsets of their cost planes
-                j = vary[0] + 1
-                planes = np.array([self.tex_index[t] + 1 for t in vary[1]], np.int64)[:, None] * (h * w)
-            for box, crop in zip(boxes, crops):
-                k, x0, y0, x1, y1 = box
-                table = self.ev.costs[k]
-                at = self._pixel_index(x0, y0, x1, y1)
-                old = now[3].get(box)
-                if old is None:
-                    old = now[3][box] = np.ascontiguousarray(now[2][k, y0:y1, x0:x1]).sum()
-                crop = np.asarray(crop, np.int64)
-                flat = lut[crop] + at
-                pix += float(np.take(table, flat).sum() - old)
-                if vary is not None:  # brick j's pixels again, in each of the textures instead of its own
-                    mine = at[crop == j]
-                    if mine.size:
-                        pix += np.take(table, planes + mine).sum(axis=1) - float(np.take(table, lut[j] + mine).sum())
-        if vary is None:
-            return float(pix[0] + self._rest(trial))
-        j = vary[0]  # the texture changes brick j's prior only
-        others = sum(self.prior(b) for i, b in enumerate(trial) if i != j) + self._geometry(trial)
-        return np.array([pix[v] + others + self.prior(trial[j].moved(texture=t)) for v, t in enumerate(vary[1])])
-
-    def trial_costs(self, trials: list[list[HypBrick]]) -> list[float]:
-        """:meth:`trial_cost` of each of ``trials``: the current hypothesis with some of its bricks replaced
-        (brick j of a trial in place of current brick j). The trials that replace the same bricks are drawn
-        together (:meth:`.labels.RasterLabels.crops_many`)."""
-        cur, out = self.cur, [0.0] * len(trials)
-        groups: dict[tuple[int, ...], list[int]] = {}
-        for n, t in enumerate(trials):
-            groups.setdefault(tuple(j for j, b in enumerate(t) if b is not cur[j]), []).append(n)
-        for changed, members in groups.items():
-            pix = self._pixels_many([trials[n] for n in members], changed)
-            for n, c in zip(members, pix):
-                out[n] = float(c + self._rest(trials[n]))
-        return out
-
-    def _pixels_many(self, trials: list[list[HypBrick]], changed: tuple[int, ...]) -> np.ndarray:
-        """(N,) the pixel costs of ``trials``, which differ from the current hypothesis at the indices
-        ``changed`` only: the current one's, plus the change over the union of the changed bricks' boxes
-        (old and new poses) per view."""
-        n, pix = len(trials), np.full(len(trials), self.cur_pix)
-        if not changed:
-            return pix
-        self._know_boxes([t[j] for t in trials for j in changed])
-        changed_boxes = [self._boxes(self.cur[j]) for j in changed] + [self._boxes(t[j]) for t in trials for j in changed]
-        boxes = []
-        for k in range(len(self.ev.cameras)):
-            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
-            if bs:
-                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
-        if not boxes:
-            return pix
-        self.renders += n
-        fixed = [j for j in range(len(self.cur)) if j not in set(changed)]
-        plain = [self._plain(b) for b in self.cur]
-        drawn = []
-        for t in trials:
-            d = list(plain)
-            for j in changed:
-                d[j] = self._plain(t[j])
-            drawn.append(d)
-        crops = self.labeller.crops_many(self.ev.cameras, boxes, drawn, fixed)
-        h, w = self.ev.costs.shape[2:]
-        lut = np.tile(np.concatenate([[0], self._textures(self.cur) + 1]), (n, 1))  # (N, B + 1) cost planes
-        for j in changed:
-            lut[:, j + 1] = [self.tex_index[t[j].texture] + 1 for t in trials]
-        lut = lut.ravel() * (h * w)
-        rows = (np.arange(n) * (len(self.cur) + 1))[:, None, None]  # trial t's row of the flat lut
-        now = self.pixel_costs()
-        for (k, x0, y0, x1, y1), crop in zip(boxes, crops):
-            flat = np.take(lut, crop + rows) + self._pixel_index(x0, y0, x1, y1)
-            # the change per pixel: zero where the labels and textures stay
-            pix += np.subtract(np.take(self.ev.costs[k], flat), now[k, y0:y1, x0:x1], dtype=np.float64).reshape(n, -1).sum(axis=1)
-        return pix
-
-    def _pixel_index(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """(y1 - y0, x1 - x0) the flat indices of a box's pixels in a working view (cached)."""
-        at = self._at.get((x0, y0, x1, y1))
-        if at is None:
-            if len(self._at) > 4096:
-                self._at.clear()
-            at = self._at[(x0, y0, x1, y1)] = np.arange(y0, y1)[:, None] * self.ev.costs.shape[3] + np.arange(x0, x1)
-        return at
-
-    def _now(self) -> tuple:
-        """The current hypothesis' (labels, bricks, (K, h, w) per-pixel costs, {box: their sum}), kept until
-        the next commit."""
-        now = self._current
-        if now is None or now[0] is not self.cur_labels or now[1] is not self.cur:
-            now = self._current = (self.cur_labels, self.cur, self.ev.pixel_costs(self.cur_labels, self._textures(self.cur)), {})
-        return now
-
-    def pixel_costs(self) -> np.ndarray:
-        """(K, h, w) the cost of each working pixel under the current hypothesis."""
-        return self._now()[2]
-
-    # ------------------------------------------------------------------ moves
 
     def costs_of(self, i: int, cands: list[HypBrick], carry: list[int] = ()) -> tuple[list[list[HypBrick]], list[float]]:
         """(trials, their costs): the hypothesis with brick i replaced by each candidate (the bricks ``carry``
