@@ -89,6 +89,16 @@ class Pricing:
             out.append(row)
         return out
 
+    def _union_boxes(self, per_brick: list[list]) -> list[tuple[int, int, int, int, int]]:
+        """(k, x0, y0, x1, y1) per working view that any of the bricks' boxes (:meth:`_boxes` of each) meets:
+        the box around them all."""
+        out = []
+        for k in range(len(self.ev.cameras)):
+            bs = [bx[k] for bx in per_brick if bx[k] is not None]
+            if bs:
+                out.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
+        return out
+
     def trial_cost(self, trial: list[HypBrick], mapping: list[int], vary: tuple[int, list[str]] | None = None):
         """Cost of ``trial``, rendering only the pixels its changes can touch.
 
@@ -102,12 +112,7 @@ class Pricing:
         changed += [cur[mapping[j]] for j, b in enumerate(trial) if mapping[j] >= 0 and b is not cur[mapping[j]]]
         kept = set(m for m in mapping if m >= 0)
         changed += [b for i, b in enumerate(cur) if i not in kept]
-        changed_boxes = [self._boxes(b) for b in changed]
-        boxes = []
-        for k in range(len(self.ev.cameras)):
-            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
-            if bs:
-                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
+        boxes = self._union_boxes([self._boxes(b) for b in changed])
         lut = np.concatenate([[0], self._textures(trial) + 1])
         pix = np.full(1 if vary is None else len(vary[1]), self.cur_pix)
         if boxes:
@@ -164,12 +169,8 @@ class Pricing:
         if not changed:
             return pix
         self._know_boxes([t[j] for t in trials for j in changed])
-        changed_boxes = [self._boxes(self.cur[j]) for j in changed] + [self._boxes(t[j]) for t in trials for j in changed]
-        boxes = []
-        for k in range(len(self.ev.cameras)):
-            bs = [bx[k] for bx in changed_boxes if bx[k] is not None]
-            if bs:
-                boxes.append((k, min(b[0] for b in bs), min(b[1] for b in bs), max(b[2] for b in bs), max(b[3] for b in bs)))
+        boxes = self._union_boxes([self._boxes(self.cur[j]) for j in changed]
+                                  + [self._boxes(t[j]) for t in trials for j in changed])
         if not boxes:
             return pix
         self.renders += n

@@ -170,15 +170,15 @@ class _Search(Pricing):
         out: list = [None] * len(cands)
         todo, keys = [], []
         for n, c in enumerate(cands):
-            shift = c.position[:2] - bricks[i].position[:2]
             key = (c.shape, c.texture, c.source, c.yaw, c.position.tobytes())
             keys.append(key)
             if key in known:
                 out[n] = known[key]
                 continue
             trial = bricks[:i] + [c] + bricks[i + 1:]
+            shift = [*(c.position[:2] - bricks[i].position[:2]), 0.0]
             for j in carry:
-                trial[j] = trial[j].moved(position=trial[j].position + [*shift, 0.0])
+                trial[j] = trial[j].moved(position=trial[j].position + shift)
             todo.append((n, self.restack(trial)))
         for (n, trial), cost in zip(todo, self.trial_costs([t for _, t in todo])):
             out[n] = known[keys[n]] = (trial, cost)
