@@ -50,7 +50,7 @@ from core_model.geometry import quat_to_matrix
 from core_model.library import BrickLibrary, Shape, load_library
 from core_model.scene import Camera
 
-from .cast import AMBIENT, DIFFUSE, LIGHT_DIRECTION, NEAR, _cast_convex, _cast_mesh, _shade
+from .cast import AMBIENT, DIFFUSE, LIGHT_DIRECTION, NEAR, _cast_convex, _cast_mesh, _shade, slab_pairs
 
 __all__ = ["AMBIENT", "DIFFUSE", "LIGHT_DIRECTION", "NEAR", "Layer", "RasterRenderer", "RasterResult", "Rasterizer", "View",
            "render_layer", "render_layers", "sees_ground"]
@@ -115,12 +115,14 @@ class View:
 class _Part:
     """Convex pieces of a shape with the same numbers of planes and vertices, brick frame, stacked:
     ``vertices`` (S, V, 3), ``normals`` (S, F, 3) and ``offsets`` (S, F) of the half-spaces
-    ``n . x <= e``; ``triangles`` None. A piece that is not convex: S = 1, ``triangles`` (T, 3, 3)."""
+    ``n . x <= e``; ``triangles`` None. A piece that is not convex: S = 1, ``triangles`` (T, 3, 3).
+    ``pairs``: the planes' :func:`.cast.slab_pairs` (None: they do not pair up, or not convex)."""
 
     vertices: np.ndarray
     normals: np.ndarray
     offsets: np.ndarray
     triangles: np.ndarray | None
+    pairs: np.ndarray | None = None
 
 
 def _parts(shape: Shape) -> list[_Part]:
@@ -139,7 +141,8 @@ def _parts(shape: Shape) -> list[_Part]:
             parts.append(_Part(verts[None], normals[None], offsets[None], verts[piece.faces]))
     for members in groups.values():
         planes = np.stack([m[1] for m in members])
-        parts.append(_Part(np.stack([m[0] for m in members]), planes[..., :3], planes[..., 3], None))
+        normals, offsets = planes[..., :3], planes[..., 3]
+        parts.append(_Part(np.stack([m[0] for m in members]), normals, offsets, None, slab_pairs(normals, offsets)))
     return parts
 
 
@@ -176,8 +179,8 @@ def _box(uv: np.ndarray, view: View) -> tuple[int, int, int, int]:
     return y0, y1, x0, x1
 
 
-def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndarray | None, boxes: np.ndarray
-                  ) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndarray | None, boxes: np.ndarray,
+                  pairs: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
     """:func:`.cast._cast_convex` of pieces whose boxes are of about the same size together (one call pads
     every box to the largest: a batch of a move's candidates in near and far views would cast mostly
     padding). Per piece its depth and shade (None without ``shade``), each at least its box's size."""
@@ -189,7 +192,7 @@ def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndar
     keys = bucket[:, 0] * 1000 + bucket[:, 1]
     for key in np.unique(keys):
         idx = np.nonzero(keys == key)[0]
-        d, sh = _cast_convex(n[idx], e[idx], Kinv[idx], None if shade is None else shade[idx], boxes[idx])
+        d, sh = _cast_convex(n[idx], e[idx], Kinv[idx], None if shade is None else shade[idx], boxes[idx], pairs)
         for q, i in enumerate(idx):
             depth[i] = d[q]
             face[i] = None if sh is None else sh[q]
@@ -235,7 +238,7 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             n = np.einsum("pij,pfj->pfi", R[m], part.normals[sidx])  # (P, F, 3) camera frame
             e = part.offsets[sidx] + np.einsum("pfi,pi->pf", n, t[m])
             face_shade = _shade(np.einsum("pij,pfj->pfi", R_wb[m], part.normals[sidx])) if shade else None
-            d, sh = _cast_buckets(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes)
+            d, sh = _cast_buckets(n, e, np.stack([poses[i][2].Kinv for i in m]), face_shade, boxes, part.pairs)
         else:  # a triangle soup is one piece (S = 1): P = its poses, cast one by one
             d, sh = zip(*[_cast_mesh(part.triangles @ R[j].T + t[j], part.triangles @ R_wb[j].T, poses[j][2].Kinv, b)
                           for j, b in zip(m, boxes)])

@@ -34,9 +34,13 @@ def _reference_cast(n, e, Kinv, shade, boxes):
     return out
 
 
-def test_cast_convex_matches_the_plain_formulation_bit_for_bit():
+@pytest.mark.parametrize("lib", ["clevr", "lego_proxy"])
+def test_cast_convex_matches_the_plain_formulation_bit_for_bit(lib):
+    """Both casts (every plane; and by slabs, a box's or an even prism's planes paired, for the depth) give
+    the plain formulation's depths exactly."""
     rng = np.random.default_rng(0)
-    ras = Rasterizer("clevr")
+    ras = Rasterizer("clevr" if lib == "clevr" else box_proxy(load_library("lego")))
+    slabs = 0
     for shape in ras.library.shapes:
         for part in ras.parts(shape):
             if part.triangles is not None:
@@ -55,12 +59,44 @@ def test_cast_convex_matches_the_plain_formulation_bit_for_bit():
             boxes = np.column_stack([y0, y0 + rng.integers(2, 40, P), x0, x0 + rng.integers(2, 40, P)])
             depth, sh = _cast_convex(n, e, Kinv, shade, boxes)
             alone, _ = _cast_convex(n, e, Kinv, None, boxes)
+            by_slabs = _cast_convex(n, e, Kinv, None, boxes, part.pairs)[0] if part.pairs is not None else alone
+            slabs += part.pairs is not None
             for p, (d_ref, s_ref) in enumerate(_reference_cast(n, e, Kinv, shade, boxes)):
                 h, w = d_ref.shape
                 assert np.array_equal(depth[p, :h, :w], d_ref) and np.array_equal(alone[p, :h, :w], d_ref)
+                assert np.array_equal(by_slabs[p, :h, :w], d_ref)
                 hit = np.isfinite(d_ref)
                 assert hit.any()
                 assert np.array_equal(sh[p, :h, :w][hit], s_ref[hit])
+    # every LEGO proxy and CLEVR's boxes and cylinder pair up (the triangular prism does not)
+    assert slabs == len(ras.library.shapes) - (lib == "clevr")
+
+
+@pytest.mark.parametrize("slabs", [False, True])
+def test_a_ray_along_a_face_does_not_cut_the_box(slabs):
+    """Camera looking straight at a box, the column of pixel centres through the principal point parallel
+    to two side faces (denominators exactly 0; by slabs, plane b's would be -0.0 if taken as minus plane a's).
+    Inside their slab that column must hit the box like its neighbours, outside it must not."""
+    ras = Rasterizer(box_proxy(load_library("lego")), shade=False)
+    part = ras.parts("brick_2x2")[0]
+    assert part.pairs is not None
+    K = np.array([[128.0, 0, 40.5], [0, 128, 30.5], [0, 0, 1]])  # powers of two: exact zeros
+    Kinv = np.linalg.inv(K)[None]
+    half = float(ras.library.shapes["brick_2x2"].size[0]) / 2
+    for x_shift in (0.0, half + 0.5):  # the column inside the slab, then outside it (no hit)
+        n = part.normals.copy()  # brick frame = camera frame, the brick 5 units in front
+        t = np.array([x_shift, 0.0, 5.0])
+        e = part.offsets + np.einsum("pfi,i->pf", n, t)
+        boxes = np.array([[0, 61, 0, 81]])
+        depth = _cast_convex(n, e, Kinv, None, boxes, part.pairs if slabs else None)[0][0]
+        ref = _reference_cast(n, e, Kinv, np.ones((1, n.shape[1]), np.float32), boxes)[0][0]
+        assert np.array_equal(depth, ref)
+        column = depth[:, 40]  # pixel centre u = 40.5 = cx
+        neighbour = depth[:, 39]
+        if x_shift == 0.0:
+            assert np.isfinite(neighbour).any() and np.array_equal(np.isfinite(column), np.isfinite(neighbour))
+        else:
+            assert not np.isfinite(column).any() and np.isfinite(depth[:, 41:]).any()
 
 
 @pytest.mark.parametrize("lib", ["clevr", "lego"])
