@@ -61,6 +61,18 @@ def labeller(library: BrickLibrary, kind: str):
     raise ValueError(f"labels: expected one of {', '.join(LABELS)}, got {kind!r}")
 
 
+def window(image: np.ndarray, H: int, W: int, y0: np.ndarray, x0: np.ndarray, plane: np.ndarray | None = None
+           ) -> np.ndarray:
+    """(N, H, W) copies of ``image[y0[n]:y0[n] + H, x0[n]:x0[n] + W]`` (windows inside the image), or with
+    ``plane`` of ``image[plane[n], ...]`` ((P, h, w) images). (numpy's ``sliding_window_view`` indexed the
+    same way, built directly: it costs twice as much as the copy on the search's small windows.)"""
+    image = np.ascontiguousarray(image)
+    *lead, h, w = image.shape
+    *ls, s0, s1 = image.strides
+    views = np.ndarray((*lead, h - H + 1, w - W + 1, H, W), image.dtype, image, 0, (*ls, s0, s1, s0, s1))
+    return views[y0, x0] if plane is None else views[plane, y0, x0]
+
+
 def crop_camera(cam: Camera, x0: int, y0: int, x1: int, y1: int) -> Camera:
     """``cam`` seeing only its pixels [x0, x1) x [y0, y1) (the principal point shifted)."""
     K = np.array(cam.K, dtype=np.float64)
@@ -207,6 +219,57 @@ class RasterLabels:
                 np.copyto(owner, j, where=wins)
             out.append(owner + 1)
         return out
+
+    def over_base(self, cameras: Sequence[Camera], ks: Sequence[int], bricks: Sequence, changed: Sequence[int],
+                  trials: Sequence[Sequence]) -> tuple[dict[int, np.ndarray], dict[int, tuple]]:
+        """What each trial draws in views ``ks``: ``bricks`` with those at the ascending indices ``changed``
+        replaced by the trial's (``trials[n][q]`` in place of ``bricks[changed[q]]``), the others kept.
+
+        Returns ({k: (h, w) the labels of the others alone, their index in ``bricks`` + 1, 0 none}, {k: (y0,
+        x0, owner)}): per trial a window of the view around its changed bricks' layers (rows ``y0[n]`` and
+        columns ``x0[n]`` on, all windows of one size, inside the view) and ``owner`` (N, H, W) the index in
+        ``bricks`` of the brick each of its pixels shows (-1 none). Outside its window a trial shows what the
+        others alone show. The same labels as :meth:`crops_many` of the trials (:func:`.raster.paint`'s
+        rule), over each trial's own window instead of the box around them all; the others' composite is
+        kept as that one's is."""
+        changed = list(changed)
+        out = set(changed)
+        fixed = [i for i in range(len(bricks)) if i not in out]
+        base = self._base(cameras, bricks, fixed, list(ks))
+        m = len(changed)
+        rows = self.rasterizer.layers([self._view(cameras[k]) for k in ks], [c for t in trials for c in t])
+        index = np.array([*fixed, -1], np.int32)  # position in fixed -> index in bricks
+        behind, drawn = {}, {}
+        for k, lays in zip(ks, rows):
+            depth, owner = base[k]
+            owner = index[owner]
+            behind[k] = owner + 1
+            h, w = depth.shape
+            n = len(trials)
+            # per trial the rows and columns its layers cover (an empty layer covers none)
+            rect = np.array([(lay.y0, lay.y1, lay.x0, lay.x1) for lay in lays]).reshape(n, m, 4)
+            empty = ((rect[..., 1] <= rect[..., 0]) | (rect[..., 3] <= rect[..., 2]))[..., None]
+            lo = np.where(empty, [h, h, w, w], rect).min(axis=1)
+            hi = np.where(empty, 0, rect).max(axis=1)
+            if not (hi[:, 1] > lo[:, 0]).any():
+                continue
+            H, W = int((hi[:, 1] - lo[:, 0]).max()), int((hi[:, 3] - lo[:, 2]).max())
+            y0 = np.clip(lo[:, 0], 0, h - H)
+            x0 = np.clip(lo[:, 2], 0, w - W)
+            near = window(depth, H, W, y0, x0)
+            who = window(owner, H, W, y0, x0)
+            for q, j in enumerate(changed):
+                d = np.full((n, H, W), np.inf, np.float32)
+                for t in range(n):
+                    lay = lays[t * m + q]
+                    if not lay.empty:
+                        a, b = lay.y0 - y0[t], lay.x0 - x0[t]
+                        d[t, a:a + lay.y1 - lay.y0, b:b + lay.x1 - lay.x0] = lay.depth
+                wins = np.where(who > j, d <= near, d < near)  # :func:`.raster.paint`'s rule
+                np.copyto(near, d, where=wins)
+                np.copyto(who, j, where=wins)
+            drawn[k] = (y0, x0, who)
+        return behind, drawn
 
     def close(self) -> None:
         """Nothing to release (the interface of the PyBullet renderers)."""

@@ -1,7 +1,8 @@
 """How the search prices a hypothesis' trials (:class:`Pricing`, a base of :class:`.search._Search`): each trial's
 cost is the current hypothesis' plus the change over the pixel boxes its changed bricks can touch, drawn by
 the labeller (:mod:`.labels`) over the bricks it keeps, plus its priors and geometry (``_rest``, the
-search's). A move's trials that replace the same bricks are drawn together (:meth:`Pricing.trial_costs`).
+search's). A move's trials that replace the same bricks are drawn together (:meth:`Pricing.trial_costs`),
+each composited over the others in its own window (:meth:`Pricing._change_over_base`).
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .hypothesis import HypBrick
+from .labels import window
 
 
 class Pricing:
@@ -164,7 +166,8 @@ class Pricing:
     def _pixels_many(self, trials: list[list[HypBrick]], changed: tuple[int, ...]) -> np.ndarray:
         """(N,) the pixel costs of ``trials``, which differ from the current hypothesis at the indices
         ``changed`` only: the current one's, plus the change over the union of the changed bricks' boxes
-        (old and new poses) per view."""
+        (old and new poses) per view; where the labeller can, over each trial's own window instead
+        (:meth:`_change_over_base`: the same costs, less to composite; TinyLabels draws the boxes)."""
         n, pix = len(trials), np.full(len(trials), self.cur_pix)
         if not changed:
             return pix
@@ -174,6 +177,8 @@ class Pricing:
         if not boxes:
             return pix
         self.renders += n
+        if hasattr(self.labeller, "over_base"):
+            return pix + self._change_over_base(trials, changed, boxes)
         fixed = [j for j in range(len(self.cur)) if j not in set(changed)]
         plain = [self._plain(b) for b in self.cur]
         drawn = []
@@ -195,6 +200,31 @@ class Pricing:
             # the change per pixel: zero where the labels and textures stay
             pix += np.subtract(np.take(self.ev.costs[k], flat), now[k, y0:y1, x0:x1], dtype=np.float64).reshape(n, -1).sum(axis=1)
         return pix
+
+    def _change_over_base(self, trials: list[list[HypBrick]], changed: tuple[int, ...], boxes: list) -> np.ndarray:
+        """(N,) the change of the pixel cost from the current hypothesis to each trial (bricks ``changed``
+        replaced; ``boxes``: :meth:`_union_boxes`, the views they touch): the changed bricks' pixels given to
+        the bricks behind them (the same for all), plus, over each trial's own window, what its bricks take
+        back from those (:meth:`.labels.RasterLabels.over_base`; the change per pixel summed in float64)."""
+        ks = [b[0] for b in boxes]
+        behind, drawn = self.labeller.over_base(self.ev.cameras, ks, [self._plain(b) for b in self.cur], changed,
+                                                [[self._plain(t[j]) for j in changed] for t in trials])
+        planes = np.concatenate([[0], self._textures(self.cur) + 1])
+        theirs = [np.array([self.tex_index[t[j].texture] + 1 for t in trials]) for j in changed]
+        now, out = self.pixel_costs(), np.zeros(len(trials))
+        gone = self._union_boxes([self._boxes(self.cur[j]) for j in changed])  # where the changed bricks lie now
+        for k, x0, y0, x1, y1 in gone:  # their pixels, elsewhere nothing changes
+            alone = np.take_along_axis(self.ev.costs[k, :, y0:y1, x0:x1], planes[behind[k][None, y0:y1, x0:x1]], axis=0)[0]
+            out += np.subtract(alone, now[k, y0:y1, x0:x1], dtype=np.float64).sum()
+        for k, (wy, wx, who) in drawn.items():
+            table = self.ev.costs[k]
+            n, H, W = who.shape
+            alone = window(np.take_along_axis(table, planes[behind[k]][None], axis=0)[0], H, W, wy, wx)
+            new = alone.copy()
+            for j, tex in zip(changed, theirs):
+                np.copyto(new, window(table, H, W, wy, wx, tex), where=who == j)
+            out += np.subtract(new, alone, dtype=np.float64).reshape(n, -1).sum(axis=1)
+        return out
 
     def _pixel_index(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """(y1 - y0, x1 - x0) the flat indices of a box's pixels in a working view (cached)."""

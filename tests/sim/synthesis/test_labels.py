@@ -113,3 +113,41 @@ def test_many_trials_drawn_together_equal_each_drawn_alone(both, kind):
     if kind == "raster":  # brick 0 shows where it and brick 2 coincide (TinyRenderer's z-fight is its own)
         tie = many[0][-1]
         assert (tie == 1).any() and not (tie == 3).any()
+
+
+@pytest.mark.parametrize("changed", [(0,), (0, 1), (1, 3)])
+def test_trials_drawn_over_the_others_equal_them_drawn_together(both, changed):
+    """What the search prices a move's trials with (``RasterLabels.over_base``): the others' labels alone,
+    and over each trial's own window the brick each pixel shows. Put together they are the labels
+    ``crops_many`` gives the same trials over whole views, ties included (a changed brick moved onto a kept
+    one: the first in the list shows), and layers that fall outside a view."""
+    scene, lib, _, _ = both
+    lab = RasterLabels(lib)
+    bricks = list(scene.bricks)
+    shifts = ((0.37, 0.0), (-0.41, 0.2), (0.0, 0.0), (0.53, -0.3), (40.0, 0.0))  # the last: out of every view
+    trials = []
+    for dx, dy in shifts:
+        t = list(bricks)
+        for q, j in enumerate(changed):
+            t[j] = dataclasses.replace(bricks[j], position=np.asarray(bricks[j].position) + [dx, dy * (q + 1), 0.0])
+        trials.append(t)
+    tie = list(bricks)
+    tie[changed[0]] = bricks[2]  # a copy of a kept brick's pose: the tie goes to the first in the list
+    trials.append(tie)
+    fixed = [i for i in range(len(bricks)) if i not in changed]
+    ks = list(range(scene.num_views))
+    boxes = [(k, 0, 0, c.width, c.height) for k, c in enumerate(scene.cameras)]
+    many = lab.crops_many(scene.cameras, boxes, trials, fixed)
+    behind, drawn = lab.over_base(scene.cameras, ks, bricks, changed, [[t[j] for j in changed] for t in trials])
+    assert drawn  # the trials show somewhere
+    for k in ks:
+        for n in range(len(trials)):
+            labels = behind[k].copy()
+            if k in drawn:
+                y0, x0, who = drawn[k]
+                H, W = who.shape[1:]
+                assert 0 <= y0[n] <= labels.shape[0] - H and 0 <= x0[n] <= labels.shape[1] - W
+                labels[y0[n]:y0[n] + H, x0[n]:x0[n] + W] = who[n] + 1
+            assert np.array_equal(labels, many[k][n]), (k, n)
+    # the tie: brick 2's copy, earlier in the list, shows wherever brick 2 would
+    assert any((many[k][-1] == changed[0] + 1).any() for k in ks) and not any((many[k][-1] == 3).any() for k in ks)

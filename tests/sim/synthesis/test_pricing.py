@@ -72,3 +72,38 @@ def test_trials_priced_around_the_same_other_bricks_are_not_drawn_again(world):
     drawn = s.renders
     s.costs_of(i, cands)
     assert s.renders - drawn == sum(c is not s.cur[i] for c in cands)  # (brick i is the first candidate now)
+
+
+class _Composites:
+    """The raster labeller without ``over_base``: the search then prices every group of trials from the
+    composites over the box around them all (``crops_many``)."""
+
+    def __init__(self, labeller):
+        self._labeller = labeller
+
+    def __getattr__(self, name):
+        if name == "over_base":
+            raise AttributeError(name)
+        return getattr(self._labeller, name)
+
+
+def test_trials_over_the_others_cost_what_their_composites_cost(world):
+    """Trials are priced over the others' composite, each over its own window (``Pricing._change_over_base``):
+    the same costs, to float64 rounding, as from the composites of them all over the box around them (the
+    tower on the brick moved along or not; one brick changed or more)."""
+    s = _search(world)
+    plain = _search(world)
+    plain.labeller = _Composites(plain.labeller)
+    calls = []
+    over_base = s.labeller.over_base
+    s.labeller.over_base = lambda *a: calls.append(a[3]) or over_base(*a)
+    singles = several = 0
+    for i in range(len(s.cur)):
+        cands = _candidates(s, i)
+        for carry in ([], resting_on(s.cur, s.library, i)):
+            trials, costs = s.costs_of(i, cands, carry)
+            _, reference = plain.costs_of(i, cands, carry)
+            changed = [sum(b is not c for b, c in zip(t, s.cur)) for t in trials]
+            singles, several = singles + changed.count(1), several + sum(n > 1 for n in changed)
+            assert np.allclose(costs, reference, rtol=0, atol=1e-6)
+    assert singles > 20 and several > 5 and len(calls) > len(s.cur)
