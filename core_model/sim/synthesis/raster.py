@@ -200,10 +200,12 @@ def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndar
 
 
 def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.ndarray, View]],
-                  ground: bool = True, shade: bool = True) -> list[Layer]:
+                  ground: bool = True, shade: bool = True, piece: np.ndarray | None = None) -> list[Layer]:
     """Layers of bricks of one shape (its ``parts``), each alone: ``poses[m] = (position (3,), quaternion
     (4,) wxyz, view)``. All pieces of all poses that share a plane count are cast in one array operation.
-    ``shade=False``: depth only (the layers' ``shade`` None)."""
+    ``shade=False``: depth only (the layers' ``shade`` None). ``piece`` (M,): bricks of several one-piece
+    shapes at once, ``parts`` one convex part of their pieces (:meth:`Rasterizer.layers`), pose m the brick
+    of piece ``piece[m]``."""
     M = len(poses)
     qs = [np.asarray(q, dtype=np.float64) for _, q, _ in poses]
     turns = {key: quat_to_matrix(q) for key, q in {q.tobytes(): q for q in qs}.items()}  # views of one brick
@@ -216,7 +218,10 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
     size = np.array([[v.width, v.height] for _, _, v in poses])  # (M, 2)
     todo = []  # (part, item index per piece, piece index, boxes)
     for part in parts:
-        cam = np.einsum("mij,svj->msvi", R, part.vertices) + t[:, None, None]  # (M, S, V, 3)
+        if piece is None:
+            cam = np.einsum("mij,svj->msvi", R, part.vertices) + t[:, None, None]  # (M, S, V, 3)
+        else:  # (M, 1, V, 3): each pose its own piece
+            cam = np.einsum("mij,msvj->msvi", R, part.vertices[piece][:, None]) + t[:, None, None]
         z = cam[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.einsum("mij,msvj->msvi", K[:, :2, :2], cam[..., :2] / z[..., None]) + K[:, None, None, :2, 2]
@@ -229,7 +234,7 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
         keep = (z.max(axis=2) > NEAR) & (boxes[..., 1] > boxes[..., 0]) & (boxes[..., 3] > boxes[..., 2])
         m, sidx = np.nonzero(keep)
         if len(m):
-            todo.append((part, m, sidx, boxes[m, sidx]))
+            todo.append((part, m, sidx if piece is None else piece[m], boxes[m, sidx]))
     if not todo:
         return [_EMPTY] * M
     cast = []  # (item index per piece, boxes, depth, shade) per part
@@ -245,7 +250,7 @@ def render_layers(parts: Sequence[_Part], poses: Sequence[tuple[np.ndarray, np.n
             d, sh = [x[0] for x in d], [x[0] for x in sh]
         cast.append((m, boxes, d, sh))
     layers: list[Layer] = [_EMPTY] * M
-    if len(todo) == 1 and len(todo[0][0].vertices) == 1:  # one piece a pose (a box, a cylinder): it is the layer
+    if len(todo) == 1 and (len(todo[0][0].vertices) == 1 or piece is not None):  # one piece a pose: it is the layer
         for i, (by0, by1, bx0, bx1), ds, ss in zip(*cast[0]):
             depth = ds[:by1 - by0, :bx1 - bx0].copy()
             layers[i] = Layer(int(by0), int(by1), int(bx0), int(bx1), depth,
@@ -365,6 +370,8 @@ class Rasterizer:
         self.shade = shade
         self.cache_size = cache_size
         self._parts: dict[str, list[_Part]] = {}
+        self._kins: dict | None = None  # :meth:`_kin`: shape -> (family, piece index)
+        self._families: dict[tuple, _Part] = {}  # family -> the part of its pieces
         self._cache: OrderedDict[tuple[bytes, str, bytes], Layer] = OrderedDict()
         self._colours = {name: np.asarray(t.color, dtype=np.float32) * 255.0
                          for name, t in self.library.textures.items()}
@@ -376,9 +383,31 @@ class Rasterizer:
             self._parts[shape] = _parts(self.library.shapes[shape])
         return self._parts[shape]
 
+    def _kin(self, shape: str) -> tuple[str, int] | None:
+        """(family, piece index) of a shape whose mesh is one convex piece, its family the shapes whose pieces
+        have as many vertices and planes, paired alike (:func:`.cast.slab_pairs`), and so are rendered in one
+        batch (:meth:`_family`); None for the others."""
+        if self._kins is None:
+            groups: dict[tuple, list[str]] = {}
+            for name in self.library.shapes:
+                parts = self.parts(name)
+                if len(parts) == 1 and parts[0].triangles is None and len(parts[0].vertices) == 1:
+                    p = parts[0]
+                    pairs = None if p.pairs is None else p.pairs.tobytes()
+                    groups.setdefault((p.vertices.shape[1], p.offsets.shape[1], pairs), []).append(name)
+            self._kins, self._families = {}, {}
+            for key, names in groups.items():
+                parts = [self.parts(n)[0] for n in names]
+                self._families[key] = _Part(np.concatenate([p.vertices for p in parts]),
+                                            np.concatenate([p.normals for p in parts]),
+                                            np.concatenate([p.offsets for p in parts]), None, parts[0].pairs)
+                self._kins.update({n: (key, i) for i, n in enumerate(names)})
+        return self._kins.get(shape)
+
     def layers(self, views: Sequence[View], bricks: Sequence) -> list[list[Layer]]:
         """``[k][i]``: the layer of ``bricks[i]`` (.shape, .position, .quaternion) in ``views[k]``; those not
-        in the cache are rendered together, one batch per shape."""
+        in the cache are rendered together, one batch per shape, or per family of one-piece shapes
+        (:meth:`_kin`: a LEGO box proxy's, CLEVR's boxes)."""
         poses = [(np.asarray(b.position, dtype=np.float64), np.asarray(b.quaternion, dtype=np.float64)) for b in bricks]
         pose_keys = [p.tobytes() + q.tobytes() for p, q in poses]
         keys = [[(v.key, b.shape, pk) for b, pk in zip(bricks, pose_keys)] for v in views]
@@ -392,8 +421,19 @@ class Rasterizer:
                     found[key] = hit
                 elif key not in found:
                     missing.setdefault(b.shape, {})[key] = (p, q, view)
+        batches: dict = {}  # family or shape -> (keys, poses, piece indices)
         for shape, todo in missing.items():
-            for key, lay in zip(todo, render_layers(self.parts(shape), list(todo.values()), self.ground, self.shade)):
+            kin = self._kin(shape)
+            keys_, poses_, pieces = batches.setdefault(shape if kin is None else kin[0], ([], [], []))
+            keys_ += todo
+            poses_ += todo.values()
+            pieces += [0 if kin is None else kin[1]] * len(todo)
+        for group, (keys_, poses_, pieces) in batches.items():
+            if isinstance(group, str):
+                out = render_layers(self.parts(group), poses_, self.ground, self.shade)
+            else:
+                out = render_layers([self._families[group]], poses_, self.ground, self.shade, np.array(pieces))
+            for key, lay in zip(keys_, out):
                 found[key] = self._cache[key] = lay
                 self.layers_rendered += 1
         while len(self._cache) > self.cache_size:

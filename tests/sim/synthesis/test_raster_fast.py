@@ -163,3 +163,35 @@ def test_a_batch_of_near_and_far_poses_matches_each_pose_alone(lib):
         one = render_layers(parts, [pose], shade=False)[0]
         assert (lay.y0, lay.y1, lay.x0, lay.x1) == (one.y0, one.y1, one.x0, one.x1)
         assert np.array_equal(lay.depth, one.depth)
+
+
+@pytest.mark.parametrize("shade", [False, True])
+@pytest.mark.parametrize("lib", ["clevr", "lego_proxy"])
+def test_shapes_of_one_family_are_rendered_in_one_batch_with_the_same_layers(lib, shade, monkeypatch):
+    """Shapes whose mesh is one convex piece with the same plane structure (the LEGO box proxy's twelve,
+    CLEVR's four boxes) are cast in one batch (``Rasterizer.layers``): one call for every shape of the family,
+    and each layer exactly what its shape alone gives."""
+    from core_model.sim.synthesis import raster
+
+    library = load_library("clevr") if lib == "clevr" else box_proxy(load_library("lego"))
+    scene = load_scene(sorted((SAMPLES / ("clevr" if lib == "clevr" else "lego")).glob("scene_*"))[0])
+    views = [View.of(c, scale=0.5) for c in scene.cameras]
+    b = scene.bricks[0]
+    bricks = [dataclasses.replace(b, shape=name, position=np.asarray(b.position, float) + [0.3 * i, -0.2 * i, 0.0])
+              for i, name in enumerate(library.shapes)]
+    calls = []
+    real = raster.render_layers
+    monkeypatch.setattr(raster, "render_layers", lambda *a, **k: calls.append(len(a[1])) or real(*a, **k))
+    ras = Rasterizer(library, shade=shade)
+    rows = ras.layers(views, bricks)
+    families = {ras._kin(name)[0] for name in library.shapes if ras._kin(name) is not None}
+    alone = len(library.shapes) - sum(ras._kin(name) is not None for name in library.shapes)
+    assert len(calls) == len(families) + alone < len(library.shapes)
+    for k, view in enumerate(views):
+        for i, brick in enumerate(bricks):
+            one = real(ras.parts(brick.shape), [(brick.position, brick.quaternion, view)], shade=shade)[0]
+            lay = rows[k][i]
+            assert (lay.y0, lay.y1, lay.x0, lay.x1) == (one.y0, one.y1, one.x0, one.x1)
+            assert np.array_equal(lay.depth, one.depth)
+            assert (lay.shade is None and one.shade is None) or np.array_equal(lay.shade, one.shade)
+    assert any(not lay.empty for row in rows for lay in row)
