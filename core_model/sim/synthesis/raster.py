@@ -186,7 +186,9 @@ def _cast_buckets(n: np.ndarray, e: np.ndarray, Kinv: np.ndarray, shade: np.ndar
     padding). Per piece its depth and shade (None without ``shade``), each at least its box's size."""
     P = len(boxes)
     hw = np.stack([boxes[:, 1] - boxes[:, 0], boxes[:, 3] - boxes[:, 2]], axis=1)
-    bucket = np.ceil(np.log2(np.maximum(hw, 1)) * 2).astype(int)  # sizes within a factor sqrt(2) per side
+    # sizes within a factor 2 per side: the LEGO samples' search 4 to 9 % faster than within sqrt(2) (fewer
+    # calls), 14 % slower within 4 (more padding)
+    bucket = np.ceil(np.log2(np.maximum(hw, 1))).astype(int)
     depth: list = [None] * P
     face: list = [None] * P
     keys = bucket[:, 0] * 1000 + bucket[:, 1]
