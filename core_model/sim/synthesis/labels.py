@@ -258,12 +258,13 @@ class RasterLabels:
             x0 = np.clip(lo[:, 2], 0, w - W)
             near = window(depth, H, W, y0, x0)
             who = window(owner, H, W, y0, x0)
+            at = (rect[..., 0] - y0[:, None]).tolist(), (rect[..., 2] - x0[:, None]).tolist()  # (n, m) offsets
             for q, j in enumerate(changed):
                 d = np.full((n, H, W), np.inf, np.float32)
                 for t in range(n):
                     lay = lays[t * m + q]
-                    if not lay.empty:
-                        a, b = lay.y0 - y0[t], lay.x0 - x0[t]
+                    if lay.y1 > lay.y0 and lay.x1 > lay.x0:
+                        a, b = at[0][t][q], at[1][t][q]
                         d[t, a:a + lay.y1 - lay.y0, b:b + lay.x1 - lay.x0] = lay.depth
                 wins = np.where(who > j, d <= near, d < near)  # :func:`.raster.paint`'s rule
                 np.copyto(near, d, where=wins)
