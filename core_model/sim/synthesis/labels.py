@@ -32,7 +32,7 @@ from core_model.scene import Camera
 
 from .identity_cache import ByIdentity
 from .params import LABELS
-from .raster import Rasterizer, View, paint
+from .raster import _EMPTY, Rasterizer, View, paint
 
 Box = tuple[int, int, int, int, int]
 """(k, x0, y0, x1, y1): columns x0:x1 and rows y0:y1 of working view k."""
@@ -223,7 +223,8 @@ class RasterLabels:
     def over_base(self, cameras: Sequence[Camera], ks: Sequence[int], bricks: Sequence, changed: Sequence[int],
                   trials: Sequence[Sequence]) -> tuple[dict[int, np.ndarray], dict[int, tuple]]:
         """What each trial draws in views ``ks``: ``bricks`` with those at the ascending indices ``changed``
-        replaced by the trial's (``trials[n][q]`` in place of ``bricks[changed[q]]``), the others kept.
+        replaced by the trial's (``trials[n][q]`` in place of ``bricks[changed[q]]``; None: gone; an index
+        past ``bricks``: a brick added after them), the others kept.
 
         Returns ({k: (h, w) the labels of the others alone, their index in ``bricks`` + 1, 0 none}, {k: (y0,
         x0, owner)}): per trial a window of the view around its changed bricks' layers (rows ``y0[n]`` and
@@ -237,7 +238,15 @@ class RasterLabels:
         fixed = [i for i in range(len(bricks)) if i not in out]
         base = self._base(cameras, bricks, fixed, list(ks))
         m = len(changed)
-        rows = self.rasterizer.layers([self._view(cameras[k]) for k in ks], [c for t in trials for c in t])
+        drawn_at = [p for p, c in enumerate(c for t in trials for c in t) if c is not None]
+        some = self.rasterizer.layers([self._view(cameras[k]) for k in ks],
+                                      [c for t in trials for c in t if c is not None])
+        rows = []
+        for row in some:  # None (a brick gone) draws nothing
+            full = [_EMPTY] * (len(trials) * m)
+            for p, lay in zip(drawn_at, row):
+                full[p] = lay
+            rows.append(full)
         index = np.array([*fixed, -1], np.int32)  # position in fixed -> index in bricks
         behind, drawn = {}, {}
         for k, lays in zip(ks, rows):

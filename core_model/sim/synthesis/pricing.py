@@ -163,6 +163,54 @@ class Pricing:
                 out[n] = float(c + self._rest(trials[n]))
         return out
 
+    def mapped_costs(self, items: list[tuple[list[HypBrick], list[int]]]) -> list[float]:
+        """:meth:`trial_cost` of each ``(trial, mapping)`` (bricks removed, replaced, added), those that change
+        the same current bricks and add as many drawn together (:meth:`_change_over_base`). A trial whose
+        bricks do not keep the current ones' order, the added after them, is priced alone (:meth:`trial_cost`:
+        brick order decides ties), as is every trial of a labeller that cannot draw over the others."""
+        cur, n = self.cur, len(self.cur)
+        out: list = [None] * len(items)
+        groups: dict[tuple, list[int]] = {}
+        news = []
+        for t, (trial, mapping) in enumerate(items):
+            slots, added, last = list(cur), [], -1
+            ordered = True
+            for b, m in zip(trial, mapping):
+                if m < 0:
+                    added.append(b)
+                elif m > last and not added:
+                    slots[m], last = b, m
+                else:
+                    ordered = False
+            kept = set(m for m in mapping if m >= 0)
+            if not ordered or not hasattr(self.labeller, "over_base"):
+                out[t] = self.trial_cost(trial, mapping)
+                news.append(None)
+                continue
+            changed = tuple(j for j in range(n) if j not in kept or slots[j] is not cur[j])
+            groups.setdefault((changed, len(added)), []).append(t)
+            news.append([slots[j] if j in kept else None for j in changed] + added)
+        for (changed, a), members in groups.items():
+            idx = changed + tuple(range(n, n + a))
+            pix = self._pixels_news([news[t] for t in members], idx)
+            for t, c in zip(members, pix):
+                out[t] = float(c + self._rest(items[t][0]))
+        return out
+
+    def _pixels_news(self, news: list[list[HypBrick | None]], changed: tuple[int, ...]) -> np.ndarray:
+        """(N,) the pixel costs of the current hypothesis with ``news[n][q]`` in place of brick ``changed[q]``
+        (:meth:`_change_over_base`)."""
+        pix = np.full(len(news), self.cur_pix)
+        if not changed:
+            return pix
+        self._know_boxes([b for t in news for b in t if b is not None])
+        boxes = self._union_boxes([self._boxes(self.cur[j]) for j in changed if j < len(self.cur)]
+                                  + [self._boxes(b) for t in news for b in t if b is not None])
+        if not boxes:
+            return pix
+        self.renders += len(news)
+        return pix + self._change_over_base(news, changed, boxes)
+
     def _pixels_many(self, trials: list[list[HypBrick]], changed: tuple[int, ...]) -> np.ndarray:
         """(N,) the pixel costs of ``trials``, which differ from the current hypothesis at the indices
         ``changed`` only: the current one's, plus the change over the union of the changed bricks' boxes
@@ -178,7 +226,7 @@ class Pricing:
             return pix
         self.renders += n
         if hasattr(self.labeller, "over_base"):
-            return pix + self._change_over_base(trials, changed, boxes)
+            return pix + self._change_over_base([[t[j] for j in changed] for t in trials], changed, boxes)
         fixed = [j for j in range(len(self.cur)) if j not in set(changed)]
         plain = [self._plain(b) for b in self.cur]
         drawn = []
@@ -201,18 +249,21 @@ class Pricing:
             pix += np.subtract(np.take(self.ev.costs[k], flat), now[k, y0:y1, x0:x1], dtype=np.float64).reshape(n, -1).sum(axis=1)
         return pix
 
-    def _change_over_base(self, trials: list[list[HypBrick]], changed: tuple[int, ...], boxes: list) -> np.ndarray:
-        """(N,) the change of the pixel cost from the current hypothesis to each trial (bricks ``changed``
-        replaced; ``boxes``: :meth:`_union_boxes`, the views they touch): the changed bricks' pixels given to
-        the bricks behind them (the same for all), plus, over each trial's own window, what its bricks take
-        back from those (:meth:`.labels.RasterLabels.over_base`; the change per pixel summed in float64)."""
+    def _change_over_base(self, news: list[list[HypBrick | None]], changed: tuple[int, ...], boxes: list) -> np.ndarray:
+        """(N,) the change of the pixel cost from the current hypothesis to each trial: ``news[n][q]`` in place
+        of current brick ``changed[q]`` (None: gone; an index past the current bricks: a brick added after
+        them); ``boxes``: :meth:`_union_boxes`, the views they touch. The changed bricks' pixels given to the
+        bricks behind them (the same for all), plus, over each trial's own window, what its bricks take back
+        from those (:meth:`.labels.RasterLabels.over_base`; the change per pixel summed in float64)."""
         ks = [b[0] for b in boxes]
         behind, drawn = self.labeller.over_base(self.ev.cameras, ks, [self._plain(b) for b in self.cur], changed,
-                                                [[self._plain(t[j]) for j in changed] for t in trials])
+                                                [[None if b is None else self._plain(b) for b in t] for t in news])
         planes = np.concatenate([[0], self._textures(self.cur) + 1])
-        theirs = [np.array([self.tex_index[t[j].texture] + 1 for t in trials]) for j in changed]
-        now, out = self.pixel_costs(), np.zeros(len(trials))
-        gone = self._union_boxes([self._boxes(self.cur[j]) for j in changed])  # where the changed bricks lie now
+        theirs = [np.array([0 if t[q] is None else self.tex_index[t[q].texture] + 1 for t in news])
+                  for q in range(len(changed))]
+        now, out = self.pixel_costs(), np.zeros(len(news))
+        # where the changed bricks lie now
+        gone = self._union_boxes([self._boxes(self.cur[j]) for j in changed if j < len(self.cur)])
         for k, x0, y0, x1, y1 in gone:  # their pixels, elsewhere nothing changes
             alone = np.take_along_axis(self.ev.costs[k, :, y0:y1, x0:x1], planes[behind[k][None, y0:y1, x0:x1]], axis=0)[0]
             out += np.subtract(alone, now[k, y0:y1, x0:x1], dtype=np.float64).sum()

@@ -28,12 +28,9 @@ def scene_moves(s: "_Search") -> list[HypBrick]:
     for _ in range(s.p.max_added):
         best = (s.cur_cost, None)
         base = s.cur
-        for c, cand in enumerate(s.cands):
-            if -1 - c in used:
-                continue
-            trial = s.restack(base + [moves.start_brick(cand, -1 - c, s.library)])
-            s.cur = base  # the current hypothesis is the one without a candidate
-            cost = s.trial_cost(trial, list(range(len(base))) + [-1])
+        trials = [s.restack(base + [moves.start_brick(cand, -1 - c, s.library)])
+                  for c, cand in enumerate(s.cands) if -1 - c not in used]
+        for trial, cost in zip(trials, s.mapped_costs([(t, list(range(len(base))) + [-1]) for t in trials])):
             if cost < best[0] - 1e-6:
                 best = (cost, trial)
         if best[1] is None:
@@ -69,11 +66,14 @@ def remove_bricks(s: "_Search") -> list[HypBrick]:
         best = (s.cur_cost, None)
         n = len(s.cur)
         afloat = floating(s.cur, s.library) if s.snap is not None else 0.0
+        trials = []
         for i in range(n):
             trial = s.restack(s.cur[:i] + s.cur[i + 1:])
             if s.snap is not None and floating(trial, s.library) > afloat + GAP_TOL:
                 continue  # the only support of others goes only under gravity, where the cost sees them fall
-            c = s.trial_cost(trial, [j if j < i else j + 1 for j in range(n - 1)])
+            trials.append((i, trial))
+        costs = s.mapped_costs([(t, [j if j < i else j + 1 for j in range(n - 1)]) for i, t in trials])
+        for (i, _), c in zip(trials, costs):
             if c < best[0] - 1e-6:
                 best = (c, i)
         if best[1] is None:

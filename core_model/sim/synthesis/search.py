@@ -208,13 +208,13 @@ class _Search(Pricing):
         """Commit the cheapest of ``trials`` ((bricks, mapping) pairs, see :meth:`trial_cost`; restacked here)
         if it lowers the cost; whether one did."""
         best = (self.cur_cost, None)
-        for bricks, mapping in trials:
-            c = self.trial_cost(self.restack(bricks), mapping)
+        stacked = [(self.restack(bricks), mapping) for bricks, mapping in trials]
+        for (bricks, _), c in zip(stacked, self.mapped_costs(stacked)):
             if c < best[0] - 1e-6:
                 best = (c, bricks)
         if best[1] is None:
             return False
-        self.commit(self.restack(best[1]))
+        self.commit(best[1])
         return True
 
     def refine_brick(self, i: int, tried: dict) -> None:

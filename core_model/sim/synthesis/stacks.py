@@ -63,13 +63,13 @@ def _one_for_two(s: "_Search", remove, pairs, make) -> list[HypBrick]:
     removed: list[HypBrick] = []
     while True:
         n, best = len(s.cur), (s.cur_cost, None)
+        trials = []
         for i, j in pairs(n):
             keep = [k for k in range(n) if k not in (i, j)]
-            for c in make(s, i, j):
-                trial = s.restack([s.cur[k] for k in keep] + [c])
-                cost = s.trial_cost(trial, keep + [-1])
-                if cost < best[0] - 1e-6:
-                    best = (cost, trial)
+            trials += [(s.restack([s.cur[k] for k in keep] + [c]), keep + [-1]) for c in make(s, i, j)]
+        for (trial, _), cost in zip(trials, s.mapped_costs(trials)):
+            if cost < best[0] - 1e-6:
+                best = (cost, trial)
         if best[1] is None:
             return removed
         s.commit(best[1])

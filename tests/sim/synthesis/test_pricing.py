@@ -107,3 +107,25 @@ def test_trials_over_the_others_cost_what_their_composites_cost(world):
             singles, several = singles + changed.count(1), several + sum(n > 1 for n in changed)
             assert np.allclose(costs, reference, rtol=0, atol=1e-6)
     assert singles > 20 and several > 5 and len(calls) > len(s.cur)
+
+
+def test_trials_that_remove_replace_and_add_bricks_priced_together_cost_what_each_costs_alone(world):
+    """The scene moves' trials (``Pricing.mapped_costs``: removals, a brick in place of two, an added one)
+    cost what each costs priced alone (``trial_cost``), to the float32 rounding of its box sums; a trial
+    that does not keep the bricks' order is priced alone."""
+    s = _search(world)
+    cur, n, lib = s.cur, len(s.cur), s.library
+    items = [(s.restack(cur[:i] + cur[i + 1:]), [j if j < i else j + 1 for j in range(n - 1)]) for i in range(n)]
+    extra = cur[0].moved(position=cur[0].position + [0.9, -0.6, 0.0])
+    items.append((s.restack(cur + [extra]), list(range(n)) + [-1]))  # one added
+    keep = list(range(2, n))
+    items.append((s.restack([cur[k] for k in keep] + [cur[0].moved(shape=cur[1].shape)]), keep + [-1]))  # two for one
+    items.append((s.restack([cur[1], cur[0], *cur[2:]]), [1, 0, *range(2, n)]))  # out of order: alone
+    calls = []
+    over_base = s.labeller.over_base
+    s.labeller.over_base = lambda *a: calls.append(a[3]) or over_base(*a)
+    together = s.mapped_costs(items)
+    alone = [s.trial_cost(t, m) for t, m in items]
+    assert len(calls) >= 3 and any(max(c) >= n for c in calls)  # grouped: removals, the added brick's
+    assert np.allclose(together, alone, rtol=0, atol=0.05)
+    assert len({round(c, 2) for c in together}) > len(items) // 2
