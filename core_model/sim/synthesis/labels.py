@@ -226,7 +226,8 @@ class RasterLabels:
         replaced by the trial's (``trials[n][q]`` in place of ``bricks[changed[q]]``; None: gone; an index
         past ``bricks``: a brick added after them), the others kept.
 
-        Returns ({k: (h, w) the labels of the others alone, their index in ``bricks`` + 1, 0 none}, {k: (y0,
+        Returns ({k: (h, w) the labels of the others alone, their index in ``bricks`` + 1, 0 none: the same
+        array for the same others at the same indices while their composite is kept}, {k: (y0,
         x0, owner)}): per trial a window of the view around its changed bricks' layers (rows ``y0[n]`` and
         columns ``x0[n]`` on, all windows of one size, inside the view) and ``owner`` (N, H, W) the index in
         ``bricks`` of the brick each of its pixels shows (-1 none). Outside its window a trial shows what the
@@ -251,8 +252,10 @@ class RasterLabels:
         behind, drawn = {}, {}
         for k, lays in zip(ks, rows):
             depth, owner = base[k]
-            owner = index[owner]
-            behind[k] = owner + 1
+            key = ("index", k, tuple(fixed))  # kept with the composite: the same arrays for the same bricks
+            if key not in base:
+                base[key] = index[owner], index[owner] + 1
+            owner, behind[k] = base[key]
             h, w = depth.shape
             n = len(trials)
             # per trial the rows and columns its layers cover (an empty layer covers none)

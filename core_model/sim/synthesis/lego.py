@@ -144,10 +144,13 @@ def absorb_bricks(s: "_Search") -> int:
 def _of_footprint(s: "_Search", b: HypBrick) -> dict[float, str]:
     """{height (rounded to 1e-6): name} of the library shapes of ``b``'s footprint and kind (LEGO: its brick
     and its plate)."""
-    sh, out = s.library.shapes[b.shape], {}
-    for name, other in s.library.shapes.items():
-        if other.kind == sh.kind and np.allclose(other.size[:2], sh.size[:2]):
-            out.setdefault(round(other.height, 6), name)
+    out = s.same_footprint.get(b.shape)
+    if out is None:
+        sh, out = s.library.shapes[b.shape], {}
+        for name, other in s.library.shapes.items():
+            if other.kind == sh.kind and np.allclose(other.size[:2], sh.size[:2]):
+                out.setdefault(round(other.height, 6), name)
+        s.same_footprint[b.shape] = out
     return out
 
 

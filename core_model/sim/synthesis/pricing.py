@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .hypothesis import HypBrick
+from .identity_cache import ByIdentity
 from .labels import window
 
 
@@ -25,6 +26,7 @@ class Pricing:
         self._by_pose: dict[tuple, list] = {}  # (shape, position bytes, yaw) -> boxes
         self._current: tuple | None = None  # :meth:`_now`
         self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
+        self._alone = ByIdentity(16)  # :meth:`_change_over_base`: per labels of the others, their cost per pixel
 
     def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
         """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
@@ -264,17 +266,19 @@ class Pricing:
         now, out = self.pixel_costs(), np.zeros(len(news))
         # where the changed bricks lie now
         gone = self._union_boxes([self._boxes(self.cur[j]) for j in changed if j < len(self.cur)])
+        # the cost of each pixel with the changed bricks gone (the others' labels: the same array, the same cost)
+        alone = {k: self._alone.get((behind[k],), lambda: np.take_along_axis(
+            self.ev.costs[k], planes[behind[k]][None], axis=0)[0], tag=k) for k in behind}
         for k, x0, y0, x1, y1 in gone:  # their pixels, elsewhere nothing changes
-            alone = np.take_along_axis(self.ev.costs[k, :, y0:y1, x0:x1], planes[behind[k][None, y0:y1, x0:x1]], axis=0)[0]
-            out += np.subtract(alone, now[k, y0:y1, x0:x1], dtype=np.float64).sum()
+            out += np.subtract(alone[k][y0:y1, x0:x1], now[k, y0:y1, x0:x1], dtype=np.float64).sum()
         for k, (wy, wx, who) in drawn.items():
             table = self.ev.costs[k]
             n, H, W = who.shape
-            alone = window(np.take_along_axis(table, planes[behind[k]][None], axis=0)[0], H, W, wy, wx)
-            new = alone.copy()
+            alone_w = window(alone[k], H, W, wy, wx)
+            new = alone_w.copy()
             for j, tex in zip(changed, theirs):
                 np.copyto(new, window(table, H, W, wy, wx, tex), where=who == j)
-            out += np.subtract(new, alone, dtype=np.float64).reshape(n, -1).sum(axis=1)
+            out += np.subtract(new, alone_w, dtype=np.float64).reshape(n, -1).sum(axis=1)
         return out
 
     def _pixel_index(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:

@@ -379,6 +379,7 @@ class Rasterizer:
                          for name, t in self.library.textures.items()}
         self.layers_rendered = 0
         """How many layers were rendered (not found in the cache) since construction."""
+        self._kin(next(iter(self.library.shapes), ""))  # every shape's parts and families, once, here
 
     def parts(self, shape: str) -> list[_Part]:
         if shape not in self._parts:

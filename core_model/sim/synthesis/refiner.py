@@ -31,7 +31,9 @@ def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction,
     extra = min(k, n - len(pred.bricks))
     if extra <= 0:
         return []
-    more = predict_scene(dataclasses.replace(raw, count=float(len(pred.bricks) + extra)), scene, library, pred.threshold)
+    # their masks are not needed (the search reads the prediction's): label maps of them all are not made
+    more = predict_scene(dataclasses.replace(raw, count=float(len(pred.bricks) + extra), masks=None), scene, library,
+                         pred.threshold)
     kept = {b.query for b in pred.bricks}
     return [b for b in more.bricks if b.query not in kept][:extra]
 
