@@ -279,7 +279,8 @@ class RasterLabels:
                         a, b = at[0][t][q], at[1][t][q]
                         d[t, a:a + lay.y1 - lay.y0, b:b + lay.x1 - lay.x0] = lay.depth
                 wins = np.where(who > j, d <= near, d < near)  # :func:`.raster.paint`'s rule
-                np.copyto(near, d, where=wins)
+                if q < m - 1:  # the depth matters only to the bricks still to draw
+                    np.copyto(near, d, where=wins)
                 np.copyto(who, j, where=wins)
             drawn[k] = (y0, x0, who)
         return behind, drawn

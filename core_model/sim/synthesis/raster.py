@@ -125,6 +125,20 @@ class _Part:
     pairs: np.ndarray | None = None
 
 
+_PARTS: dict[int, tuple[Shape, list[_Part]]] = {}  # id(shape) -> (the shape, kept: its id is not reused; parts)
+
+
+def shape_parts(shape: Shape) -> list[_Part]:
+    """:func:`_parts` of ``shape``, kept for the process (splitting a LEGO mesh into its studs takes tens of
+    milliseconds; every search's scorer has a rasterizer of its own)."""
+    hit = _PARTS.get(id(shape))
+    if hit is None or hit[0] is not shape:
+        if len(_PARTS) > 512:
+            _PARTS.clear()
+        hit = _PARTS[id(shape)] = (shape, _parts(shape))
+    return hit[1]
+
+
 def _parts(shape: Shape) -> list[_Part]:
     """The shape's mesh split into connected pieces; convex ones as their planes (coplanar faces merged),
     grouped so that a LEGO brick's studs are cast in one array operation."""
@@ -379,11 +393,10 @@ class Rasterizer:
                          for name, t in self.library.textures.items()}
         self.layers_rendered = 0
         """How many layers were rendered (not found in the cache) since construction."""
-        self._kin(next(iter(self.library.shapes), ""))  # every shape's parts and families, once, here
 
     def parts(self, shape: str) -> list[_Part]:
         if shape not in self._parts:
-            self._parts[shape] = _parts(self.library.shapes[shape])
+            self._parts[shape] = shape_parts(self.library.shapes[shape])
         return self._parts[shape]
 
     def _kin(self, shape: str) -> tuple[str, int] | None:
