@@ -104,6 +104,9 @@ class TinyLabels:
         """:meth:`crops` (TinyRenderer keeps no composite: ``fixed`` is not used)."""
         return self.crops(cameras, boxes, bricks)
 
+    def prepare(self) -> None:
+        """Nothing to work out ahead (the interface of :class:`RasterLabels`)."""
+
     def crops_many(self, cameras: Sequence[Camera], boxes: Sequence[Box], trials: Sequence[Sequence],
                    fixed: Sequence[int]) -> list[np.ndarray]:
         """Per box, the (N, h, w) labels of each of the N ``trials`` (a frame per trial)."""
@@ -126,6 +129,10 @@ class RasterLabels:
         self._views: dict[int, tuple[Camera, View]] = {}
         # crops_over, crops_many: per cameras and fixed bricks, {k: (depth, owner)} of whole views
         self._bases = ByIdentity(4)
+
+    def prepare(self) -> None:
+        """The library's shapes cut into the parts the rasterizer casts, now (:meth:`.raster.Rasterizer.prepare`)."""
+        self.rasterizer.prepare()
 
     def _view(self, cam: Camera) -> View:
         hit = self._views.get(id(cam))

@@ -399,6 +399,11 @@ class Rasterizer:
             self._parts[shape] = shape_parts(self.library.shapes[shape])
         return self._parts[shape]
 
+    def prepare(self) -> None:
+        """Every shape's parts and the families now (the first layers of each would otherwise)."""
+        for name in self.library.shapes:
+            self._kin(name)
+
     def _kin(self, shape: str) -> tuple[str, int] | None:
         """(family, piece index) of a shape whose mesh is one convex piece, its family the shapes whose pieces
         have as many vertices and planes, paired alike (:func:`.cast.slab_pairs`), and so are rendered in one

@@ -38,6 +38,21 @@ def candidate_bricks(raw, scene: Scene, library: BrickLibrary, pred: Prediction,
     return [b for b in more.bricks if b.query not in kept][:extra]
 
 
+def prepare(library: BrickLibrary, labels) -> None:
+    """What every search of ``library`` reads and the process keeps, worked out once ahead of the first scene
+    (about 0.2 s on LEGO, which that scene would otherwise pay): the shapes' parts (the scorer's rasterizer,
+    ``labels``' families), the texture palettes (:mod:`.evidence`) and template statistics (:mod:`.score`)."""
+    from .evidence import texture_palettes
+    from .raster import shape_parts
+    from .score import prepare_templates
+
+    for shape in library.shapes.values():
+        shape_parts(shape)
+    labels.prepare()
+    texture_palettes(library)
+    prepare_templates(library)
+
+
 class Refiner:
     """Refines predictions of one library with one renderer of the results (PyBullet's, in its own DIRECT
     client) and one labeller of the hypotheses (:mod:`.labels`, its layer cache shared by the scenes)."""
@@ -49,6 +64,7 @@ class Refiner:
         self.params = params or RefineParams()
         self.renderer = PyBulletRenderer(library)
         self.labeller = labeller(library, self.params.labels)  # one layer cache for every scene
+        prepare(library, self.labeller)
 
     def refine(self, pred: Prediction, scene: Scene, raw=None) -> Prediction:
         """The refined prediction (``raw``, the network's outputs for ``scene``, gives the candidates)."""

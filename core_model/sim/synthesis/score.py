@@ -226,6 +226,13 @@ def _template_features(image_path: str) -> np.ndarray:
     return invariant_features(np.log(np.maximum(img, _FLOOR))).reshape(-1, 3).mean(axis=0)
 
 
+def prepare_templates(library: BrickLibrary) -> None:
+    """Work out the library's template statistics now (kept for the process; a scorer reads them)."""
+    for t in library.textures.values():
+        _template_features(str(t.image_path))
+        _template_energy(str(t.image_path), 0)
+
+
 @functools.lru_cache(maxsize=4096)
 def _template_energy(image_path: str, size: int) -> float:
     """Squared coefficient of variation (variance over squared mean) of the brightness (:data:`LUMA`) of
