@@ -148,3 +148,51 @@ def test_shape_move_priced_one_by_one(benchmark, shape_move):
 
     costs = benchmark.pedantic(price, setup=shape_move, rounds=10)
     assert len(costs) > 40
+
+
+# ---------------------------------------------------------------------------------------------- layers
+
+
+@pytest.fixture(scope="module")
+def shape_move_poses():
+    """The views of a bundled LEGO sample and its top brick's shape-move candidates (every box-proxy shape
+    at both quarter turns on the seats within a stud: the layers a shape move asks for)."""
+    from pathlib import Path
+
+    from core_model.scene import load_scene
+    from core_model.sim.synthesis import moves
+    from core_model.sim.synthesis.hypothesis import HypBrick
+    from core_model.sim.synthesis.labels import box_proxy
+
+    scene = load_scene(Path(__file__).resolve().parents[2] / "sample_scenes" / "data" / "lego" / "scene_000003")
+    lib = box_proxy(load_library("lego"))
+    b = scene.bricks[-1]
+    top = HypBrick(b.shape, b.texture, np.asarray(b.position, float), float(b.yaw), 0)
+    cands = moves.lego_shape_candidates(top, list(lib.shapes), lib, 1.0)
+    return lib, [View.of(c, scale=SCALE) for c in scene.cameras], cands
+
+
+def _layers_of(lib, views, cands, batched: bool):
+    ras = Rasterizer(lib, shade=False)  # nothing cached
+    if not batched:  # one batch per shape, every plane cast (the ninth session's renderer)
+        ras._kin = lambda shape: None
+        for name in lib.shapes:
+            ras._parts[name] = [dataclasses.replace(p, pairs=None) for p in ras.parts(name)]
+    return ras.layers(views, cands)
+
+
+def test_shape_move_layers_by_families_and_slabs(benchmark, shape_move_poses):
+    """A LEGO shape move's layers (about 60 candidates x 4 views) as the labels draw them: the one-piece
+    shapes in one batch (``Rasterizer._kin``), the boxes cast by slabs (``cast._cast_slabs``). Compare with
+    the next benchmark, run in the same process."""
+    lib, views, cands = shape_move_poses
+    rows = benchmark.pedantic(_layers_of, args=(lib, views, cands, True), rounds=10)
+    assert len(rows) == len(views) and len(rows[0]) == len(cands) > 40
+
+
+def test_shape_move_layers_one_batch_per_shape(benchmark, shape_move_poses):
+    """The baseline: the same layers, one batch per shape, every plane cast."""
+    lib, views, cands = shape_move_poses
+    rows = benchmark.pedantic(_layers_of, args=(lib, views, cands, False), rounds=10)
+    ref = _layers_of(lib, views, cands, True)
+    assert all(np.array_equal(a.depth, b.depth) for ra, rb in zip(rows, ref) for a, b in zip(ra, rb))
