@@ -235,10 +235,10 @@ class RasterLabels:
 
         Returns ({k: (h, w) the labels of the others alone, their index in ``bricks`` + 1, 0 none: the same
         array for the same others at the same indices while their composite is kept}, {k: (y0,
-        x0, owner)}): per trial a window of the view around its changed bricks' layers (rows ``y0[n]`` and
-        columns ``x0[n]`` on, all windows of one size, inside the view) and ``owner`` (N, H, W) the index in
-        ``bricks`` of the brick each of its pixels shows (-1 none). Outside its window a trial shows what the
-        others alone show. The same labels as :meth:`crops_many` of the trials (:func:`.raster.paint`'s
+        x0, shows)}): per trial a window of the view around its changed bricks' layers (rows ``y0[n]`` and
+        columns ``x0[n]`` on, all windows of one size, inside the view) and ``shows[q]`` (N, H, W) where it
+        shows its brick ``q`` (in place of ``bricks[changed[q]]``); elsewhere in the window, and outside
+        it, a trial shows what the others alone show. The same labels as :meth:`crops_many` of the trials (:func:`.raster.paint`'s
         rule), over each trial's own window instead of the box around them all; the others' composite is
         kept as that one's is."""
         changed = list(changed)
@@ -276,7 +276,8 @@ class RasterLabels:
             y0 = np.clip(lo[:, 0], 0, h - H)
             x0 = np.clip(lo[:, 2], 0, w - W)
             near = window(depth, H, W, y0, x0)
-            who = window(owner, H, W, y0, x0)
+            # who shows where: the index of the brick (one brick changed: only whether a later one than it)
+            who = window(owner, H, W, y0, x0) if m > 1 else window(owner > changed[0], H, W, y0, x0)
             at = (rect[..., 0] - y0[:, None]).tolist(), (rect[..., 2] - x0[:, None]).tolist()  # (n, m) offsets
             for q, j in enumerate(changed):
                 d = np.full((n, H, W), np.inf, np.float32)
@@ -285,11 +286,15 @@ class RasterLabels:
                     if lay.y1 > lay.y0 and lay.x1 > lay.x0:
                         a, b = at[0][t][q], at[1][t][q]
                         d[t, a:a + lay.y1 - lay.y0, b:b + lay.x1 - lay.x0] = lay.depth
-                wins = np.where(who > j, d <= near, d < near)  # :func:`.raster.paint`'s rule
+                wins = np.where(who > j if m > 1 else who, d <= near, d < near)  # :func:`.raster.paint`'s rule
+                if m == 1:
+                    drawn[k] = (y0, x0, [wins])
+                    break
                 if q < m - 1:  # the depth matters only to the bricks still to draw
                     np.copyto(near, d, where=wins)
                 np.copyto(who, j, where=wins)
-            drawn[k] = (y0, x0, who)
+            else:
+                drawn[k] = (y0, x0, [who == j for j in changed])
         return behind, drawn
 
     def close(self) -> None:

@@ -271,13 +271,17 @@ class Pricing:
             self.ev.costs[k], planes[behind[k]][None], axis=0)[0], tag=k) for k in behind}
         for k, x0, y0, x1, y1 in gone:  # their pixels, elsewhere nothing changes
             out += np.subtract(alone[k][y0:y1, x0:x1], now[k, y0:y1, x0:x1], dtype=np.float64).sum()
-        for k, (wy, wx, who) in drawn.items():
+        for k, (wy, wx, shows) in drawn.items():
             table = self.ev.costs[k]
-            n, H, W = who.shape
+            n, H, W = shows[0].shape
             alone_w = window(alone[k], H, W, wy, wx)
+            if len(shows) == 1:  # the change where the one brick shows, else zero
+                gain = np.subtract(window(table, H, W, wy, wx, theirs[0]), alone_w, dtype=np.float64)
+                out += np.where(shows[0], gain, 0.0).reshape(n, -1).sum(axis=1)
+                continue
             new = alone_w.copy()
-            for j, tex in zip(changed, theirs):
-                np.copyto(new, window(table, H, W, wy, wx, tex), where=who == j)
+            for mask, tex in zip(shows, theirs):
+                np.copyto(new, window(table, H, W, wy, wx, tex), where=mask)
             out += np.subtract(new, alone_w, dtype=np.float64).reshape(n, -1).sum(axis=1)
         return out
 

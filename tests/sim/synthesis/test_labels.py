@@ -144,10 +144,14 @@ def test_trials_drawn_over_the_others_equal_them_drawn_together(both, changed):
         for n in range(len(trials)):
             labels = behind[k].copy()
             if k in drawn:
-                y0, x0, who = drawn[k]
-                H, W = who.shape[1:]
+                y0, x0, shows = drawn[k]
+                assert len(shows) == len(changed)
+                H, W = shows[0].shape[1:]
                 assert 0 <= y0[n] <= labels.shape[0] - H and 0 <= x0[n] <= labels.shape[1] - W
-                labels[y0[n]:y0[n] + H, x0[n]:x0[n] + W] = who[n] + 1
+                inside = labels[y0[n]:y0[n] + H, x0[n]:x0[n] + W]
+                assert not (sum(s[n].astype(int) for s in shows) > 1).any()  # one brick a pixel
+                for j, s in zip(changed, shows):
+                    inside[s[n]] = j + 1
             assert np.array_equal(labels, many[k][n]), (k, n)
     # the tie: brick 2's copy, earlier in the list, shows wherever brick 2 would
     assert any((many[k][-1] == changed[0] + 1).any() for k in ks) and not any((many[k][-1] == 3).any() for k in ks)
