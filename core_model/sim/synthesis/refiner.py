@@ -43,14 +43,16 @@ def prepare(library: BrickLibrary, labels) -> None:
     (about 0.2 s on LEGO, which that scene would otherwise pay): the shapes' parts (the scorer's rasterizer,
     ``labels``' families), the texture palettes (:mod:`.evidence`) and template statistics (:mod:`.score`)."""
     from .evidence import texture_palettes
-    from .raster import shape_parts
-    from .score import prepare_templates
+    from .parts import shape_parts
+    from .score import template_energy, template_features
 
     for shape in library.shapes.values():
         shape_parts(shape)
     labels.prepare()
     texture_palettes(library)
-    prepare_templates(library)
+    for t in library.textures.values():  # kept for the process by their lru caches
+        template_features(str(t.image_path))
+        template_energy(str(t.image_path), 0)
 
 
 class Refiner:

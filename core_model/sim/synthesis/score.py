@@ -218,7 +218,7 @@ def view_evidence(camera: Camera, image: np.ndarray, config: ScoreConfig, net_ma
 
 
 @functools.lru_cache(maxsize=256)
-def _template_features(image_path: str) -> np.ndarray:
+def template_features(image_path: str) -> np.ndarray:
     """(3,) mean over a texture template's pixels of the invariant features of its log RGB."""
     from core_model.library import _read_texture
 
@@ -226,15 +226,8 @@ def _template_features(image_path: str) -> np.ndarray:
     return invariant_features(np.log(np.maximum(img, _FLOOR))).reshape(-1, 3).mean(axis=0)
 
 
-def prepare_templates(library: BrickLibrary) -> None:
-    """Work out the library's template statistics now (kept for the process; a scorer reads them)."""
-    for t in library.textures.values():
-        _template_features(str(t.image_path))
-        _template_energy(str(t.image_path), 0)
-
-
 @functools.lru_cache(maxsize=4096)
-def _template_energy(image_path: str, size: int) -> float:
+def template_energy(image_path: str, size: int) -> float:
     """Squared coefficient of variation (variance over squared mean) of the brightness (:data:`LUMA`) of
     a texture template drawn ``size`` pixels wide by area averaging (one template spans 2 units of length
     on a face: :func:`core_model.sim.world._face_normals_uvs`); ``size`` 0: at full resolution."""
@@ -301,9 +294,9 @@ class SceneScorer:
         paths = [str(t.image_path) for t in self.library.textures.values()]
         # (T, 3): features of each template relative to the rendered ground (lit from above), before shading
         ground = np.asarray(config.ground_colour) * min(1.0, AMBIENT + DIFFUSE * float(LIGHT_DIRECTION[2]))
-        self._tex_features = np.stack([_template_features(p) for p in paths]) - invariant_features(np.log(ground))
+        self._tex_features = np.stack([template_features(p) for p in paths]) - invariant_features(np.log(ground))
         self._sigma = np.array([config.sigma_chroma, config.sigma_chroma, config.sigma_lum])
-        self._energy_full = np.array([_template_energy(p, 0) for p in paths])  # (T,)
+        self._energy_full = np.array([template_energy(p, 0) for p in paths])  # (T,)
         self._paths = paths
         self._energy_camera = np.full((len(paths), len(_SIZES)), np.nan)  # (T, S), filled as sizes are met
 
@@ -407,7 +400,7 @@ class SceneScorer:
         size = 2.0 * fx / np.maximum(depth, 1e-3)  # pixels spanned by 2 units at its depth
         bucket = np.clip(np.rint(np.log2(np.maximum(size, 1.0)) * 4), 0, len(_SIZES) - 1).astype(int)
         for b in np.unique(bucket[np.isnan(self._energy_camera[0, bucket])]):
-            self._energy_camera[:, b] = [_template_energy(p, int(_SIZES[b])) for p in self._paths]
+            self._energy_camera[:, b] = [template_energy(p, int(_SIZES[b])) for p in self._paths]
         hi = self._energy_full[textures][:, None] * cfg.gamma[1] ** 2  # (n, 1, T')
         lo = self._energy_camera[textures[:, None, :], bucket[..., None]] * cfg.pattern_low  # (n, K, T')
         excess = np.maximum(energy - floor, 0.0)[..., None]

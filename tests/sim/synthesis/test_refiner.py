@@ -8,7 +8,7 @@ from pathlib import Path
 
 from core_model.library import load_library
 from core_model.scene import load_scene
-from core_model.sim.synthesis import raster
+from core_model.sim.synthesis import parts
 from core_model.sim.synthesis.refiner import Refiner
 from tests.sim.synthesis.test_lego_moves import as_prediction
 from tests.sim.synthesis.test_search import network_brick
@@ -20,8 +20,8 @@ def test_the_first_scene_does_not_cut_the_library_into_parts(monkeypatch):
     lib = load_library("lego")  # with shapes the process has not met (new objects)
     lib = dataclasses.replace(lib, shapes={n: dataclasses.replace(sh) for n, sh in lib.shapes.items()})
     cut = []
-    real = raster._parts
-    monkeypatch.setattr(raster, "_parts", lambda shape: cut.append(shape.name) or real(shape))
+    real = parts._parts
+    monkeypatch.setattr(parts, "_parts", lambda shape: cut.append(shape.name) or real(shape))
     with Refiner(lib) as refiner:
         assert sorted(cut) == sorted(list(lib.shapes) * 2)  # the library's and its box proxy's (the labels'), once
         cut.clear()
