@@ -218,6 +218,8 @@ class Pricing:
         ``changed`` only: the current one's, plus the change over the union of the changed bricks' boxes
         (old and new poses) per view; where the labeller can, over each trial's own window instead
         (:meth:`_change_over_base`: the same costs, less to composite; TinyLabels draws the boxes)."""
+        if hasattr(self.labeller, "over_base"):
+            return self._pixels_news([[t[j] for j in changed] for t in trials], changed)
         n, pix = len(trials), np.full(len(trials), self.cur_pix)
         if not changed:
             return pix
@@ -227,8 +229,6 @@ class Pricing:
         if not boxes:
             return pix
         self.renders += n
-        if hasattr(self.labeller, "over_base"):
-            return pix + self._change_over_base([[t[j] for j in changed] for t in trials], changed, boxes)
         fixed = [j for j in range(len(self.cur)) if j not in set(changed)]
         plain = [self._plain(b) for b in self.cur]
         drawn = []

@@ -353,7 +353,7 @@ class Rasterizer:
     def _kin(self, shape: str) -> tuple[str, int] | None:
         """(family, piece index) of a shape whose mesh is one convex piece, its family the shapes whose pieces
         have as many vertices and planes, paired alike (:func:`.cast.slab_pairs`), and so are rendered in one
-        batch (:meth:`_family`); None for the others."""
+        batch (:meth:`layers`, the family's part of their pieces); None for the others."""
         if self._kins is None:
             groups: dict[tuple, list[str]] = {}
             for name in self.library.shapes:
