@@ -310,7 +310,11 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                 brick_moves.last_pass(s, tried)
                 if s.cur is not was:  # a brick of a new shape may leave another redundant, or two where one lies
                     removed += prune(s)
+            was = s.cur
             s.fit_textures()
+            if phase is None and s.cur is not was:  # ... and so may a brick of a new texture (a plate read
+                removed += prune(s)  # in another colour next to its twin)
+                s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures
         if before >= after - 1e-6:

@@ -84,3 +84,44 @@ def test_refinement_runs_the_pass_only_when_asked(lego_world):
         shape_trials[on] = sum(r["moves_tried"].get("shape", 0) for r in out.refinement["bricks"])
         assert has(out.bricks, scene, SPLIT)
     assert shape_trials[True] > shape_trials[False]
+
+
+
+TOP = 4  # lego/scene_000003: brick_1x2 red at (1.5, 1.0, 3.0), nothing on it
+
+
+def test_the_removals_run_again_after_the_last_texture_fit_changes_a_brick(lego_world, monkeypatch):
+    """The texture fit at the end may leave a brick redundant (its removal was judged beside a neighbour in a
+    wrong colour, as on LEGO validation scenes where an extra plate outlived the fit), so a fit that changes
+    any brick is followed by the removals and the pair moves. Here the last pass is made to leave the top
+    brick in a wrong colour, which only the last fit mends."""
+    from core_model.sim.synthesis import search
+
+    scene, lib, labels = lego_world
+    assert (scene.bricks[TOP].shape, scene.bricks[TOP].texture) == ("brick_1x2", "red")
+    events = []
+    real_pass, real_prune, real_fit = brick_moves.last_pass, search.prune, search._Search.fit_textures
+
+    def last_pass_leaving_a_wrong_colour(s, tried):
+        real_pass(s, tried)
+        s.commit([b.moved(texture="blue") if b.source == TOP else b for b in s.cur])
+        events.append("pass")
+
+    def prune(s):
+        events.append("prune")
+        return real_prune(s)
+
+    def fit_textures(s):
+        was = s.cur
+        real_fit(s)
+        events.append("fit changed" if s.cur is not was else "fit")
+
+    monkeypatch.setattr(brick_moves, "last_pass", last_pass_leaving_a_wrong_colour)
+    monkeypatch.setattr(search, "prune", prune)
+    monkeypatch.setattr(search._Search, "fit_textures", fit_textures)
+    pred = mistaken(scene, lib, TOP, [("brick_1x1", [1.5, 0.5, 3.0])])  # mended by the shape moves
+    out = refine_prediction(pred, scene, lib, params=RefineParams(physics=False), labeller=labels)
+    after_pass = events[events.index("pass"):]
+    assert "fit changed" in after_pass  # the fit mended the colour ...
+    assert "prune" in after_pass[after_pass.index("fit changed"):]  # ... and the removals ran after it
+    assert has(out.bricks, scene, TOP) and len(out.bricks) == len(scene.bricks)
