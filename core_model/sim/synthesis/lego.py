@@ -6,8 +6,8 @@ bricks below or on the ground grid.
 * :func:`seat_move`: every stud seat within a radius, at every level the brick can rest on;
 * :func:`merge_bricks`: two bricks side by side become one library brick that covers both (two 1x1 plates
   read where a 1x2 lies, two 1x2 plates where a 2x3 lies);
-* :func:`absorb_bricks`: a brick three plates tall takes the place of the plates of its colour it covers (a
-  brick read as a stack of plates);
+* :func:`absorb_bricks`: a brick of any shape at a brick's bottom takes the place of the bricks it would pass
+  through, of any colour (a brick read as a stack of plates, or as a plate and a brick of another colour);
 * :func:`swap_heights`: two stacked bricks trade heights (a brick under a plate read as a plate under a
   brick);
 * :func:`repartition`: a straight column of bricks, its bottom and top kept, split again into bricks and
@@ -118,21 +118,43 @@ def _covered(s: "_Search", c: HypBrick, i: int) -> list[int]:
     return out
 
 
+def _absorbed(s: "_Search", c: HypBrick, i: int) -> list[int]:
+    """Indices of the bricks (not i, any texture) that ``c`` would take the place of: those whose volume it
+    overlaps (height ranges by more than half a plate, footprints by at least
+    :data:`core_model.graph.MIN_OVERLAP`); none unless at least half of each one's stud cells lie in its own (a
+    brick clipped at a corner stays, and ``c`` would pass through it)."""
+    lib = s.library
+    lo, hi = c.position[2] - lib.shapes[c.shape].height / 2, c.position[2] + lib.shapes[c.shape].height / 2
+    ci, cj, cn, cm = _cells(c, s)
+    out = []
+    for j, o in enumerate(s.cur):
+        h = lib.shapes[o.shape].height / 2
+        if j != i and min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 and supports(c, o, lib):
+            oi, oj, on, om = _cells(o, s)
+            inside = max(0, min(ci + cn, oi + on) - max(ci, oi)) * max(0, min(cj + cm, oj + om) - max(cj, oj))
+            if 2 * inside < on * om:
+                return []
+            out.append(j)
+    return out
+
+
 def absorb_bricks(s: "_Search") -> int:
-    """LEGO: replace a brick by a taller one at the same bottom (each taller shape, both quarter turns, the
-    seats within a stud) that takes the place of the bricks of its colour it covers, while that lowers the
-    cost; commits each; returns how many were made."""
+    """LEGO: replace a brick by any library shape at its bottom (both quarter turns, the seats within a stud)
+    that takes the place of the bricks it would pass through, whatever their colour, if at least half of each
+    lies inside it (:func:`_absorbed`), while that lowers the cost; commits each; returns how many were made.
+    100 LEGO val scenes, against a taller shape taking the place of the bricks of its own colour only: 38 ->
+    44 right, Count right in 57 -> 66 scenes, too many bricks in 29 -> 19, 11 % more renders (the bundled
+    samples); without the half-inside rule 43 right, 26 % more renders."""
     if not s.lego:
         return 0
-    lib, done = s.library, 0
+    lib, done, shapes = s.library, 0, list(s.library.shapes)
     while True:
         n, trials = len(s.cur), []
         for i, b in enumerate(s.cur):
-            h = lib.shapes[b.shape].height
-            taller = [name for name, sh in lib.shapes.items() if sh.height > h + 1e-6]
-            for c in moves.lego_shape_candidates(b, taller, lib, SHAPE_RADIUS):
-                c = c.moved(position=[*c.position[:2], b.position[2] - h / 2 + lib.shapes[c.shape].height / 2])
-                gone = _covered(s, c, i)
+            bottom = b.position[2] - lib.shapes[b.shape].height / 2
+            for c in moves.lego_shape_candidates(b, shapes, lib, SHAPE_RADIUS):
+                c = c.moved(position=[*c.position[:2], bottom + lib.shapes[c.shape].height / 2])
+                gone = _absorbed(s, c, i)
                 if gone:
                     keep = [k for k in range(n) if k not in gone]
                     trials.append(([c if k == i else s.cur[k] for k in keep], keep))

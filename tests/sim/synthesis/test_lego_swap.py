@@ -47,12 +47,13 @@ def test_the_swap_trades_the_heights_back(world):
 
 
 def test_the_refinement_mends_the_pair_only_with_a_move_of_the_column(world, monkeypatch):
-    """The swap mends it alone (the repartition, which also tries the swap, off); without either the pair
-    is a local minimum of every other move."""
+    """The swap mends it alone (the repartition, which also tries the swap, and the absorption, which grows the
+    plate through the brick on it, off); without them the pair is a local minimum of every other move."""
     scene, lib, _ = world
     pred = swapped(scene, lib)
     assert has(refine_prediction(pred, scene, lib).bricks, scene, LOWER)
     monkeypatch.setattr(lego, "repartition", lambda s: 0)
+    monkeypatch.setattr(lego, "absorb_bricks", lambda s: 0)
     refined = refine_prediction(pred, scene, lib)
     assert has(refined.bricks, scene, LOWER) and has(refined.bricks, scene, UPPER)
     assert len(refined.bricks) == len(scene.bricks)
@@ -78,7 +79,6 @@ def test_a_column_split_again_rebuilds_the_brick(world):
     s = search_of(three_plates(scene, lib), scene, lib, labels)
     assert len(s.cur) == len(scene.bricks) + 2 and not has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER)
     before = s.cur_cost
-    assert lego.absorb_bricks(s) == 0  # plates of two colours: not a stack of one colour
     assert lego.repartition(s) >= 1
     assert has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER) and len(s.cur) == len(scene.bricks)
     assert s.cur_cost < before
@@ -89,3 +89,14 @@ def test_the_refinement_rebuilds_the_brick_read_as_plates_of_two_colours(world):
     refined = refine_prediction(three_plates(scene, lib), scene, lib)
     assert has(refined.bricks, scene, LOWER) and has(refined.bricks, scene, UPPER)
     assert len(refined.bricks) == len(scene.bricks)
+
+
+def test_the_absorption_takes_the_place_of_plates_of_two_colours(world):
+    """A brick at the bottom plate's place that the plates above it, one of another colour, make way for: the
+    absorption of bricks of any colour (on LEGO validation scenes most extra bricks were of this kind)."""
+    scene, lib, labels = world
+    s = search_of(three_plates(scene, lib), scene, lib, labels)
+    before = s.cur_cost
+    assert lego.absorb_bricks(s) >= 1
+    assert has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER) and len(s.cur) == len(scene.bricks)
+    assert s.cur_cost < before
