@@ -114,3 +114,18 @@ def test_the_refinement_rebuilds_the_brick(world, t, parts):
     refined = refine_prediction(mistaken(scene, lib, t, parts), scene, lib)
     assert len(refined.bricks) == len(scene.bricks)
     assert has(refined.bricks, scene, t)
+
+
+def test_an_absorbing_brick_takes_the_place_only_of_bricks_half_inside_it(world):
+    """lego/scene_000003's gray plate_2x2 (cells x 0..2, y -3..-1, z 2.4..2.8): a 2x2 brick on its place absorbs
+    it; a 1x1 brick on one of its four cells does not (the plate would be cut, not replaced)."""
+    scene, lib, renderer = world
+    s = search_of(as_prediction(scene, [network_brick(scene, lib, t) for t in range(len(scene.bricks))]),
+                  scene, lib, renderer)
+    plate = next(k for k, b in enumerate(s.cur) if b.shape == "plate_2x2")
+    red = next(k for k, b in enumerate(s.cur) if b.shape == "brick_1x2")  # the brick the candidate replaces
+    assert np.allclose(s.cur[plate].position, [1.0, -2.0, 2.6])
+    whole = s.cur[red].moved(shape="brick_2x2", yaw=0.0, position=[1.0, -2.0, 3.0])
+    corner = s.cur[red].moved(shape="brick_1x1", yaw=0.0, position=[1.5, -1.5, 3.0])
+    assert lego._absorbed(s, whole, red) == [plate]
+    assert lego._absorbed(s, corner, red) == []
