@@ -118,22 +118,26 @@ def _covered(s: "_Search", c: HypBrick, i: int) -> list[int]:
     return out
 
 
-def _absorbed(s: "_Search", c: HypBrick, i: int) -> list[int]:
-    """Indices of the bricks (not i, any texture) that ``c`` would take the place of: those whose volume it
-    overlaps (height ranges by more than half a plate, footprints by at least
-    :data:`core_model.graph.MIN_OVERLAP`); none unless at least half of each one's stud cells lie in its own (a
-    brick clipped at a corner stays, and ``c`` would pass through it)."""
+def _absorbed(s: "_Search", c: HypBrick, i: int, any_colour: bool = True) -> list[int]:
+    """Indices of the bricks (not i) that ``c`` would take the place of: those whose volume it overlaps (height
+    ranges by more than half a plate, footprints by at least :data:`core_model.graph.MIN_OVERLAP`), of any
+    texture; none unless at least half of each one's stud cells lie in its own (a brick clipped at a corner
+    stays, and ``c`` would pass through it). ``any_colour`` False: only those of ``c``'s texture, whatever
+    lies inside (the rule before the eleventh session)."""
     lib = s.library
     lo, hi = c.position[2] - lib.shapes[c.shape].height / 2, c.position[2] + lib.shapes[c.shape].height / 2
     ci, cj, cn, cm = _cells(c, s)
     out = []
     for j, o in enumerate(s.cur):
+        if j == i or not (any_colour or o.texture == c.texture):
+            continue
         h = lib.shapes[o.shape].height / 2
-        if j != i and min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 and supports(c, o, lib):
-            oi, oj, on, om = _cells(o, s)
-            inside = max(0, min(ci + cn, oi + on) - max(ci, oi)) * max(0, min(cj + cm, oj + om) - max(cj, oj))
-            if 2 * inside < on * om:
-                return []
+        if min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 and supports(c, o, lib):
+            if any_colour:
+                oi, oj, on, om = _cells(o, s)
+                inside = max(0, min(ci + cn, oi + on) - max(ci, oi)) * max(0, min(cj + cm, oj + om) - max(cj, oj))
+                if 2 * inside < on * om:
+                    return []
             out.append(j)
     return out
 
@@ -142,19 +146,19 @@ def absorb_bricks(s: "_Search") -> int:
     """LEGO: replace a brick by any library shape at its bottom (both quarter turns, the seats within a stud)
     that takes the place of the bricks it would pass through, whatever their colour, if at least half of each
     lies inside it (:func:`_absorbed`), while that lowers the cost; commits each; returns how many were made.
-    100 LEGO val scenes, against a taller shape taking the place of the bricks of its own colour only: 38 ->
-    44 right, Count right in 57 -> 66 scenes, too many bricks in 29 -> 19, 11 % more renders (the bundled
-    samples); without the half-inside rule 43 right, 26 % more renders."""
+    ``RefineParams.absorb_any`` False: a taller shape only, taking the place of the bricks of its own colour
+    it covers (before the eleventh session; its figures there)."""
     if not s.lego:
         return 0
-    lib, done, shapes = s.library, 0, list(s.library.shapes)
+    lib, done, any_colour = s.library, 0, s.p.absorb_any
     while True:
         n, trials = len(s.cur), []
         for i, b in enumerate(s.cur):
-            bottom = b.position[2] - lib.shapes[b.shape].height / 2
+            h = lib.shapes[b.shape].height
+            shapes = [name for name, sh in lib.shapes.items() if any_colour or sh.height > h + 1e-6]
             for c in moves.lego_shape_candidates(b, shapes, lib, SHAPE_RADIUS):
-                c = c.moved(position=[*c.position[:2], bottom + lib.shapes[c.shape].height / 2])
-                gone = _absorbed(s, c, i)
+                c = c.moved(position=[*c.position[:2], b.position[2] - h / 2 + lib.shapes[c.shape].height / 2])
+                gone = _absorbed(s, c, i, any_colour)
                 if gone:
                     keep = [k for k in range(n) if k not in gone]
                     trials.append(([c if k == i else s.cur[k] for k in keep], keep))

@@ -87,6 +87,13 @@ class RefineParams:
     in 50 % more time."""
     lego_shape_topk: int = 12
     """LEGO: shape moves try this many shapes, each at both quarter turns on the seats within a stud."""
+    absorb_any: bool = True
+    """LEGO: the absorption (:func:`.lego.absorb_bricks`) by any shape, at a brick's bottom, of the bricks of any
+    colour it would pass through, each at least half inside it; False: a taller shape only, taking the place
+    of the bricks of its own colour it covers (the rule before the eleventh session). 100 LEGO val scenes
+    (with the removals after the last texture fit): 38 -> 44 right, Count right in 57 -> 66 scenes, too many
+    bricks in 29 -> 19 (without the half-inside rule: 43 right, 26 % more renders); 40 perturbed: 14 -> 14
+    right, Per-step 76.4 -> 77.4. 11 % more renders and about 1.2x the time on the bundled LEGO samples."""
     w_shape: float = 30.0
     """Cost of -log(network shape probability)."""
     w_texture: float = 15.0

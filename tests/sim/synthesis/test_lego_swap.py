@@ -96,6 +96,9 @@ def test_the_absorption_takes_the_place_of_plates_of_two_colours(world):
     absorption of bricks of any colour (on LEGO validation scenes most extra bricks were of this kind)."""
     scene, lib, labels = world
     s = search_of(three_plates(scene, lib), scene, lib, labels)
+    s.p = dataclasses.replace(s.p, absorb_any=False)  # the rule before: a taller brick, bricks of its colour
+    assert lego.absorb_bricks(s) == 0
+    s.p = dataclasses.replace(s.p, absorb_any=True)
     before = s.cur_cost
     assert lego.absorb_bricks(s) >= 1
     assert has(s.cur, scene, LOWER) and has(s.cur, scene, UPPER) and len(s.cur) == len(scene.bricks)
