@@ -104,20 +104,6 @@ def merge_bricks(s: "_Search") -> int:
         done += 1
 
 
-def _covered(s: "_Search", c: HypBrick, i: int) -> list[int]:
-    """Indices of the bricks (not i) of ``c``'s texture whose volume ``c`` overlaps (footprints by at least
-    :data:`core_model.graph.MIN_OVERLAP`, height ranges by more than half a plate)."""
-    lib = s.library
-    lo, hi = c.position[2] - lib.shapes[c.shape].height / 2, c.position[2] + lib.shapes[c.shape].height / 2
-    out = []
-    for j, o in enumerate(s.cur):
-        h = lib.shapes[o.shape].height / 2
-        if j != i and o.texture == c.texture and min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 \
-                and supports(c, o, lib):
-            out.append(j)
-    return out
-
-
 def _absorbed(s: "_Search", c: HypBrick, i: int, any_colour: bool = True) -> list[int]:
     """Indices of the bricks (not i) that ``c`` would take the place of: those whose volume it overlaps (height
     ranges by more than half a plate, footprints by at least :data:`core_model.graph.MIN_OVERLAP`), of any

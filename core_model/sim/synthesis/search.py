@@ -312,8 +312,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
                     removed += prune(s)
             was = s.cur
             s.fit_textures()
-            if phase is None and s.cur is not was:  # ... and so may a brick of a new texture (a plate read
-                removed += prune(s)  # in another colour next to its twin)
+            if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
+                removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
                 s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures

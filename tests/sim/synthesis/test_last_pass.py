@@ -86,7 +86,6 @@ def test_refinement_runs_the_pass_only_when_asked(lego_world):
     assert shape_trials[True] > shape_trials[False]
 
 
-
 TOP = 4  # lego/scene_000003: brick_1x2 red at (1.5, 1.0, 3.0), nothing on it
 
 
