@@ -94,6 +94,15 @@ class RefineParams:
     (with the removals after the last texture fit): 38 -> 44 right, Count right in 57 -> 66 scenes, too many
     bricks in 29 -> 19 (without the half-inside rule: 43 right, 26 % more renders); 40 perturbed: 14 -> 14
     right, Per-step 76.4 -> 77.4. 11 % more renders and about 1.2x the time on the bundled LEGO samples."""
+    split: bool = True
+    """LEGO, at the very end (after the last texture fit): a brick split into two of its colour side by side,
+    its cells grown by a stud on one side (:func:`.lego.split_bricks`), then the removals and the last texture
+    fit again if it did. 100 LEGO val scenes: 44 -> 46 right, none lost, the mean of the scenes' Per-step
+    80.4 -> 81.6, Count right in 66 -> 67 scenes; 40 perturbed: 14 -> 14 right, Per-step 77.4 -> 79.1, Count
+    27 -> 25 (a brick more in three scenes, one fewer in one). 6 % more renders on the bundled LEGO samples.
+    In the gravity phase's pair moves instead it lost 2 of the first 30 val scenes (a greedy split there
+    leads elsewhere); with its own cells cut too (no stud grown) it took a brick the network saw for two that
+    look the same, one of them without a network prior but the brick cost."""
     w_shape: float = 30.0
     """Cost of -log(network shape probability)."""
     w_texture: float = 15.0

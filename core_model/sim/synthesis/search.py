@@ -39,7 +39,7 @@ from core_model.library import BrickLibrary
 from core_model.prediction import PredictedBrick, Prediction
 from core_model.scene import Scene
 
-from . import brick_moves, moves
+from . import brick_moves, lego, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps, fill_sags
 from .scene_moves import prune, scene_moves
@@ -314,6 +314,9 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             s.fit_textures()
             if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
                 removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
+                s.fit_textures()
+            if phase is None and p.split and lego.split_bricks(s):  # LEGO: a brick where two of its colour lie
+                removed += prune(s)
                 s.fit_textures()
         final, after = s.cur, s.cur_cost  # keep the best under the one cost: never worse than the network's bricks
         before = s.commit(restack(start, library))  # rested by gravity, the network's textures
