@@ -13,7 +13,9 @@ bricks below or on the ground grid.
 * :func:`repartition`: a straight column of bricks, its bottom and top kept, split again into bricks and
   plates of the same footprints (a brick read as plates of two colours);
 * :func:`split_bricks`: a brick split into two of its height and colour in a row, over its cells grown by a
-  stud (a 2x4 read where a 2x2 and a 2x3 lie).
+  stud (a 2x4 read where a 2x2 and a 2x3 lie);
+* :func:`recut_pairs`: two bricks of two colours side by side cut again across the rectangle they make (the
+  boundary between the colours misread).
 
 Each move is judged by the search's one cost (:class:`.search._Search`) and committed only if it lowers it.
 """
@@ -318,3 +320,47 @@ def split_bricks(s: "_Search", reach: int = SPLIT_REACH) -> int:
             return done
         done += 1
         filler = None
+
+
+def recut_pairs(s: "_Search") -> int:
+    """LEGO: two bricks of one height side by side, whose cells together make a rectangle, cut again into two
+    library footprints across it, each keeping one brick's colour and network say (a 2x4 and a 1x2 read
+    where a 2x2 and a 2x3 lie: the boundary between the colours is elsewhere); the best while that lowers
+    the cost; commits each; returns how many."""
+    if not s.lego:
+        return 0
+    lib, done, seen = s.library, 0, set()
+    while True:
+        n, trials = len(s.cur), []
+        for i in range(n):
+            for j in range(i + 1, n):
+                a, b = s.cur[i], s.cur[j]
+                if (id(a), id(b)) in seen:
+                    continue
+                seen.add((id(a), id(b)))
+                h = lib.shapes[a.shape].height
+                if a.texture == b.texture or abs(h - lib.shapes[b.shape].height) > 1e-6 \
+                        or abs(a.position[2] - b.position[2]) > 1e-3:
+                    continue  # of one colour the photos cannot tell where the cut lies
+                (i0, j0, na, ma), (i1, j1, nb, mb) = _cells(a, s), _cells(b, s)
+                ri, rj = min(i0, i1), min(j0, j1)
+                rn, rm = max(i0 + na, i1 + nb) - ri, max(j0 + ma, j1 + mb) - rj
+                if rn * rm != na * ma + nb * mb or (max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb)):
+                    continue  # not a rectangle of the two, or they overlap
+                fits = _footprints(s, h)
+                cuts = [((ri, rj, c, rm), (ri + c, rj, rn - c, rm)) for c in range(1, rn)]
+                cuts += [((ri, rj, rn, c), (ri, rj + c, rn, rm - c)) for c in range(1, rm)]
+                for pa, pb in cuts:
+                    if pa[2:] not in fits or pb[2:] not in fits:
+                        continue
+                    for x, y in ((a, b), (b, a)):
+                        new = {}
+                        for brick, (ci, cj, cn, cm) in ((x, pa), (y, pb)):
+                            name, turn = fits[(cn, cm)]
+                            new[id(brick)] = brick.moved(shape=name, yaw=turn, position=[ci + cn / 2, cj + cm / 2, brick.position[2]])
+                        if all(_cells(new[id(o)], s) == _cells(o, s) and new[id(o)].shape == o.shape for o in (a, b)):
+                            continue
+                        trials.append(([new.get(id(o), o) for o in s.cur], list(range(n))))
+        if not s.commit_best(trials):
+            return done
+        done += 1

@@ -94,6 +94,13 @@ class RefineParams:
     (with the removals after the last texture fit): 38 -> 44 right, Count right in 57 -> 66 scenes, too many
     bricks in 29 -> 19 (without the half-inside rule: 43 right, 26 % more renders); 40 perturbed: 14 -> 14
     right, Per-step 76.4 -> 77.4. 11 % more renders and about 1.2x the time on the bundled LEGO samples."""
+    recut: bool = True
+    """LEGO, at the very end (after the last texture fit, before ``split``): two bricks of one height and two
+    colours side by side, whose cells make a rectangle, cut again across it, each keeping its colour and
+    network say (:func:`.lego.recut_pairs`: the boundary between the colours misread), then the removals and
+    the texture fit again if it did. 100 LEGO val scenes (with the split): 46 -> 47 right, none lost, the
+    mean of the scenes' Per-step 81.6 -> 81.9; 40 perturbed: identical. Pairs of one colour too: one scene won
+    and one lost (the photos cannot tell where the cut lies, so the priors chose)."""
     split: bool = True
     """LEGO, at the very end (after the last texture fit): a brick split into two of its colour side by side,
     its cells grown by a stud on one side (:func:`.lego.split_bricks`), then the removals and the last texture

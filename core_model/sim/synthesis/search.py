@@ -315,6 +315,9 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
                 removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
                 s.fit_textures()
+            if phase is None and p.recut and lego.recut_pairs(s):
+                removed += prune(s)
+                s.fit_textures()
             if phase is None and p.split and lego.split_bricks(s):  # LEGO: a brick where two of its colour lie
                 removed += prune(s)
                 s.fit_textures()

@@ -2,8 +2,10 @@
 over the cells of one and part of the other (a 2x4 where a 2x2 and a 2x3 lie: no library brick covers
 both, so neither the shape move nor an addition beside the brick, which would pass through it, mends it).
 
-The truth is a bundled LEGO scene restaged: its red brick_1x2 made an orange brick_2x2 beside the orange
-brick_2x3, the photos rendered again in the simulator."""
+And the recut: two bricks of two colours side by side, the boundary between them misread.
+
+The truth is a bundled LEGO scene restaged: its red brick_1x2 made a brick_2x2 (orange, or red) beside the
+orange brick_2x3, the photos rendered again in the simulator."""
 
 from __future__ import annotations
 
@@ -29,16 +31,15 @@ LONG, SHORT = 3, 4  # orange brick_2x3 (cells x -3..-1, y 3..6) and, restaged, o
 READ = ("brick_2x4", [-2.0, 4.0, 2.2])  # the network's one brick: cells y 2..6, half of the 2x2 left out
 
 
-@pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    """(scene, library, labeller): scene_000002 with its brick 4 (red brick_1x2, cells y 2..3) an orange
-    brick_2x2 on cells y 1..3, beside brick 3 in a row of five studs (it rests on brick 1 below)."""
+def restaged(folder, texture: str):
+    """(scene, library, labeller): scene_000002 with its brick 4 (red brick_1x2, cells y 2..3) a brick_2x2 of
+    ``texture`` on cells y 1..3, beside brick 3 in a row of five studs (it rests on brick 1 below)."""
     orig = load_scene(SCENE)
     lib = load_library(orig.library)
     assert (orig.bricks[LONG].shape, orig.bricks[LONG].texture) == ("brick_2x3", "orange")
     assert np.allclose(orig.bricks[LONG].position, [-2.0, 4.5, 2.2])
     bricks = list(orig.bricks)
-    bricks[SHORT] = dataclasses.replace(bricks[SHORT], shape="brick_2x2", texture="orange",
+    bricks[SHORT] = dataclasses.replace(bricks[SHORT], shape="brick_2x2", texture=texture,
                                         position=np.array([-2.0, 2.0, 2.2]), yaw=0.0, quaternion=quat_from_yaw(0.0))
     with BrickWorld(lib) as w:
         for b in bricks:
@@ -47,9 +48,24 @@ def world(tmp_path_factory):
         pixels, frac = visibility(w, orig.cameras, masks)
     bricks = [dataclasses.replace(b, keypoints=np.stack([c.project(b.position)[0, :2] for c in orig.cameras]),
                                   visible_pixels=pixels[t], visible_fraction=frac[t]) for t, b in enumerate(bricks)]
-    path = save_scene(dataclasses.replace(orig, bricks=bricks), tmp_path_factory.mktemp("split") / "scene",
-                      images=images, masks=[m.astype(np.uint8) for m in masks])
-    scene = load_scene(path)
+    path = save_scene(dataclasses.replace(orig, bricks=bricks), folder / "scene", images=images,
+                      masks=[m.astype(np.uint8) for m in masks])
+    return load_scene(path), lib
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The orange 2x2 beside the orange 2x3."""
+    scene, lib = restaged(tmp_path_factory.mktemp("split"), "orange")
+    labels = labeller(lib, RefineParams().labels)
+    yield scene, lib, labels
+    labels.close()
+
+
+@pytest.fixture(scope="module")
+def two_colours(tmp_path_factory):
+    """A red 2x2 beside the orange 2x3."""
+    scene, lib = restaged(tmp_path_factory.mktemp("recut"), "red")
     labels = labeller(lib, RefineParams().labels)
     yield scene, lib, labels
     labels.close()
@@ -95,3 +111,45 @@ def test_the_refinement_mends_the_pair_with_the_split(world):
     assert len(refined.bricks) == len(scene.bricks)
     without = refine_prediction(pred, scene, lib, params=dataclasses.replace(params, split=False))
     assert not (has(without.bricks, scene, LONG) and has(without.bricks, scene, SHORT))
+
+
+def misplaced_boundary(scene, lib):
+    """The truth as a confident network gives it, the orange 2x3 read as a 2x4 over half the 2x2's cells
+    and the 2x2 as the 1x2 (turned) on the row left (each with the true shape a close second)."""
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    bricks[LONG] = _ambiguous(bricks[LONG], lib, READ[0], "brick_2x3", READ[1])
+    short = dataclasses.replace(bricks[SHORT], yaw=float(np.pi / 2), view_yaw=np.full(len(scene.cameras), np.pi / 2))
+    bricks[SHORT] = _ambiguous(short, lib, "brick_1x2", "brick_2x2", [-2.0, 1.5, 2.2])
+    return as_prediction(scene, bricks)
+
+
+def test_the_recut_moves_the_boundary_between_two_colours(two_colours):
+    scene, lib, labels = two_colours
+    s = search_of(misplaced_boundary(scene, lib), scene, lib, labels)
+    assert len(s.cur) == len(scene.bricks) and not has(s.cur, scene, LONG) and not has(s.cur, scene, SHORT)
+    before = s.cur_cost
+    assert lego.recut_pairs(s) == 1
+    assert len(s.cur) == len(scene.bricks) and has(s.cur, scene, LONG) and has(s.cur, scene, SHORT)
+    assert s.cur_cost < before
+    assert {b.source for b in s.cur} == set(range(len(scene.bricks)))  # each keeps its network say
+
+
+def test_the_recut_leaves_a_pair_of_one_colour(world):
+    """Of one colour the photos cannot tell where the cut lies: the network's shapes stay."""
+    scene, lib, labels = world
+    s = search_of(misplaced_boundary(scene, lib), scene, lib, labels)
+    assert lego.recut_pairs(s) == 0
+
+
+def test_the_refinement_recuts_at_the_end_under_gravity(two_colours, monkeypatch):
+    """The recut runs once, in the gravity phase, where the refinement ends (this pair the per-brick moves mend
+    too, so the spy checks the call); ``recut=False`` turns it off."""
+    scene, lib, _ = two_colours
+    pred, calls = misplaced_boundary(scene, lib), []
+    recut = lego.recut_pairs
+    monkeypatch.setattr(lego, "recut_pairs", lambda s: calls.append(s.snap) or recut(s))
+    refined = refine_prediction(pred, scene, lib)
+    assert calls == [None]
+    assert has(refined.bricks, scene, LONG) and has(refined.bricks, scene, SHORT)
+    refine_prediction(pred, scene, lib, params=RefineParams(recut=False))
+    assert calls == [None]
