@@ -286,14 +286,14 @@ def split_bricks(s: "_Search", reach: int = SPLIT_REACH) -> int:
     the cost; commits each; returns how many."""
     if not s.lego:
         return 0
-    lib, done, seen = s.library, 0, set()
+    lib, done, seen = s.library, 0, {}  # the bricks tried, by id (kept: no other brick takes the id)
     filler = None
     while True:
         n, trials = len(s.cur), []
         for i, b in enumerate(s.cur):
             if id(b) in seen:
                 continue
-            seen.add(id(b))
+            seen[id(b)] = b
             h = lib.shapes[b.shape].height
             fits = _footprints(s, h)
             i0, j0, nx, ny = _cells(b, s)
@@ -329,7 +329,7 @@ def recut_pairs(s: "_Search") -> int:
     the cost; commits each; returns how many."""
     if not s.lego:
         return 0
-    lib, done, seen = s.library, 0, set()
+    lib, done, seen = s.library, 0, {}  # the pairs tried, by ids (kept: no other brick takes an id)
     while True:
         n, trials = len(s.cur), []
         for i in range(n):
@@ -337,7 +337,7 @@ def recut_pairs(s: "_Search") -> int:
                 a, b = s.cur[i], s.cur[j]
                 if (id(a), id(b)) in seen:
                     continue
-                seen.add((id(a), id(b)))
+                seen[(id(a), id(b))] = (a, b)
                 h = lib.shapes[a.shape].height
                 if a.texture == b.texture or abs(h - lib.shapes[b.shape].height) > 1e-6 \
                         or abs(a.position[2] - b.position[2]) > 1e-3:

@@ -19,7 +19,9 @@ low working resolution and scored against every view at once (:mod:`.evidence`):
    side merged, a brick in place of a stack of plates of its colour, two stacked ones trading heights;
    CLEVR: a brick and the one on it fused, two side by side joined); add a candidate (a query the network
    did not keep); before gravity, fill the gap under a floating brick (:mod:`.fill`); under gravity, add
-   bricks where foreground no brick explains agrees across views (:mod:`.unexplained`);
+   bricks where foreground no brick explains agrees across views (:mod:`.unexplained`); at the very end
+   (LEGO) two bricks of two colours side by side cut again across their rectangle, and a brick split into
+   two of its colour in a row (:func:`.lego.recut_pairs`, :func:`.lego.split_bricks`);
 4. the result is kept only if it costs less than the network's bricks rested by gravity; the support graph
    (geometry plus edge probabilities) gives the order; the step player plays it.
 
@@ -315,7 +317,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
                 removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
                 s.fit_textures()
-            if phase is None and p.recut and lego.recut_pairs(s):
+            if phase is None and p.recut and lego.recut_pairs(s):  # LEGO: the boundary of two colours misread
                 removed += prune(s)
                 s.fit_textures()
             if phase is None and p.split and lego.split_bricks(s):  # LEGO: a brick where two of its colour lie
