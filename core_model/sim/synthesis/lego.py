@@ -278,6 +278,23 @@ def _footprints(s: "_Search", height: float) -> dict[tuple[int, int], tuple[str,
     return out
 
 
+def _cuts(s: "_Search", region: tuple[int, int, int, int], height: float) -> list[tuple[tuple, tuple]]:
+    """The ways to cut the stud cells ``region`` (i0, j0, nx, ny) across, along x then y, into two library
+    footprints of ``height``: per way the two pieces, each (shape, yaw, centre x, centre y)."""
+    fits = _footprints(s, height)
+    ri, rj, rn, rm = region
+    halves = [((ri, rj, c, rm), (ri + c, rj, rn - c, rm)) for c in range(1, rn)]
+    halves += [((ri, rj, rn, c), (ri, rj + c, rn, rm - c)) for c in range(1, rm)]
+    return [tuple((*fits[(cn, cm)], ci + cn / 2, cj + cm / 2) for ci, cj, cn, cm in (pa, pb))
+            for pa, pb in halves if pa[2:] in fits and pb[2:] in fits]
+
+
+def _placed(b: HypBrick, piece: tuple) -> HypBrick:
+    """``b`` as a piece of :func:`_cuts` (its shape, yaw and x, y; ``b``'s height, texture and source)."""
+    name, turn, x, y = piece
+    return b.moved(shape=name, yaw=turn, position=[x, y, b.position[2]])
+
+
 def split_bricks(s: "_Search", reach: int = SPLIT_REACH) -> int:
     """LEGO: a brick split into two of its height and colour side by side, whose cells together are its own
     grown by up to ``reach`` studs on one side (a 2x4 read where a 2x2 and a 2x3 of one colour lie in a row:
@@ -295,27 +312,19 @@ def split_bricks(s: "_Search", reach: int = SPLIT_REACH) -> int:
                 continue
             seen[id(b)] = b
             h = lib.shapes[b.shape].height
-            fits = _footprints(s, h)
             i0, j0, nx, ny = _cells(b, s)
             regions = [r for e in range(1, reach + 1)  # (i0, j0, nx, ny) grown by e studs on each side in turn
                        for r in ((i0 - e, j0, nx + e, ny), (i0, j0, nx + e, ny), (i0, j0 - e, nx, ny + e), (i0, j0, nx, ny + e))]
-            for ri, rj, rn, rm in regions:
-                cuts = [((ri, rj, c, rm), (ri + c, rj, rn - c, rm)) for c in range(1, rn)]
-                cuts += [((ri, rj, rn, c), (ri, rj + c, rn, rm - c)) for c in range(1, rm)]
-                for pa, pb in cuts:
-                    if pa[2:] not in fits or pb[2:] not in fits:
-                        continue
+            for region in regions:
+                for cut in _cuts(s, region, h):
                     if filler is None:
                         filler = s.add_filler(filler_prediction(lib, len(s.scene.cameras), b.position, b.yaw,
                                                                 list(lib.shapes)))
-                    pieces = []
-                    for ci, cj, cn, cm in (pa, pb):
-                        name, turn = fits[(cn, cm)]
-                        pieces.append(b.moved(shape=name, yaw=turn, position=[ci + cn / 2, cj + cm / 2, b.position[2]]))
-                    for keep_a in (True, False):
-                        mine, new = (pieces[0], pieces[1]) if keep_a else (pieces[1], pieces[0])
+                    for mine, other in (cut, cut[::-1]):  # either piece keeps the brick's network say
+                        new = _placed(b, other)
                         new = HypBrick(new.shape, new.texture, new.position, new.yaw, filler)
-                        trials.append(([mine if k == i else s.cur[k] for k in range(n)] + [new], list(range(n)) + [-1]))
+                        trials.append(([_placed(b, mine) if k == i else s.cur[k] for k in range(n)] + [new],
+                                       list(range(n)) + [-1]))
         if not s.commit_best(trials):
             return done
         done += 1
@@ -347,17 +356,9 @@ def recut_pairs(s: "_Search") -> int:
                 rn, rm = max(i0 + na, i1 + nb) - ri, max(j0 + ma, j1 + mb) - rj
                 if rn * rm != na * ma + nb * mb or (max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb)):
                     continue  # not a rectangle of the two, or they overlap
-                fits = _footprints(s, h)
-                cuts = [((ri, rj, c, rm), (ri + c, rj, rn - c, rm)) for c in range(1, rn)]
-                cuts += [((ri, rj, rn, c), (ri, rj + c, rn, rm - c)) for c in range(1, rm)]
-                for pa, pb in cuts:
-                    if pa[2:] not in fits or pb[2:] not in fits:
-                        continue
+                for cut in _cuts(s, (ri, rj, rn, rm), h):
                     for x, y in ((a, b), (b, a)):
-                        new = {}
-                        for brick, (ci, cj, cn, cm) in ((x, pa), (y, pb)):
-                            name, turn = fits[(cn, cm)]
-                            new[id(brick)] = brick.moved(shape=name, yaw=turn, position=[ci + cn / 2, cj + cm / 2, brick.position[2]])
+                        new = {id(x): _placed(x, cut[0]), id(y): _placed(y, cut[1])}
                         if all(_cells(new[id(o)], s) == _cells(o, s) and new[id(o)].shape == o.shape for o in (a, b)):
                             continue
                         trials.append(([new.get(id(o), o) for o in s.cur], list(range(n))))

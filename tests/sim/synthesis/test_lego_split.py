@@ -53,22 +53,24 @@ def restaged(folder, texture: str):
     return load_scene(path), lib
 
 
-@pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    """The orange 2x2 beside the orange 2x3."""
-    scene, lib = restaged(tmp_path_factory.mktemp("split"), "orange")
+def _opened(tmp_path_factory, texture: str):
+    """A module fixture's (scene, library, labeller) of :func:`restaged`; closes the labeller."""
+    scene, lib = restaged(tmp_path_factory.mktemp(texture), texture)
     labels = labeller(lib, RefineParams().labels)
     yield scene, lib, labels
     labels.close()
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The orange 2x2 beside the orange 2x3."""
+    yield from _opened(tmp_path_factory, "orange")
 
 
 @pytest.fixture(scope="module")
 def two_colours(tmp_path_factory):
     """A red 2x2 beside the orange 2x3."""
-    scene, lib = restaged(tmp_path_factory.mktemp("recut"), "red")
-    labels = labeller(lib, RefineParams().labels)
-    yield scene, lib, labels
-    labels.close()
+    yield from _opened(tmp_path_factory, "red")
 
 
 def misread(scene, lib):
