@@ -72,16 +72,30 @@ def _cells(b: HypBrick, s: "_Search") -> tuple[int, int, int, int]:
     return round(b.position[0] - nx / 2), round(b.position[1] - ny / 2), nx, ny
 
 
+def _shared(ca: tuple[int, int, int, int], cb: tuple[int, int, int, int]) -> int:
+    """How many stud cells the two :func:`_cells` ranges have in common."""
+    (i0, j0, na, ma), (i1, j1, nb, mb) = ca, cb
+    return max(0, min(i0 + na, i1 + nb) - max(i0, i1)) * max(0, min(j0 + ma, j1 + mb) - max(j0, j1))
+
+
+def _side_by_side(a: HypBrick, b: HypBrick, s: "_Search") -> tuple[tuple, tuple] | None:
+    """The :func:`_cells` of ``a`` and ``b`` if they are of one height at one level and share no cell, else None."""
+    lib = s.library
+    if abs(lib.shapes[a.shape].height - lib.shapes[b.shape].height) > 1e-6 or abs(a.position[2] - b.position[2]) > 1e-3:
+        return None
+    ca, cb = _cells(a, s), _cells(b, s)
+    return None if _shared(ca, cb) else (ca, cb)
+
+
 def _merged(a: HypBrick, b: HypBrick, s: "_Search") -> list[HypBrick]:
     """The library bricks of the same height whose footprint, on some seat, covers the cells of both ``a`` and
     ``b`` (side by side, same bottom, not overlapping), in either brick's texture and source."""
     lib = s.library
-    ha, hb = lib.shapes[a.shape].height, lib.shapes[b.shape].height
-    if abs(ha - hb) > 1e-6 or abs(a.position[2] - b.position[2]) > 1e-3:
+    pair = _side_by_side(a, b, s)
+    if pair is None:
         return []
-    (i0, j0, na, ma), (i1, j1, nb, mb) = _cells(a, s), _cells(b, s)
-    if max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb):
-        return []  # the two overlap
+    ha = lib.shapes[a.shape].height
+    (i0, j0, na, ma), (i1, j1, nb, mb) = pair
     lo_i, lo_j, hi_i, hi_j = min(i0, i1), min(j0, j1), max(i0 + na, i1 + nb), max(j0 + ma, j1 + mb)
     out = []
     for name, shape in lib.shapes.items():
@@ -121,7 +135,7 @@ def _absorbed(s: "_Search", c: HypBrick, i: int, any_colour: bool = True) -> lis
     lies inside (the rule before the eleventh session)."""
     lib = s.library
     lo, hi = c.position[2] - lib.shapes[c.shape].height / 2, c.position[2] + lib.shapes[c.shape].height / 2
-    ci, cj, cn, cm = _cells(c, s)
+    own = _cells(c, s)
     out = []
     for j, o in enumerate(s.cur):
         if j == i or not (any_colour or o.texture == c.texture):
@@ -129,9 +143,8 @@ def _absorbed(s: "_Search", c: HypBrick, i: int, any_colour: bool = True) -> lis
         h = lib.shapes[o.shape].height / 2
         if min(hi, o.position[2] + h) - max(lo, o.position[2] - h) > 0.2 and supports(c, o, lib):
             if any_colour:
-                oi, oj, on, om = _cells(o, s)
-                inside = max(0, min(ci + cn, oi + on) - max(ci, oi)) * max(0, min(cj + cm, oj + om) - max(cj, oj))
-                if 2 * inside < on * om:
+                cells = _cells(o, s)
+                if 2 * _shared(own, cells) < cells[2] * cells[3]:
                     return []
             out.append(j)
     return out
@@ -278,10 +291,9 @@ def _footprints(s: "_Search", height: float) -> dict[tuple[int, int], tuple[str,
     return out
 
 
-def _cuts(s: "_Search", region: tuple[int, int, int, int], height: float) -> list[tuple[tuple, tuple]]:
-    """The ways to cut the stud cells ``region`` (i0, j0, nx, ny) across, along x then y, into two library
-    footprints of ``height``: per way the two pieces, each (shape, yaw, centre x, centre y)."""
-    fits = _footprints(s, height)
+def _cuts(fits: dict, region: tuple[int, int, int, int]) -> list[tuple[tuple, tuple]]:
+    """The ways to cut the stud cells ``region`` (i0, j0, nx, ny) across, along x then y, into two of the
+    footprints ``fits`` (:func:`_footprints`): per way the two pieces, each (shape, yaw, centre x, centre y)."""
     ri, rj, rn, rm = region
     halves = [((ri, rj, c, rm), (ri + c, rj, rn - c, rm)) for c in range(1, rn)]
     halves += [((ri, rj, rn, c), (ri, rj + c, rn, rm - c)) for c in range(1, rm)]
@@ -311,18 +323,17 @@ def split_bricks(s: "_Search", reach: int = SPLIT_REACH) -> int:
             if id(b) in seen:
                 continue
             seen[id(b)] = b
-            h = lib.shapes[b.shape].height
+            fits = _footprints(s, lib.shapes[b.shape].height)
             i0, j0, nx, ny = _cells(b, s)
             regions = [r for e in range(1, reach + 1)  # (i0, j0, nx, ny) grown by e studs on each side in turn
                        for r in ((i0 - e, j0, nx + e, ny), (i0, j0, nx + e, ny), (i0, j0 - e, nx, ny + e), (i0, j0, nx, ny + e))]
             for region in regions:
-                for cut in _cuts(s, region, h):
+                for cut in _cuts(fits, region):
                     if filler is None:
                         filler = s.add_filler(filler_prediction(lib, len(s.scene.cameras), b.position, b.yaw,
                                                                 list(lib.shapes)))
                     for mine, other in (cut, cut[::-1]):  # either piece keeps the brick's network say
-                        new = _placed(b, other)
-                        new = HypBrick(new.shape, new.texture, new.position, new.yaw, filler)
+                        new = _placed(b, other).moved(source=filler)
                         trials.append(([_placed(b, mine) if k == i else s.cur[k] for k in range(n)] + [new],
                                        list(range(n)) + [-1]))
         if not s.commit_best(trials):
@@ -347,16 +358,15 @@ def recut_pairs(s: "_Search") -> int:
                 if (id(a), id(b)) in seen:
                     continue
                 seen[(id(a), id(b))] = (a, b)
-                h = lib.shapes[a.shape].height
-                if a.texture == b.texture or abs(h - lib.shapes[b.shape].height) > 1e-6 \
-                        or abs(a.position[2] - b.position[2]) > 1e-3:
-                    continue  # of one colour the photos cannot tell where the cut lies
-                (i0, j0, na, ma), (i1, j1, nb, mb) = _cells(a, s), _cells(b, s)
+                pair = None if a.texture == b.texture else _side_by_side(a, b, s)  # of one colour the photos
+                if pair is None:  # cannot tell where the cut lies
+                    continue
+                (i0, j0, na, ma), (i1, j1, nb, mb) = pair
                 ri, rj = min(i0, i1), min(j0, j1)
                 rn, rm = max(i0 + na, i1 + nb) - ri, max(j0 + ma, j1 + mb) - rj
-                if rn * rm != na * ma + nb * mb or (max(i0, i1) < min(i0 + na, i1 + nb) and max(j0, j1) < min(j0 + ma, j1 + mb)):
-                    continue  # not a rectangle of the two, or they overlap
-                for cut in _cuts(s, (ri, rj, rn, rm), h):
+                if rn * rm != na * ma + nb * mb:
+                    continue  # not a rectangle of the two
+                for cut in _cuts(_footprints(s, lib.shapes[a.shape].height), (ri, rj, rn, rm)):
                     for x, y in ((a, b), (b, a)):
                         new = {id(x): _placed(x, cut[0]), id(y): _placed(y, cut[1])}
                         if all(_cells(new[id(o)], s) == _cells(o, s) and new[id(o)].shape == o.shape for o in (a, b)):
