@@ -195,33 +195,38 @@ def swap_heights(s: "_Search") -> int:
     added under the thin one); the best while that lowers the cost; commits each; returns how many."""
     if not s.lego:
         return 0
-    lib, done, seen = s.library, 0, set()
-    while True:
-        n, trials = len(s.cur), []
-        for i, a in enumerate(s.cur):
-            ha = lib.shapes[a.shape].height
-            for j in on_top(s.cur, lib, i):
-                b = s.cur[j]
-                hb = lib.shapes[b.shape].height
-                if abs(ha - hb) < 1e-6 or (id(a), id(b)) in seen:
-                    continue
-                sa, sb = _of_footprint(s, a).get(round(hb, 6)), _of_footprint(s, b).get(round(ha, 6))
-                if sa is None or sb is None:
-                    continue
-                seen.add((id(a), id(b)))
-                bottom = a.position[2] - ha / 2
-                a2 = a.moved(shape=sa, position=[*a.position[:2], bottom + hb / 2])
-                b2 = b.moved(shape=sb, position=[*b.position[:2], bottom + hb + ha / 2])
-                swapped = [a2 if k == i else b2 if k == j else x for k, x in enumerate(s.cur)]
-                trials.append((swapped, list(range(n))))
-                through = set(k for k in range(n) if k not in (i, j)
-                              and interpenetration([b2, swapped[k]], lib) > 0.0)
-                if through:
-                    keep = [k for k in range(n) if k not in through]
-                    trials.append(([swapped[k] for k in keep], keep))
-        if not s.commit_best(trials):
-            return done
+    done, seen = 0, set()
+    while s.commit_best(swap_trials(s, seen)):
         done += 1
+    return done
+
+
+def swap_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+    """The (bricks, mapping) trials of :func:`swap_heights` for the stacked pairs not in ``seen`` (by ids;
+    added to it)."""
+    lib, n, trials = s.library, len(s.cur), []
+    for i, a in enumerate(s.cur):
+        ha = lib.shapes[a.shape].height
+        for j in on_top(s.cur, lib, i):
+            b = s.cur[j]
+            hb = lib.shapes[b.shape].height
+            if abs(ha - hb) < 1e-6 or (id(a), id(b)) in seen:
+                continue
+            sa, sb = _of_footprint(s, a).get(round(hb, 6)), _of_footprint(s, b).get(round(ha, 6))
+            if sa is None or sb is None:
+                continue
+            seen.add((id(a), id(b)))
+            bottom = a.position[2] - ha / 2
+            a2 = a.moved(shape=sa, position=[*a.position[:2], bottom + hb / 2])
+            b2 = b.moved(shape=sb, position=[*b.position[:2], bottom + hb + ha / 2])
+            swapped = [a2 if k == i else b2 if k == j else x for k, x in enumerate(s.cur)]
+            trials.append((swapped, list(range(n))))
+            through = set(k for k in range(n) if k not in (i, j)
+                          and interpenetration([b2, swapped[k]], lib) > 0.0)
+            if through:
+                keep = [k for k in range(n) if k not in through]
+                trials.append(([swapped[k] for k in keep], keep))
+    return trials
 
 
 def _chains(s: "_Search", length: int) -> list[list[int]]:
@@ -241,34 +246,39 @@ def repartition(s: "_Search", longest: int = 5) -> int:
     commits each; returns how many."""
     if not s.lego:
         return 0
-    lib, done, seen = s.library, 0, set()
-    while True:
-        n, trials = len(s.cur), []
-        for length in range(2, longest + 1):
-            for chain in _chains(s, length):
-                key = tuple(id(s.cur[i]) for i in chain)
-                if key in seen:
-                    continue
-                seen.add(key)
-                heights = [lib.shapes[s.cur[i].shape].height for i in chain]
-                total, bottom = sum(heights), s.cur[chain[0]].position[2] - heights[0] / 2
-                options = []  # per brick of the chain: (shape or None for gone, height)
-                for i in chain:
-                    options.append([(name, h) for h, name in _of_footprint(s, s.cur[i]).items()] + [(None, 0.0)])
-                for combo in itertools.product(*options):
-                    if abs(sum(h for _, h in combo) - total) > 1e-6 or all(name is None for name, _ in combo) \
-                            or all(name == s.cur[i].shape for i, (name, _) in zip(chain, combo)):
-                        continue
-                    new, z = {}, bottom
-                    for i, (name, h) in zip(chain, combo):
-                        if name is not None:
-                            new[i] = s.cur[i].moved(shape=name, position=[*s.cur[i].position[:2], z + h / 2])
-                            z += h
-                    keep = [k for k in range(n) if k not in chain or k in new]
-                    trials.append(([new.get(k, s.cur[k]) for k in keep], keep))
-        if not s.commit_best(trials):
-            return done
+    done, seen = 0, set()
+    while s.commit_best(column_trials(s, seen, longest)):
         done += 1
+    return done
+
+
+def column_trials(s: "_Search", seen: set, longest: int = 5) -> list[tuple[list[HypBrick], list[int]]]:
+    """The (bricks, mapping) trials of :func:`repartition` for the columns not in ``seen`` (by ids; added to
+    it)."""
+    lib, n, trials = s.library, len(s.cur), []
+    for length in range(2, longest + 1):
+        for chain in _chains(s, length):
+            key = tuple(id(s.cur[i]) for i in chain)
+            if key in seen:
+                continue
+            seen.add(key)
+            heights = [lib.shapes[s.cur[i].shape].height for i in chain]
+            total, bottom = sum(heights), s.cur[chain[0]].position[2] - heights[0] / 2
+            options = []  # per brick of the chain: (shape or None for gone, height)
+            for i in chain:
+                options.append([(name, h) for h, name in _of_footprint(s, s.cur[i]).items()] + [(None, 0.0)])
+            for combo in itertools.product(*options):
+                if abs(sum(h for _, h in combo) - total) > 1e-6 or all(name is None for name, _ in combo) \
+                        or all(name == s.cur[i].shape for i, (name, _) in zip(chain, combo)):
+                    continue
+                new, z = {}, bottom
+                for i, (name, h) in zip(chain, combo):
+                    if name is not None:
+                        new[i] = s.cur[i].moved(shape=name, position=[*s.cur[i].position[:2], z + h / 2])
+                        z += h
+                keep = [k for k in range(n) if k not in chain or k in new]
+                trials.append(([new.get(k, s.cur[k]) for k in keep], keep))
+    return trials
 
 
 def tidy(s: "_Search", remove) -> list[HypBrick]:

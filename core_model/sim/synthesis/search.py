@@ -44,6 +44,7 @@ from core_model.scene import Scene
 from . import brick_moves, lego, moves
 from .evidence import Evidence, build_evidence
 from .fill import fill_gaps, fill_sags
+from .kicks import kick
 from .scene_moves import prune, scene_moves
 from .unexplained import explain
 from .identity_cache import ByIdentity
@@ -317,6 +318,8 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
                 removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
                 s.fit_textures()
+            if phase is None and p.kicks:  # LEGO: a tower read wrong in two or three bricks together
+                removed += kick(s, prune, tried)
             if phase is None and p.recut and lego.recut_pairs(s):  # LEGO: the boundary of two colours misread
                 removed += prune(s)
                 s.fit_textures()

@@ -1,0 +1,79 @@
+"""Kicks: a LEGO move of two or more bricks that does not pay alone, followed by the moves it makes worth it.
+
+The search is greedy: every move is committed only if it lowers the cost at once. A tower read wrong in
+two or three bricks together (a brick under a plate read as a plate under a brick of another shape, and
+the plate's colour hidden) is a local minimum: the height swap alone costs more, and so does each other
+single move (on 53 wrong LEGO val scenes the truth cost less than the result in 42). A kick commits such a
+move provisionally (:func:`.lego.swap_trials`, :func:`.lego.column_trials`: the cheapest of them, at most
+``RefineParams.kick_margin`` above the current cost), refines the bricks it changed and those on and under
+them (shape, seat, yaw), fits the textures and prunes; the result is kept only if it costs less than
+before the kick, else the hypothesis before it is restored (iterated local search). No ground truth is read.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from . import lego
+from .hypothesis import HypBrick, on_top
+
+if TYPE_CHECKING:
+    from .search import _Search
+
+
+def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
+    """Kicks while one pays, at most ``RefineParams.kicks`` tried (see the module docstring); ``remove(s)``
+    prunes after each; ``tried``: the search's record of moves per source. Returns the bricks removed."""
+    if not s.lego or s.p.kicks <= 0:
+        return []
+    removed: list[HypBrick] = []
+    left, swaps, columns = s.p.kicks, set(), set()
+    while left > 0:
+        trials = [(s.restack(b), m) for b, m in lego.swap_trials(s, swaps) + lego.column_trials(s, columns)]
+        if not trials:
+            break
+        costs = s.mapped_costs(trials)
+        order, states = [], set()
+        for c, t in sorted((c, t) for t, c in enumerate(costs) if c < s.cur_cost + s.p.kick_margin):
+            state = frozenset(_key(b) for b in trials[t][0])  # a column split again as it is: a swap
+            if state not in states:
+                states.add(state)
+                order.append((c, t))
+        paid = False
+        for _, t in order[:left]:
+            left -= 1
+            before, saved = s.cur_cost, s.cur
+            s.commit(trials[t][0])
+            gone = descend(s, saved, remove, tried)
+            if s.cur_cost < before - 1e-6:
+                removed += gone
+                paid = True
+                break
+            s.commit(saved)
+        if not paid:
+            break
+    return removed
+
+
+def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict) -> list[HypBrick]:
+    """After a kick from ``saved``: the per-brick moves of the bricks it changed and of those on and under
+    them (bottom-up), the texture fit and ``remove(s)``; returns what that removed."""
+    lib, old = s.library, {id(b) for b in saved}
+    changed = {k for k, b in enumerate(s.cur) if id(b) not in old}
+    near = set(changed)
+    for k in range(len(s.cur)):
+        above = on_top(s.cur, lib, k)
+        if k in changed:
+            near.update(above)
+        elif changed & set(above):
+            near.add(k)
+    sources = {s.cur[k].source for k in near}
+    for k in s.bottom_up():
+        if s.cur[k].source in sources:
+            s.refine_brick(k, tried.setdefault(s.cur[k].source, {}))
+    s.fit_textures()
+    return remove(s)
+
+
+def _key(b: HypBrick) -> tuple:
+    return b.shape, b.texture, b.source, round(float(b.yaw), 6), tuple(round(float(x), 6) for x in b.position)

@@ -1,0 +1,104 @@
+"""Kicks (core_model/sim/synthesis/kicks.py): a LEGO move of two or more bricks committed provisionally,
+the per-brick moves, the texture fit and the removals after it, kept only if the end costs less.
+
+The scene is the bundled LEGO scene_000002, whose orange brick_2x3 (z 1.6 to 2.8) carries a blue plate_1x1:
+misread as an orange plate_2x3 under an orange brick_1x1, the column's top where it is."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from core_model.sim.synthesis import kicks, lego
+from core_model.sim.synthesis.scene_moves import prune
+from core_model.sim.synthesis.search import RefineParams, refine_prediction
+from tests.sim.synthesis.test_lego_moves import _ambiguous, as_prediction, has, open_world, search_of
+from tests.sim.synthesis.test_search import network_brick
+
+SCENE = Path(__file__).resolve().parents[3] / "sample_scenes" / "data" / "lego" / "scene_000002"
+UNDER, OVER = 3, 5  # brick_2x3 orange at (-2, 4.5, 2.2); plate_1x1 blue at (-1.5, 4.5, 3.0) on it
+
+
+@pytest.fixture(scope="module")
+def world():
+    yield from open_world(SCENE, {UNDER: "brick_2x3", OVER: "plate_1x1"})
+
+
+def truth(scene, lib):
+    return as_prediction(scene, [network_brick(scene, lib, t) for t in range(len(scene.bricks))])
+
+
+def misread(scene, lib):
+    """The truth as a confident network gives it, but the column read the other way up: a plate_2x3 (the
+    brick a close second) under a brick_1x1 in the orange of the brick under it (the plate a close second,
+    blue third)."""
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    bricks[UNDER] = _ambiguous(bricks[UNDER], lib, "plate_2x3", "brick_2x3", [-2.0, 4.5, 1.8])
+    bricks[OVER] = _ambiguous(network_brick(scene, lib, OVER, texture="orange"), lib, "brick_1x1", "plate_1x1",
+                              [-1.5, 4.5, 2.6])
+    return as_prediction(scene, bricks)
+
+
+def kicking(s, n: int = 6, margin: float | None = None):
+    s.p = dataclasses.replace(s.p, kicks=n, kick_margin=s.p.kick_margin if margin is None else margin)
+    return s
+
+
+def test_a_kick_and_the_moves_after_it_mend_the_column(world):
+    """The height swap alone rebuilds the brick but leaves the plate on it orange; the kick's texture fit
+    after the swap gives it its blue."""
+    scene, lib, labels = world
+    alone = search_of(misread(scene, lib), scene, lib, labels)
+    assert lego.swap_heights(alone) == 1
+    assert has(alone.cur, scene, UNDER) and not has(alone.cur, scene, OVER)
+    s = kicking(search_of(misread(scene, lib), scene, lib, labels))
+    before = s.cur_cost
+    kicks.kick(s, prune, {})
+    assert has(s.cur, scene, UNDER) and has(s.cur, scene, OVER) and len(s.cur) == len(scene.bricks)
+    assert s.cur_cost < min(before, alone.cur_cost)
+
+
+def test_a_kick_that_does_not_pay_is_undone(world, monkeypatch):
+    """On the truth every swap and column split costs more (more than the default margin, so the margin is
+    lifted here): each is committed, the moves after it run, and the truth comes back, brick for brick, at
+    its cost."""
+    scene, lib, labels = world
+    s = kicking(search_of(truth(scene, lib), scene, lib, labels), margin=1e9)
+    start, cost, calls = s.cur, s.cur_cost, []
+    descend = kicks.descend
+    monkeypatch.setattr(kicks, "descend", lambda s, *a: calls.append(s.cur is not start) or descend(s, *a))
+    assert kicks.kick(s, prune, {}) == []
+    assert calls and all(calls)  # kicks were tried, each from a hypothesis other than the truth
+    assert s.cur is start and s.cur_cost == pytest.approx(cost)
+
+
+def test_kicks_are_bounded(world, monkeypatch):
+    """At most ``RefineParams.kicks`` are tried; 0 tries none; none costs more than ``kick_margin`` above
+    the current cost."""
+    scene, lib, labels = world
+    calls = []
+    descend = kicks.descend
+    monkeypatch.setattr(kicks, "descend", lambda *a: calls.append(1) or descend(*a))
+    kicks.kick(kicking(search_of(truth(scene, lib), scene, lib, labels), 2, 1e9), prune, {})
+    assert len(calls) == 2
+    kicks.kick(kicking(search_of(truth(scene, lib), scene, lib, labels), 0, 1e9), prune, {})
+    assert len(calls) == 2
+    kicks.kick(kicking(search_of(truth(scene, lib), scene, lib, labels), 6, 0.0), prune, {})
+    assert len(calls) == 2
+
+
+def test_the_refinement_kicks_under_gravity_on_lego(world, monkeypatch):
+    """The refinement kicks once, in the gravity phase, and mends the column; ``kicks=0`` turns it off."""
+    scene, lib, _ = world
+    calls = []
+    kick = kicks.kick
+    from core_model.sim.synthesis import search
+
+    monkeypatch.setattr(search, "kick", lambda s, *a: calls.append(s.snap) or kick(s, *a))
+    refined = refine_prediction(misread(scene, lib), scene, lib)
+    assert calls == [None]
+    assert has(refined.bricks, scene, UNDER) and has(refined.bricks, scene, OVER)
+    refine_prediction(misread(scene, lib), scene, lib, params=RefineParams(kicks=0))
+    assert calls == [None]
