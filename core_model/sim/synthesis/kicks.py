@@ -1,10 +1,11 @@
-"""Kicks: a LEGO move of two or more bricks that does not pay alone, followed by the moves it makes worth it.
+"""Kicks: a LEGO move that does not pay alone, followed by the moves it makes worth it.
 
 The search is greedy: every move is committed only if it lowers the cost at once. A tower read wrong in
 two or three bricks together (a brick under a plate read as a plate under a brick of another shape, and
 the plate's colour hidden) is a local minimum: the height swap alone costs more, and so does each other
 single move (on 53 wrong LEGO val scenes the truth cost less than the result in 42). A kick commits such a
-move provisionally (:func:`.lego.swap_trials`, :func:`.lego.column_trials`: the cheapest of them, at most
+move provisionally (:func:`.lego.swap_trials`, :func:`.lego.column_trials`, :func:`.lego.height_trials`: a
+brick read as a plate, or a plate as a brick, and the tower on it: the cheapest of them, at most
 ``RefineParams.kick_margin`` above the current cost), refines the bricks it changed and those on and under
 them (shape, seat, yaw), fits the textures and prunes; the result is kept only if it costs less than
 before the kick, else the hypothesis before it is restored (iterated local search). No ground truth is read.
@@ -27,9 +28,10 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
     if not s.lego or s.p.kicks <= 0:
         return []
     removed: list[HypBrick] = []
-    left, swaps, columns = s.p.kicks, set(), set()
+    left, swaps, columns, heights = s.p.kicks, set(), set(), set()
     while left > 0:
-        trials = [(s.restack(b), m) for b, m in lego.swap_trials(s, swaps) + lego.column_trials(s, columns)]
+        made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
+        trials = [(s.restack(b), m) for b, m in made]
         if not trials:
             break
         costs = s.mapped_costs(trials)

@@ -229,6 +229,20 @@ def swap_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]
     return trials
 
 
+def height_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+    """(bricks, mapping) trials: each brick as the other heights of its footprint (a brick as the plate, a plate
+    as the brick), its bottom kept, for the (brick, shape) pairs not in ``seen`` (by ids; added to it)."""
+    n, trials = len(s.cur), []
+    for i, b in enumerate(s.cur):
+        bottom = b.position[2] - s.library.shapes[b.shape].height / 2
+        for h, name in _of_footprint(s, b).items():
+            if name != b.shape and (id(b), name) not in seen:
+                seen.add((id(b), name))
+                c = b.moved(shape=name, position=[*b.position[:2], bottom + h / 2])
+                trials.append(([c if k == i else x for k, x in enumerate(s.cur)], list(range(n))))
+    return trials
+
+
 def _chains(s: "_Search", length: int) -> list[list[int]]:
     """Bottom-up chains of ``length`` bricks of the current hypothesis, each resting straight on the one
     before (its bottom at that one's top, footprints overlapping)."""

@@ -111,12 +111,14 @@ class RefineParams:
     leads elsewhere); with its own cells cut too (no stud grown) it took a brick the network saw for two that
     look the same, one of them without a network prior but the brick cost."""
     kicks: int = 6
-    """LEGO, after the last texture fit: kicks tried at most (:mod:`.kicks`: a height swap or a column split
-    again that does not pay alone, committed provisionally, then the per-brick moves of the bricks it changed
-    and of those on and under them, the texture fit and the removals; kept only if the end costs less; 0:
-    none). 100 LEGO val scenes: 47 -> 47 right, the mean of the scenes' Per-step 81.9 -> 83.5 (9 scenes
-    better, 2 worse); 40 perturbed: 14 -> 15 right, 79.1 -> 81.6. 16 did the same as 6 on the 100; the
-    absorptions' and the merges' trials as kicks too: the same right, no better Per-step, 9 % more renders."""
+    """LEGO, after the last texture fit: kicks tried at most (:mod:`.kicks`: a height swap, a column split
+    again or a brick as the other height of its footprint that does not pay alone, committed provisionally,
+    then the per-brick moves of the bricks it changed and of those on and under them, the texture fit and
+    the removals; kept only if the end costs less; 0: none). 100 LEGO val scenes, swaps and columns: 47 ->
+    47 right, the mean of the scenes' Per-step 81.9 -> 83.5 (9 scenes better, 2 worse); 40 perturbed: 14 ->
+    15 right, 79.1 -> 81.6; the other heights too: 47 -> 50 right, 83.5 -> 84.4, none worse, 9 % more
+    renders. 16 did the same as 6 on the 100 (swaps and columns); the absorptions' and the merges' trials as
+    kicks too: the same right, no better Per-step, 9 % more renders."""
     kick_margin: float = 1500.0
     """How much more than the current cost a kick may cost before the moves after it (cost units). 3000 on the
     100 LEGO val scenes: one scene won, one lost, 14 % more renders."""

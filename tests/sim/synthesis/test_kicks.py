@@ -102,3 +102,22 @@ def test_the_refinement_kicks_under_gravity_on_lego(world, monkeypatch):
     assert has(refined.bricks, scene, UNDER) and has(refined.bricks, scene, OVER)
     refine_prediction(misread(scene, lib), scene, lib, params=RefineParams(kicks=0))
     assert calls == [None]
+
+
+def test_height_trials_give_each_brick_its_other_height(world):
+    """A kick's trials include each brick as the other height of its footprint (brick <-> plate) at its own
+    bottom, once per brick and shape."""
+    scene, lib, labels = world
+    s = search_of(truth(scene, lib), scene, lib, labels)
+    seen: set = set()
+    trials = lego.height_trials(s, seen)
+    assert len(trials) == len(s.cur)  # every LEGO footprint comes as a brick and a plate
+    for bricks, mapping in trials:
+        assert mapping == list(range(len(s.cur)))
+        (k,) = [k for k, b in enumerate(bricks) if b is not s.cur[k]]
+        a, b = s.cur[k], bricks[k]
+        sa, sb = lib.shapes[a.shape], lib.shapes[b.shape]
+        assert sa.size[:2] == pytest.approx(sb.size[:2]) and sa.height != pytest.approx(sb.height)
+        assert b.position[2] - sb.height / 2 == pytest.approx(a.position[2] - sa.height / 2)
+        assert b.position[:2] == pytest.approx(a.position[:2]) and b.texture == a.texture
+    assert lego.height_trials(s, seen) == []
