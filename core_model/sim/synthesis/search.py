@@ -20,7 +20,8 @@ low working resolution and scored against every view at once (:mod:`.evidence`):
    CLEVR: a brick and the one on it fused, two side by side joined); add a candidate (a query the network
    did not keep); before gravity, fill the gap under a floating brick (:mod:`.fill`); under gravity, add
    bricks where foreground no brick explains agrees across views (:mod:`.unexplained`); at the very end
-   (LEGO) two bricks of two colours side by side cut again across their rectangle, and a brick split into
+   (LEGO) kicks, a move that does not pay alone followed by the moves it makes worth it (:mod:`.kicks`),
+   then two bricks of two colours side by side cut again across their rectangle, and a brick split into
    two of its colour in a row (:func:`.lego.recut_pairs`, :func:`.lego.split_bricks`);
 4. the result is kept only if it costs less than the network's bricks rested by gravity; the support graph
    (geometry plus edge probabilities) gives the order; the step player plays it.

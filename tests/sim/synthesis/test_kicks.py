@@ -1,5 +1,6 @@
-"""Kicks (core_model/sim/synthesis/kicks.py): a LEGO move of two or more bricks committed provisionally,
-the per-brick moves, the texture fit and the removals after it, kept only if the end costs less.
+"""Kicks (core_model/sim/synthesis/kicks.py): a LEGO move committed provisionally (a height swap, a column
+split again, a brick as its other height), the per-brick moves, the texture fit and the removals after it,
+kept only if the end costs less.
 
 The scene is the bundled LEGO scene_000002, whose orange brick_2x3 (z 1.6 to 2.8) carries a blue plate_1x1:
 misread as an orange plate_2x3 under an orange brick_1x1, the column's top where it is."""
