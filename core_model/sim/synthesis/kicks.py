@@ -28,9 +28,11 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
     if not s.lego or s.p.kicks <= 0:
         return []
     removed: list[HypBrick] = []
-    left, swaps, columns, heights = s.p.kicks, set(), set(), set()
+    left, swaps, columns, heights, prints = s.p.kicks, set(), set(), set(), set()
     while left > 0:
         made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
+        if s.p.kick_footprints:
+            made += lego.footprint_trials(s, prints)
         trials = [(s.restack(b), m) for b, m in made]
         if not trials:
             break

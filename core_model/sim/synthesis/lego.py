@@ -243,6 +243,39 @@ def height_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[in
     return trials
 
 
+def footprint_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+    """(bricks, mapping) trials: each brick as the nearest library footprints of its height one row longer or
+    shorter along x or along y (a 1x1 where a half-hidden 1x2 lies, a 2x3 where a 2x2 does), on every seat
+    whose cells hold its own or lie in them, its bottom and colour kept, for the (brick, shape, seat) not in
+    ``seen`` (by ids; added to it)."""
+    n, trials = len(s.cur), []
+    for i, b in enumerate(s.cur):
+        fits = _footprints(s, s.library.shapes[b.shape].height)
+        i0, j0, nx, ny = _cells(b, s)
+        for fx, fy in _next_sizes(fits, nx, ny):
+            name, turn = fits[(fx, fy)]
+            for x0 in range(min(i0, i0 + nx - fx), max(i0, i0 + nx - fx) + 1):
+                for y0 in range(min(j0, j0 + ny - fy), max(j0, j0 + ny - fy) + 1):
+                    if (id(b), name, turn, x0, y0) in seen:
+                        continue
+                    seen.add((id(b), name, turn, x0, y0))
+                    c = b.moved(shape=name, yaw=turn, position=[x0 + fx / 2, y0 + fy / 2, b.position[2]])
+                    trials.append(([c if k == i else x for k, x in enumerate(s.cur)], list(range(n))))
+    return trials
+
+
+def _next_sizes(fits: dict, nx: int, ny: int) -> list[tuple[int, int]]:
+    """The footprints of ``fits`` (:func:`_footprints`) next to (nx, ny): the same along one axis, the nearest
+    longer and the nearest shorter along the other."""
+    out = []
+    for axis in (0, 1):
+        same, own = (ny, nx) if axis == 0 else (nx, ny)
+        sizes = sorted(f[axis] for f in fits if f[1 - axis] == same)
+        for pick in ([z for z in sizes if z > own][:1], [z for z in sizes if z < own][-1:]):
+            out += [(z, ny) if axis == 0 else (nx, z) for z in pick]
+    return out
+
+
 def _chains(s: "_Search", length: int) -> list[list[int]]:
     """Bottom-up chains of ``length`` bricks of the current hypothesis, each resting straight on the one
     before (its bottom at that one's top, footprints overlapping)."""

@@ -119,6 +119,9 @@ class RefineParams:
     15 right, 79.1 -> 81.6; the other heights too: 47 -> 50 right, 83.5 -> 84.4, none worse, 9 % more
     renders. 16 did the same as 6 on the 100 (swaps and columns); the absorptions' and the merges' trials as
     kicks too: the same right, no better Per-step, 9 % more renders."""
+    kick_footprints: bool = True
+    """LEGO: kicks from a brick as the nearest footprint of its height one row longer or shorter too
+    (:func:`.lego.footprint_trials`)."""
     kick_margin: float = 1500.0
     """How much more than the current cost a kick may cost before the moves after it (cost units). 3000 on the
     100 LEGO val scenes: one scene won, one lost, 14 % more renders."""

@@ -27,6 +27,7 @@ class Pricing:
         self._current: tuple | None = None  # :meth:`_now`
         self._at: dict[tuple, np.ndarray] = {}  # pixel box -> its flat pixel indices in a view's cost table
         self._alone = ByIdentity(16)  # :meth:`_change_over_base`: per labels of the others, their cost per pixel
+        self._mapped = ByIdentity(8)  # :meth:`mapped_costs`: per current hypothesis, the trials priced over it
 
     def _boxes(self, b: HypBrick) -> list[tuple[int, int, int, int] | None]:
         """Per working view k, the pixel box [x0, x1) x [y0, y1) of brick ``b``'s bounding box (None: outside
@@ -169,12 +170,21 @@ class Pricing:
         """:meth:`trial_cost` of each ``(trial, mapping)`` (bricks removed, replaced, added), those that change
         the same current bricks and add as many drawn together (:meth:`_change_over_base`). A trial whose
         bricks do not keep the current ones' order, the added after them, is priced alone (:meth:`trial_cost`:
-        brick order decides ties), as is every trial of a labeller that cannot draw over the others."""
+        brick order decides ties), as is every trial of a labeller that cannot draw over the others. A trial
+        priced before over the same current hypothesis (the same objects, in the same phase) is not priced again
+        (the tidying moves and the kicks meet the same trials again after a move that changed nothing they see)."""
         cur, n = self.cur, len(self.cur)
         out: list = [None] * len(items)
+        known = self._mapped.get(tuple(cur), dict, tag=self.snap)
+        keys = [(tuple((b.shape, b.texture, b.source, b.yaw, b.position.tobytes()) for b in trial), tuple(mapping))
+                for trial, mapping in items]
         groups: dict[tuple, list[int]] = {}
         news = []
         for t, (trial, mapping) in enumerate(items):
+            if keys[t] in known:
+                out[t] = known[keys[t]]
+                news.append(None)
+                continue
             slots, added, last = list(cur), [], -1
             ordered = True
             for b, m in zip(trial, mapping):
@@ -197,6 +207,8 @@ class Pricing:
             pix = self._pixels_news([news[t] for t in members], idx)
             for t, c in zip(members, pix):
                 out[t] = float(c + self._rest(items[t][0]))
+        for t, key in enumerate(keys):
+            known[key] = out[t]
         return out
 
     def _pixels_news(self, news: list[list[HypBrick | None]], changed: tuple[int, ...]) -> np.ndarray:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from core_model import studs
 from core_model.sim.synthesis import kicks, lego
 from core_model.sim.synthesis.scene_moves import prune
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
@@ -122,3 +123,63 @@ def test_height_trials_give_each_brick_its_other_height(world):
         assert b.position[2] - sb.height / 2 == pytest.approx(a.position[2] - sa.height / 2)
         assert b.position[:2] == pytest.approx(a.position[:2]) and b.texture == a.texture
     assert lego.height_trials(s, seen) == []
+
+
+SHORT = 4  # brick_1x2 red at (-2, 2.5, 2.2), along x: cells x -3..-1, y 2..3
+
+
+def short_read(scene, lib):
+    """The truth as a confident network gives it, but the red brick_1x2 read as a brick_1x1 on its right
+    half (the brick_1x2 a close second)."""
+    bricks = [network_brick(scene, lib, t) for t in range(len(scene.bricks))]
+    bricks[SHORT] = _ambiguous(bricks[SHORT], lib, "brick_1x1", "brick_1x2", [-1.5, 2.5, 2.2])
+    return as_prediction(scene, bricks)
+
+
+def cells(b, lib):
+    nx, ny = studs.turned_footprint(lib.shapes[b.shape], b.yaw)
+    return round(b.position[0] - nx / 2), round(b.position[1] - ny / 2), nx, ny
+
+
+def test_footprint_trials_give_each_brick_its_next_footprints(world):
+    """A kick's trials include each brick as the next library footprint of its height one row longer or
+    shorter along one axis, on every seat that holds its cells or lies in them, its bottom and colour kept,
+    once per brick, shape and seat; the red brick_1x2 read as a brick_1x1 finds its truth among them."""
+    scene, lib, labels = world
+    s = search_of(short_read(scene, lib), scene, lib, labels)
+    seen: set = set()
+    trials = lego.footprint_trials(s, seen)
+    assert trials
+    found = False
+    for bricks, mapping in trials:
+        assert mapping == list(range(len(s.cur)))
+        (k,) = [k for k, b in enumerate(bricks) if b is not s.cur[k]]
+        a, b = s.cur[k], bricks[k]
+        assert lib.shapes[a.shape].height == lib.shapes[b.shape].height and b.position[2] == a.position[2]
+        assert b.texture == a.texture
+        (i0, j0, nx, ny), (i1, j1, mx, my) = cells(a, lib), cells(b, lib)
+        assert (nx == mx) != (ny == my)  # one axis kept, the other one longer or shorter
+        grown = mx >= nx and my >= ny
+        inner, outer = ((i0, j0, nx, ny), (i1, j1, mx, my)) if grown else ((i1, j1, mx, my), (i0, j0, nx, ny))
+        assert outer[0] <= inner[0] and inner[0] + inner[2] <= outer[0] + outer[2]
+        assert outer[1] <= inner[1] and inner[1] + inner[3] <= outer[1] + outer[3]
+        found |= has(bricks, scene, SHORT)
+    assert found
+    assert lego.footprint_trials(s, seen) == []
+
+
+def test_a_kick_grows_a_brick_read_one_stud_short(world, monkeypatch):
+    """The brick_1x1 where the brick_1x2 lies is mended by a kick from the footprint trials alone (the other
+    kinds of trial turned off here: a brick_1x1 as the plate, then its shape move, mends it too); without
+    them no kick is tried and it stays."""
+    scene, lib, labels = world
+    for other in ("swap_trials", "column_trials", "height_trials"):
+        monkeypatch.setattr(lego, other, lambda s, seen, *a: [])
+    s = kicking(search_of(short_read(scene, lib), scene, lib, labels))
+    before = s.cur_cost
+    kicks.kick(s, prune, {})
+    assert has(s.cur, scene, SHORT) and len(s.cur) == len(scene.bricks) and s.cur_cost < before
+    s = kicking(search_of(short_read(scene, lib), scene, lib, labels))
+    s.p = dataclasses.replace(s.p, kick_footprints=False)
+    kicks.kick(s, prune, {})
+    assert not has(s.cur, scene, SHORT) and s.cur_cost == pytest.approx(before)

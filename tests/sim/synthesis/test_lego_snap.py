@@ -41,7 +41,8 @@ def test_lego_brick_snaps_to_its_parents_studs():
 def test_a_lego_brick_no_move_changes_is_shaped_once():
     """The second LEGO shape move runs only when a move changed the hypothesis: on an unchanged one it would
     price the first move's trials again (the same cost, nothing found). The network's bricks on their true
-    seats: a brick nothing changes is tried at the first move's shapes and seats only."""
+    seats: a brick nothing changes is tried at the first move's shapes and seats only (kicks off: an undone
+    kick's moves after it try the shapes of the bricks it touched again, and count)."""
     from core_model.sim.synthesis import lego, moves
 
     scene = load_scene(SCENE)
@@ -52,7 +53,7 @@ def test_a_lego_brick_no_move_changes_is_shaped_once():
                       edges=[], order=list(range(n)), count=float(n), threshold=0.5,
                       masks=[scene.mask(k) for k in range(scene.num_views)])
     for last, times in ((False, 1), (True, 2)):  # the last shape pass (RefineParams.last_pass) adds one
-        refined = refine_prediction(pred, scene, lib, params=RefineParams(last_pass=last, physics=False))
+        refined = refine_prediction(pred, scene, lib, params=RefineParams(last_pass=last, physics=False, kicks=0))
         unchanged = [(t, rec) for t, rec in enumerate(refined.refinement["bricks"]) if not rec["changed"]]
         assert unchanged
         for t, rec in unchanged:
