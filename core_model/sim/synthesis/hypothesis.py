@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -45,12 +45,25 @@ class HypBrick:
         return self.shape, float(self.position[0]), float(self.position[1]), self.yaw
 
     def moved(self, **kw) -> "HypBrick":
-        """A copy with some fields replaced (``position`` copied to a float64 array, ``yaw`` wrapped)."""
+        """A copy with some fields replaced (``position`` copied to a float64 array, ``yaw`` wrapped). Built
+        without the dataclass' ``__init__`` (the search makes hundreds of thousands): the fields copied, and
+        the cached :attr:`footprint_key` too where the shape, position and yaw stay."""
+        if not kw.keys() <= _FIELDS:
+            raise TypeError(f"HypBrick has no field {sorted(kw.keys() - _FIELDS)[0]!r}")
         if "position" in kw:
             kw["position"] = np.array(kw["position"], dtype=np.float64).reshape(3)
         if "yaw" in kw:
             kw["yaw"] = float(wrap_angle(kw["yaw"]))
-        return replace(self, **kw)
+        state = dict(self.__dict__)
+        if "shape" in kw or "position" in kw or "yaw" in kw:
+            state.pop("footprint_key", None)
+        state.update(kw)
+        out = object.__new__(HypBrick)
+        out.__dict__.update(state)
+        return out
+
+
+_FIELDS = frozenset(f.name for f in fields(HypBrick))
 
 
 #: Footprints (with their edge normals) and pairwise overlaps, keyed by value: (id of the library,

@@ -50,9 +50,21 @@ def shape_move(s: "_Search", i: int, k: int, count) -> None:
     seats within ``lego_shape_radius`` studs; the best, if it lowers the cost."""
     b = s.cur[i]
     tops = moves.top_shapes(s.net(b).shape_probs, s.library, max(k, s.p.lego_shape_topk), 0.0)
-    alts = moves.lego_shape_candidates(b, tops, s.library, s.p.lego_shape_radius)
+    alts = shape_candidates(s, b, tops, s.p.lego_shape_radius)
     count("shape", len(alts))
     s.try_replace(i, alts)
+
+
+def shape_candidates(s: "_Search", b: HypBrick, shapes: list[str], radius: float) -> list[HypBrick]:
+    """:func:`.moves.lego_shape_candidates`, kept per search by the brick's value (a brick's shape moves meet
+    it again and again, unmoved: the same candidates)."""
+    key = (b.shape, b.texture, b.source, b.yaw, b.position.tobytes(), tuple(shapes), radius)
+    out = s.shape_candidates.get(key)
+    if out is None:
+        if len(s.shape_candidates) > 4096:
+            s.shape_candidates.clear()
+        out = s.shape_candidates[key] = moves.lego_shape_candidates(b, shapes, s.library, radius)
+    return out
 
 
 def seat_move(s: "_Search", i: int, count) -> None:
@@ -164,7 +176,7 @@ def absorb_bricks(s: "_Search") -> int:
         for i, b in enumerate(s.cur):
             h = lib.shapes[b.shape].height
             shapes = [name for name, sh in lib.shapes.items() if any_colour or sh.height > h + 1e-6]
-            for c in moves.lego_shape_candidates(b, shapes, lib, SHAPE_RADIUS):
+            for c in shape_candidates(s, b, shapes, SHAPE_RADIUS):
                 c = c.moved(position=[*c.position[:2], b.position[2] - h / 2 + lib.shapes[c.shape].height / 2])
                 gone = _absorbed(s, c, i, any_colour)
                 if gone:

@@ -78,6 +78,7 @@ class _Search(Pricing):
         self._pricing_state()  # :class:`.pricing.Pricing`'s caches
         self._priced = ByIdentity(16)  # :meth:`costs_of`: the last few contexts' trials
         self.same_footprint: dict[str, dict[float, str]] = {}  # :func:`.lego._of_footprint`, per shape
+        self.shape_candidates: dict[tuple, list[HypBrick]] = {}  # :func:`.lego.shape_candidates`, by value
         self.snap: float | None = params.snap  # the phase: a snap distance, then None (gravity)
         # (K, 3, 4) projection matrices K [R | t] of the working views and of the photos
         self.P = np.stack([_projection(c) for c in self.ev.cameras])

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from core_model import studs
-from core_model.sim.synthesis import kicks, lego
+from core_model.sim.synthesis import kicks, lego, moves
 from core_model.sim.synthesis.scene_moves import prune
 from core_model.sim.synthesis.search import RefineParams, refine_prediction
 from tests.sim.synthesis.test_lego_moves import _ambiguous, as_prediction, has, open_world, search_of
@@ -183,3 +183,19 @@ def test_a_kick_grows_a_brick_read_one_stud_short(world, monkeypatch):
     s.p = dataclasses.replace(s.p, kick_footprints=False)
     kicks.kick(s, prune, {})
     assert not has(s.cur, scene, SHORT) and s.cur_cost == pytest.approx(before)
+
+
+def test_lego_shape_candidates_are_kept_by_the_bricks_value(world):
+    """``lego.shape_candidates`` (what the shape moves and the absorptions try) gives what
+    ``moves.lego_shape_candidates`` gives, the same list for a brick of the same value, another for another
+    brick."""
+    scene, lib, labels = world
+    s = search_of(truth(scene, lib), scene, lib, labels)
+    b, shapes = s.cur[UNDER], list(lib.shapes)
+    got = lego.shape_candidates(s, b, shapes, 1.0)
+    want = moves.lego_shape_candidates(b, shapes, lib, 1.0)
+    assert len(got) > 20
+    assert [(c.shape, c.yaw, tuple(c.position)) for c in got] == [(c.shape, c.yaw, tuple(c.position)) for c in want]
+    assert lego.shape_candidates(s, b.moved(position=b.position), shapes, 1.0) is got
+    assert lego.shape_candidates(s, b.moved(texture="blue"), shapes, 1.0) is not got
+    assert lego.shape_candidates(s, s.cur[OVER], shapes, 1.0) is not got

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from core_model.graph import edge_normals, footprint, overlap_depth
 from core_model.library import load_library
@@ -83,3 +84,22 @@ def test_near_pairs_of_a_trial_patched_from_the_last_whole_answer_are_the_whole_
         hyp._NEAR_WHOLE[:] = None, None
         assert got == hyp._near_pairs(trial, lib)
     assert patched == 200
+
+
+def test_moved_copies_the_fields_and_keeps_the_footprint_key_only_where_it_holds():
+    b = HypBrick("brick_1x2", "red", np.array([1.0, 2.0, 0.6]), 0.5, 3)
+    key = b.footprint_key
+    c = b.moved(texture="blue", source=-1)
+    assert (c.shape, c.texture, c.yaw, c.source) == ("brick_1x2", "blue", 0.5, -1) and c.footprint_key == key
+    assert np.array_equal(c.position, b.position)
+    d = b.moved(position=[4, 5, 6], yaw=7.0)
+    assert d.position.dtype == np.float64 and d.position.tolist() == [4.0, 5.0, 6.0]
+    assert d.yaw == hyp.wrap_angle(7.0) and d.footprint_key == ("brick_1x2", 4.0, 5.0, d.yaw)
+    assert b.moved(shape="plate_1x1").footprint_key[0] == "plate_1x1"
+    assert b.position.tolist() == [1.0, 2.0, 0.6] and b.texture == "red"  # the original unchanged
+    p = [0.0, 0.0, 0.0]
+    e = b.moved(position=p)
+    p[0] = 9.0
+    assert e.position[0] == 0.0  # copied, not aliased
+    with pytest.raises(TypeError, match="colour"):
+        b.moved(colour="blue")

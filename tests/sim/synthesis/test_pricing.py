@@ -129,3 +129,27 @@ def test_trials_that_remove_replace_and_add_bricks_priced_together_cost_what_eac
     assert len(calls) >= 3 and any(max(c) >= n for c in calls)  # grouped: removals, the added brick's
     assert np.allclose(together, alone, rtol=0, atol=0.05)
     assert len({round(c, 2) for c in together}) > len(items) // 2
+
+
+def test_mapped_trials_priced_over_the_same_hypothesis_are_not_drawn_again(world):
+    """``mapped_costs`` keeps what it priced over the current hypothesis: the same trials again (new objects
+    of the same values) cost the same and draw nothing; after a commit they are priced anew."""
+    s = _search(world)
+    cur, n = s.cur, len(s.cur)
+
+    def removals():
+        return [(s.restack(s.cur[:i] + s.cur[i + 1:]), [j if j < i else j + 1 for j in range(n - 1)]) for i in range(n)]
+
+    first = s.mapped_costs(removals())
+    drawn = s.renders
+    assert s.mapped_costs(removals()) == first and s.renders == drawn
+    moved = list(cur)
+    moved[0] = moved[0].moved(position=moved[0].position + [2.0, 0.0, 0.0])
+    s.commit(s.restack(moved))
+    drawn = s.renders
+    after = s.mapped_costs(removals())
+    assert s.renders - drawn == n and after != first
+    s.commit(cur)  # the first hypothesis again, the very objects: its trials are known
+    drawn = s.renders
+    assert s.mapped_costs([(s.restack(cur[1:]), list(range(1, n)))]) == first[:1] and s.renders == drawn
+
