@@ -5,7 +5,8 @@ two or three bricks together (a brick under a plate read as a plate under a bric
 the plate's colour hidden) is a local minimum: the height swap alone costs more, and so does each other
 single move (on 53 wrong LEGO val scenes the truth cost less than the result in 42). A kick commits such a
 move provisionally (:func:`.lego.swap_trials`, :func:`.lego.column_trials`, :func:`.lego.height_trials`: a
-brick read as a plate, or a plate as a brick, and the tower on it: the cheapest of them, at most
+brick read as a plate, or a plate as a brick, and the tower on it; :func:`.lego.footprint_trials`: a brick as
+the next footprint of its height, one row longer or shorter: the cheapest of them, at most
 ``RefineParams.kick_margin`` above the current cost), refines the bricks it changed and those on and under
 them (shape, seat, yaw), fits the textures and prunes; the result is kept only if it costs less than
 before the kick, else the hypothesis before it is restored (iterated local search). No ground truth is read.

@@ -121,7 +121,9 @@ class RefineParams:
     kicks too: the same right, no better Per-step, 9 % more renders."""
     kick_footprints: bool = True
     """LEGO: kicks from a brick as the nearest footprint of its height one row longer or shorter too
-    (:func:`.lego.footprint_trials`)."""
+    (:func:`.lego.footprint_trials`: a 1x1 where a half-hidden 1x2 lies). 100 LEGO val scenes: 50 -> 55 right
+    (6 won, 1 lost), the mean of the scenes' Per-step 84.4 -> 85.1, Pos 84.6 -> 85.1; 40 perturbed: 15 -> 16
+    right, 82.4 -> 82.2; 15 % more renders, about 1.25x the time. With it, ``kicks=3``: 53 right, 84.3."""
     kick_margin: float = 1500.0
     """How much more than the current cost a kick may cost before the moves after it (cost units). 3000 on the
     100 LEGO val scenes: one scene won, one lost, 14 % more renders."""
