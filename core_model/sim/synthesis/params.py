@@ -126,7 +126,8 @@ class RefineParams:
     right, 82.4 -> 82.2; 15 % more renders, about 1.25x the time. With it, ``kicks=3``: 53 right, 84.3."""
     kick_margin: float = 1500.0
     """How much more than the current cost a kick may cost before the moves after it (cost units). 3000 on the
-    100 LEGO val scenes: one scene won, one lost, 14 % more renders."""
+    100 LEGO val scenes: one scene won, one lost, 14 % more renders; with the footprint kicks, 1000: 55 -> 55
+    right, the mean of the scenes' Per-step 85.1 -> 84.9, 4 % fewer renders."""
     w_shape: float = 30.0
     """Cost of -log(network shape probability)."""
     w_texture: float = 15.0
