@@ -44,6 +44,12 @@ class HypBrick:
         """(shape, x, y, yaw): what the brick's footprint depends on (a key of the overlap caches)."""
         return self.shape, float(self.position[0]), float(self.position[1]), self.yaw
 
+    @property
+    def value_key(self) -> tuple:
+        """(shape, texture, source, yaw, position bytes): the brick by value, for the search's caches that
+        meet the same brick again as a new object (its trials, its shape candidates)."""
+        return self.shape, self.texture, self.source, self.yaw, self.position.tobytes()
+
     def moved(self, **kw) -> "HypBrick":
         """A copy with some fields replaced (``position`` copied to a float64 array, ``yaw`` wrapped). Built
         without the dataclass' ``__init__`` (the search makes hundreds of thousands): the fields copied, and

@@ -58,7 +58,7 @@ def shape_move(s: "_Search", i: int, k: int, count) -> None:
 def shape_candidates(s: "_Search", b: HypBrick, shapes: list[str], radius: float) -> list[HypBrick]:
     """:func:`.moves.lego_shape_candidates`, kept per search by the brick's value (a brick's shape moves meet
     it again and again, unmoved: the same candidates)."""
-    key = (b.shape, b.texture, b.source, b.yaw, b.position.tobytes(), tuple(shapes), radius)
+    key = (b.value_key, tuple(shapes), radius)
     out = s.shape_candidates.get(key)
     if out is None:
         if len(s.shape_candidates) > 4096:

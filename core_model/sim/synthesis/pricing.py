@@ -176,8 +176,7 @@ class Pricing:
         cur, n = self.cur, len(self.cur)
         out: list = [None] * len(items)
         known = self._mapped.get(tuple(cur), dict, tag=self.snap)
-        keys = [(tuple((b.shape, b.texture, b.source, b.yaw, b.position.tobytes()) for b in trial), tuple(mapping))
-                for trial, mapping in items]
+        keys = [(tuple(b.value_key for b in trial), tuple(mapping)) for trial, mapping in items]
         groups: dict[tuple, list[int]] = {}
         news = []
         for t, (trial, mapping) in enumerate(items):

@@ -176,7 +176,7 @@ class _Search(Pricing):
         out: list = [None] * len(cands)
         todo, keys = [], []
         for n, c in enumerate(cands):
-            key = (c.shape, c.texture, c.source, c.yaw, c.position.tobytes())
+            key = c.value_key
             keys.append(key)
             if key in known:
                 out[n] = known[key]
