@@ -29,10 +29,8 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
     if not s.lego or s.p.kicks <= 0:
         return []
     removed: list[HypBrick] = []
-    left, swaps, columns, heights, prints = s.p.kicks, set(), set(), set(), set()
-    alive = []  # every hypothesis the trials were made from: the ids in the seen sets stay theirs
+    left, swaps, columns, heights, prints = s.p.kicks, {}, {}, {}, {}
     while left > 0:
-        alive.append(s.cur)
         made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
         if s.p.kick_footprints:
             made += lego.footprint_trials(s, prints)

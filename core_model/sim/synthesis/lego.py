@@ -207,15 +207,15 @@ def swap_heights(s: "_Search") -> int:
     added under the thin one); the best while that lowers the cost; commits each; returns how many."""
     if not s.lego:
         return 0
-    done, seen = 0, set()
+    done, seen = 0, {}
     while s.commit_best(swap_trials(s, seen)):
         done += 1
     return done
 
 
-def swap_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+def swap_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[int]]]:
     """The (bricks, mapping) trials of :func:`swap_heights` for the stacked pairs not in ``seen`` (by ids;
-    added to it)."""
+    added to it, each with its bricks: no new brick takes a kept id)."""
     lib, n, trials = s.library, len(s.cur), []
     for i, a in enumerate(s.cur):
         ha = lib.shapes[a.shape].height
@@ -227,7 +227,7 @@ def swap_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]
             sa, sb = _of_footprint(s, a).get(round(hb, 6)), _of_footprint(s, b).get(round(ha, 6))
             if sa is None or sb is None:
                 continue
-            seen.add((id(a), id(b)))
+            seen[(id(a), id(b))] = (a, b)
             bottom = a.position[2] - ha / 2
             a2 = a.moved(shape=sa, position=[*a.position[:2], bottom + hb / 2])
             b2 = b.moved(shape=sb, position=[*b.position[:2], bottom + hb + ha / 2])
@@ -241,25 +241,26 @@ def swap_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]
     return trials
 
 
-def height_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+def height_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[int]]]:
     """(bricks, mapping) trials: each brick as the other heights of its footprint (a brick as the plate, a plate
-    as the brick), its bottom kept, for the (brick, shape) pairs not in ``seen`` (by ids; added to it)."""
+    as the brick), its bottom kept, for the (brick, shape) pairs not in ``seen`` (by ids; added to it, each
+    with its brick)."""
     n, trials = len(s.cur), []
     for i, b in enumerate(s.cur):
         bottom = b.position[2] - s.library.shapes[b.shape].height / 2
         for h, name in _of_footprint(s, b).items():
             if name != b.shape and (id(b), name) not in seen:
-                seen.add((id(b), name))
+                seen[(id(b), name)] = b
                 c = b.moved(shape=name, position=[*b.position[:2], bottom + h / 2])
                 trials.append(([c if k == i else x for k, x in enumerate(s.cur)], list(range(n))))
     return trials
 
 
-def footprint_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list[int]]]:
+def footprint_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[int]]]:
     """(bricks, mapping) trials: each brick as the nearest library footprints of its height one row longer or
     shorter along x or along y (a 1x1 where a half-hidden 1x2 lies, a 2x3 where a 2x2 does), on every seat
     whose cells hold its own or lie in them, its bottom and colour kept, for the (brick, shape, seat) not in
-    ``seen`` (by ids; added to it)."""
+    ``seen`` (by ids; added to it, each with its brick)."""
     n, trials = len(s.cur), []
     for i, b in enumerate(s.cur):
         fits = _footprints(s, s.library.shapes[b.shape].height)
@@ -270,7 +271,7 @@ def footprint_trials(s: "_Search", seen: set) -> list[tuple[list[HypBrick], list
                 for y0 in range(min(j0, j0 + ny - fy), max(j0, j0 + ny - fy) + 1):
                     if (id(b), name, turn, x0, y0) in seen:
                         continue
-                    seen.add((id(b), name, turn, x0, y0))
+                    seen[(id(b), name, turn, x0, y0)] = b
                     c = b.moved(shape=name, yaw=turn, position=[x0 + fx / 2, y0 + fy / 2, b.position[2]])
                     trials.append(([c if k == i else x for k, x in enumerate(s.cur)], list(range(n))))
     return trials
@@ -305,22 +306,22 @@ def repartition(s: "_Search", longest: int = 5) -> int:
     commits each; returns how many."""
     if not s.lego:
         return 0
-    done, seen = 0, set()
+    done, seen = 0, {}
     while s.commit_best(column_trials(s, seen, longest)):
         done += 1
     return done
 
 
-def column_trials(s: "_Search", seen: set, longest: int = 5) -> list[tuple[list[HypBrick], list[int]]]:
+def column_trials(s: "_Search", seen: dict, longest: int = 5) -> list[tuple[list[HypBrick], list[int]]]:
     """The (bricks, mapping) trials of :func:`repartition` for the columns not in ``seen`` (by ids; added to
-    it)."""
+    it, each with its bricks)."""
     lib, n, trials = s.library, len(s.cur), []
     for length in range(2, longest + 1):
         for chain in _chains(s, length):
             key = tuple(id(s.cur[i]) for i in chain)
             if key in seen:
                 continue
-            seen.add(key)
+            seen[key] = [s.cur[i] for i in chain]
             heights = [lib.shapes[s.cur[i].shape].height for i in chain]
             total, bottom = sum(heights), s.cur[chain[0]].position[2] - heights[0] / 2
             options = []  # per brick of the chain: (shape or None for gone, height)

@@ -111,7 +111,7 @@ def test_height_trials_give_each_brick_its_other_height(world):
     bottom, once per brick and shape."""
     scene, lib, labels = world
     s = search_of(truth(scene, lib), scene, lib, labels)
-    seen: set = set()
+    seen: dict = {}
     trials = lego.height_trials(s, seen)
     assert len(trials) == len(s.cur)  # every LEGO footprint comes as a brick and a plate
     for bricks, mapping in trials:
@@ -147,7 +147,7 @@ def test_footprint_trials_give_each_brick_its_next_footprints(world):
     once per brick, shape and seat; the red brick_1x2 read as a brick_1x1 finds its truth among them."""
     scene, lib, labels = world
     s = search_of(short_read(scene, lib), scene, lib, labels)
-    seen: set = set()
+    seen: dict = {}
     trials = lego.footprint_trials(s, seen)
     assert trials
     found = False
