@@ -40,7 +40,7 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
         costs = s.mapped_costs(trials)
         order, states = [], set()
         for c, t in sorted((c, t) for t, c in enumerate(costs) if c < s.cur_cost + s.p.kick_margin):
-            state = frozenset(_key(b) for b in trials[t][0])  # a column split again as it is: a swap
+            state = _state(trials[t][0])  # a column split again as it is: a swap
             if state not in states:
                 states.add(state)
                 order.append((c, t))
@@ -72,12 +72,18 @@ def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict) -> list[Hy
             near.update(above)
         elif changed & set(above):
             near.add(k)
-    sources = {s.cur[k].source for k in near}
+    sources, start = {s.cur[k].source for k in near}, _state(saved)
     for k in s.bottom_up():
         if s.cur[k].source in sources:
             s.refine_brick(k, tried.setdefault(s.cur[k].source, {}))
+    if _state(s.cur) == start:  # the kick undone: the texture fit and the pruning would retrace the search
+        return []
     s.fit_textures()
     return remove(s)
+
+
+def _state(bricks: list[HypBrick]) -> frozenset:
+    return frozenset(_key(b) for b in bricks)
 
 
 def _key(b: HypBrick) -> tuple:

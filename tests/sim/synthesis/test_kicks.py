@@ -76,6 +76,32 @@ def test_a_kick_that_does_not_pay_is_undone(world, monkeypatch):
     assert s.cur is start and s.cur_cost == pytest.approx(cost)
 
 
+def test_a_descent_whose_moves_undo_the_kick_stops_before_the_texture_fit_and_pruning(world):
+    """The truth's descents all lead back to it; a descent whose per-brick moves rebuild the hypothesis it
+    started from, brick for brick, neither fits textures nor prunes (that would retrace the search before
+    the kick); one that ends elsewhere does both."""
+    scene, lib, labels = world
+    s = kicking(search_of(truth(scene, lib), scene, lib, labels), margin=1e9)
+    saved = s.cur
+    made = lego.swap_trials(s, {}) + lego.column_trials(s, {}) + lego.height_trials(s, {})
+    assert made
+    removes, fits = [], []
+    fit = s.fit_textures
+    s.fit_textures = lambda: fits.append(1) or fit()
+    undone = 0
+    for bricks, _ in made:
+        s.commit(s.restack(bricks))
+        got = kicks.descend(s, saved, lambda s: removes.append(1) or [], {})
+        if kicks._state(s.cur) == kicks._state(saved):
+            undone += 1
+            assert got == [] and not removes and not fits
+        else:
+            assert len(removes) == 1 and len(fits) == 1
+        removes.clear(), fits.clear()
+        s.commit(saved)
+    assert undone >= 1
+
+
 def test_kicks_are_bounded(world, monkeypatch):
     """At most ``RefineParams.kicks`` are tried; 0 tries none; none costs more than ``kick_margin`` above
     the current cost."""
