@@ -9,14 +9,23 @@ brick read as a plate, or a plate as a brick, and the tower on it; :func:`.lego.
 the next footprint of its height, one row longer or shorter: the cheapest of them, at most
 ``RefineParams.kick_margin`` above the current cost), refines the bricks it changed and those on and under
 them (shape, seat, yaw), fits the textures and prunes; the result is kept only if it costs less than
-before the kick, else the hypothesis before it is restored (iterated local search). No ground truth is read.
+before the kick, else the hypothesis before it is restored (iterated local search). A descent whose moves
+rebuild the hypothesis it started from stops before the texture fit and the pruning.
+
+CLEVR kicks split a brick into two stacked ones (:func:`.stacks.split_trials`: a pillar where two cubes
+lie, the one brick cheaper until each has its own yaw and colour), at most ``RefineParams.kick_splits``;
+their descent first turns the new bricks and fits the textures, and goes on to the per-brick moves and the
+pruning only if that already pays (most splits do not: the screen keeps the time near what it was).
+No ground truth is read.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from . import lego
+import math
+
+from . import brick_moves, lego, stacks
 from .hypothesis import HypBrick, on_top
 
 if TYPE_CHECKING:
@@ -26,14 +35,18 @@ if TYPE_CHECKING:
 def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
     """Kicks while one pays, at most ``RefineParams.kicks`` tried (see the module docstring); ``remove(s)``
     prunes after each; ``tried``: the search's record of moves per source. Returns the bricks removed."""
-    if not s.lego or s.p.kicks <= 0:
+    left = s.p.kicks if s.lego else s.p.kick_splits
+    if left <= 0:
         return []
     removed: list[HypBrick] = []
-    left, swaps, columns, heights, prints = s.p.kicks, {}, {}, {}, {}
+    swaps, columns, heights, prints = {}, {}, {}, {}
     while left > 0:
-        made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
-        if s.p.kick_footprints:
-            made += lego.footprint_trials(s, prints)
+        if not s.lego:
+            made = stacks.split_trials(s, swaps)
+        else:
+            made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
+            if s.p.kick_footprints:
+                made += lego.footprint_trials(s, prints)
         trials = [(s.restack(b), m) for b, m in made]
         if not trials:
             break
@@ -49,7 +62,7 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
             left -= 1
             before, saved = s.cur_cost, s.cur
             s.commit(trials[t][0])
-            gone = descend(s, saved, remove, tried)
+            gone = descend(s, saved, remove, tried, before)
             if s.cur_cost < before - 1e-6:
                 removed += gone
                 paid = True
@@ -60,7 +73,7 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
     return removed
 
 
-def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict) -> list[HypBrick]:
+def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict, before: float = math.inf) -> list[HypBrick]:
     """After a kick from ``saved``: the per-brick moves of the bricks it changed and of those on and under
     them (bottom-up), the texture fit and ``remove(s)``; returns what that removed."""
     lib, old = s.library, {id(b) for b in saved}
@@ -72,6 +85,13 @@ def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict) -> list[Hy
             near.update(above)
         elif changed & set(above):
             near.add(k)
+    if not s.lego:  # CLEVR: the new bricks turned and coloured first; gone on unless that pays already
+        for k in sorted(changed, key=lambda k: (s.cur[k].position[2], k)):
+            b = s.cur[k]
+            brick_moves.turn(s, k, s.net(b), brick_moves._counter(tried, b.source))
+        s.fit_textures()
+        if s.cur_cost >= before - 1e-6:
+            return []
     sources, start = {s.cur[k].source for k in near}, _state(saved)
     for k in s.bottom_up():
         if s.cur[k].source in sources:

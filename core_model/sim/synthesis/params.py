@@ -119,6 +119,12 @@ class RefineParams:
     15 right, 79.1 -> 81.6; the other heights too: 47 -> 50 right, 83.5 -> 84.4, none worse, 9 % more
     renders. 16 did the same as 6 on the 100 (swaps and columns); the absorptions' and the merges' trials as
     kicks too: the same right, no better Per-step, 9 % more renders."""
+    kick_splits: int = 3
+    """CLEVR, after the last texture fit: kicks tried at most, from a brick as two stacked ones
+    (:func:`.stacks.split_trials`; 0: none). 80 CLEVR val scenes: 50 -> 53 right, Per-step 90.8 -> 91.5,
+    Count 68 -> 70, none lost; 6 gave the same, 1: 52; renders 1556 -> 1654 a scene. Without the descent's
+    screen (the full per-brick moves and pruning after every split): 53 right, Per-step 92.0, Count 72, in
+    1.7x the time."""
     kick_footprints: bool = True
     """LEGO: kicks from a brick as the nearest footprint of its height one row longer or shorter too
     (:func:`.lego.footprint_trials`: a 1x1 where a half-hidden 1x2 lies). 100 LEGO val scenes: 50 -> 55 right

@@ -320,7 +320,7 @@ def refine_prediction(pred: Prediction, scene: Scene, library: BrickLibrary, *, 
             if phase is None and s.cur is not was:  # ... and so may a new texture: a brick judged beside a
                 removed += prune(s)  # neighbour in a wrong colour may not pay once it has its own
                 s.fit_textures()
-            if phase is None and p.kicks:  # LEGO: a tower read wrong in two or three bricks together
+            if phase is None:  # LEGO: a tower read wrong in two or three bricks together; CLEVR: one for two
                 removed += kick(s, prune, tried)
             if phase is None and p.recut and lego.recut_pairs(s):  # LEGO: the boundary of two colours misread
                 removed += prune(s)

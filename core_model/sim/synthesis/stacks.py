@@ -141,3 +141,30 @@ def trade_shapes(s: "_Search") -> int:
         if not s.commit_best(trials):
             return done
         done += 1
+
+
+def split_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[int]]]:
+    """CLEVR kicks (:mod:`.kicks`): each brick as two stacked ones whose heights together are within ``fuse_tol``
+    of its own (a pillar where two cubes lie: the one brick is cheaper until each has its own yaw and colour),
+    the lower one at its bottom keeping its network say, the upper one a brick the network never proposed,
+    both at its x, y, yaw and texture; (bricks, mapping) pairs; ``seen`` records the bricks tried, by id."""
+    from .fill import filler_prediction
+
+    lib, n, out = s.library, len(s.cur), []
+    for i, b in enumerate(s.cur):
+        if id(b) in seen:
+            continue
+        seen[id(b)] = b
+        height = lib.shapes[b.shape].height
+        bottom = b.position[2] - height / 2
+        filler = None
+        for lo, a in lib.shapes.items():
+            for up, c in lib.shapes.items():
+                if abs(a.height + c.height - height) > s.p.fuse_tol:
+                    continue
+                if filler is None:
+                    filler = s.add_filler(filler_prediction(lib, len(s.scene.cameras), b.position, b.yaw, list(lib.shapes)))
+                lower = HypBrick(lo, b.texture, np.array([*b.position[:2], bottom + a.height / 2]), b.yaw, b.source)
+                upper = HypBrick(up, b.texture, np.array([*b.position[:2], bottom + a.height + c.height / 2]), b.yaw, filler)
+                out.append(([lower if k == i else s.cur[k] for k in range(n)] + [upper], list(range(n)) + [-1]))
+    return out

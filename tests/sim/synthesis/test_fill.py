@@ -112,8 +112,8 @@ def test_a_free_standing_brick_missing_is_added_where_the_photos_show_it(name, m
 
 
 def test_a_brick_missing_under_a_sunk_tower_is_added():
-    """CLEVR: without the gap filling before gravity (and without the foreground proposals, which also find
-    it), the tower over the missing cube of scene_000005 sinks onto the ground; its bricks now rest a cube's
+    """CLEVR: without the gap filling before gravity (and without the foreground proposals and the split kicks,
+    which also find it), the tower over the missing cube of scene_000005 sinks onto the ground; its bricks now rest a cube's
     height lower than the network saw them, and the sag filling (``fill.fill_sags``) lifts them back onto
     the cube it adds: the shape, texture and place right, every brick right. Without it the cube stays
     missing."""
@@ -121,9 +121,9 @@ def test_a_brick_missing_under_a_sunk_tower_is_added():
     lib = load_library(scene.library)
     t = scene.bricks[1]
     pred = without(scene, lib, 1)
-    refined = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False))
+    refined = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False, kick_splits=0))
     added_right(refined, scene, lib, t)
-    off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False, sags=False))
+    off = refine_prediction(pred, scene, lib, candidates=[], params=RefineParams(fill=False, explain=False, sags=False, kick_splits=0))
     assert len(off.bricks) < len(scene.bricks)
 
 

@@ -118,18 +118,23 @@ def test_kicks_are_bounded(world, monkeypatch):
 
 
 def test_the_refinement_kicks_under_gravity_on_lego(world, monkeypatch):
-    """The refinement kicks once, in the gravity phase, and mends the column; ``kicks=0`` turns it off."""
+    """The refinement kicks once, in the gravity phase, and mends the column; ``kicks=0`` turns it off (no
+    kick is tried)."""
     scene, lib, _ = world
     calls = []
     kick = kicks.kick
     from core_model.sim.synthesis import search
 
     monkeypatch.setattr(search, "kick", lambda s, *a: calls.append(s.snap) or kick(s, *a))
+    descents = []
+    descend = kicks.descend
+    monkeypatch.setattr(kicks, "descend", lambda *a: descents.append(1) or descend(*a))
     refined = refine_prediction(misread(scene, lib), scene, lib)
-    assert calls == [None]
+    assert calls == [None] and descents
     assert has(refined.bricks, scene, UNDER) and has(refined.bricks, scene, OVER)
+    descents.clear()
     refine_prediction(misread(scene, lib), scene, lib, params=RefineParams(kicks=0))
-    assert calls == [None]
+    assert not descents
 
 
 def test_height_trials_give_each_brick_its_other_height(world):
