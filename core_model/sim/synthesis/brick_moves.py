@@ -129,7 +129,7 @@ def polish(s: "_Search", steps: tuple[float, ...], tried: dict) -> None:
     if s.lego:
         return
     for i in s.bottom_up():
-        count = _counter(tried, s.cur[i].source)
+        count = counter(tried, s.cur[i].source)
         for step in steps:
             for _ in range(3):
                 count("position", 4)
@@ -146,7 +146,7 @@ def last_pass(s: "_Search", tried: dict) -> None:
     for i in s.bottom_up():
         b = s.cur[i]
         if s.lego:
-            lego.shape_move(s, i, _shapes_to_try(s, b), _counter(tried, b.source))
+            lego.shape_move(s, i, _shapes_to_try(s, b), counter(tried, b.source))
         else:
             refine_brick(s, i, tried.setdefault(b.source, {}))
 
@@ -157,7 +157,7 @@ def _shapes_to_try(s: "_Search", b: HypBrick) -> int:
     return s.p.shape_topk if b.source >= -len(s.cands) else len(s.library.shapes)
 
 
-def _counter(tried: dict, source: int):
+def counter(tried: dict, source: int):
     """A ``count(kind, n)`` that adds n to ``tried[source][kind]``."""
     record = tried.setdefault(source, {})
 

@@ -33,16 +33,17 @@ if TYPE_CHECKING:
 
 
 def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
-    """Kicks while one pays, at most ``RefineParams.kicks`` tried (see the module docstring); ``remove(s)``
-    prunes after each; ``tried``: the search's record of moves per source. Returns the bricks removed."""
+    """Kicks while one pays, at most ``RefineParams.kicks`` tried (CLEVR: ``kick_splits``; see the module
+    docstring); ``remove(s)`` prunes after each; ``tried``: the search's record of moves per source. Returns
+    the bricks removed."""
     left = s.p.kicks if s.lego else s.p.kick_splits
     if left <= 0:
         return []
     removed: list[HypBrick] = []
-    swaps, columns, heights, prints = {}, {}, {}, {}
+    swaps, columns, heights, prints, splits = {}, {}, {}, {}, {}
     while left > 0:
         if not s.lego:
-            made = stacks.split_trials(s, swaps)
+            made = stacks.split_trials(s, splits)
         else:
             made = lego.swap_trials(s, swaps) + lego.column_trials(s, columns) + lego.height_trials(s, heights)
             if s.p.kick_footprints:
@@ -74,8 +75,10 @@ def kick(s: "_Search", remove, tried: dict) -> list[HypBrick]:
 
 
 def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict, before: float = math.inf) -> list[HypBrick]:
-    """After a kick from ``saved``: the per-brick moves of the bricks it changed and of those on and under
-    them (bottom-up), the texture fit and ``remove(s)``; returns what that removed."""
+    """After a kick from ``saved`` (which cost ``before``): the per-brick moves of the bricks it changed and of
+    those on and under them (bottom-up), the texture fit and ``remove(s)``; returns what that removed. Stops
+    early where the per-brick moves rebuild ``saved``; CLEVR: first turns the new bricks and fits the
+    textures, and stops unless that costs less than ``before``."""
     lib, old = s.library, {id(b) for b in saved}
     changed = {k for k, b in enumerate(s.cur) if id(b) not in old}
     near = set(changed)
@@ -88,7 +91,7 @@ def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict, before: fl
     if not s.lego:  # CLEVR: the new bricks turned and coloured first; gone on unless that pays already
         for k in sorted(changed, key=lambda k: (s.cur[k].position[2], k)):
             b = s.cur[k]
-            brick_moves.turn(s, k, s.net(b), brick_moves._counter(tried, b.source))
+            brick_moves.turn(s, k, s.net(b), brick_moves.counter(tried, b.source))
         s.fit_textures()
         if s.cur_cost >= before - 1e-6:
             return []

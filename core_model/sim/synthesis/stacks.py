@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import moves
+from .fill import filler_prediction
 from .hypothesis import HypBrick, interpenetration, on_top
 
 if TYPE_CHECKING:
@@ -148,8 +149,6 @@ def split_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[in
     of its own (a pillar where two cubes lie: the one brick is cheaper until each has its own yaw and colour),
     the lower one at its bottom keeping its network say, the upper one a brick the network never proposed,
     both at its x, y, yaw and texture; (bricks, mapping) pairs; ``seen`` records the bricks tried, by id."""
-    from .fill import filler_prediction
-
     lib, n, out = s.library, len(s.cur), []
     for i, b in enumerate(s.cur):
         if id(b) in seen:
