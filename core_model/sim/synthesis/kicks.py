@@ -89,7 +89,7 @@ def descend(s: "_Search", saved: list[HypBrick], remove, tried: dict, before: fl
         elif changed & set(above):
             near.add(k)
     if not s.lego:  # CLEVR: the new bricks turned and coloured first; gone on unless that pays already
-        for k in sorted(changed, key=lambda k: (s.cur[k].position[2], k)):
+        for k in [k for k in s.bottom_up() if k in changed]:
             b = s.cur[k]
             brick_moves.turn(s, k, s.net(b), brick_moves.counter(tried, b.source))
         s.fit_textures()

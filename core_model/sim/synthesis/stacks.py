@@ -163,7 +163,7 @@ def split_trials(s: "_Search", seen: dict) -> list[tuple[list[HypBrick], list[in
                     continue
                 if filler is None:
                     filler = s.add_filler(filler_prediction(lib, len(s.scene.cameras), b.position, b.yaw, list(lib.shapes)))
-                lower = HypBrick(lo, b.texture, np.array([*b.position[:2], bottom + a.height / 2]), b.yaw, b.source)
-                upper = HypBrick(up, b.texture, np.array([*b.position[:2], bottom + a.height + c.height / 2]), b.yaw, filler)
+                lower = b.moved(shape=lo, position=[*b.position[:2], bottom + a.height / 2])
+                upper = b.moved(shape=up, position=[*b.position[:2], bottom + a.height + c.height / 2], source=filler)
                 out.append(([lower if k == i else s.cur[k] for k in range(n)] + [upper], list(range(n)) + [-1]))
     return out
